@@ -1,0 +1,11 @@
+// Declarations of the bind_* functions that module.cpp calls, one per
+// bind_<class>.cpp file.
+#pragma once
+
+#include <pybind11/pybind11.h>
+
+namespace sparsemocap::bindings {
+
+void bind_version(pybind11::module_& m);
+
+}  // namespace sparsemocap::bindings

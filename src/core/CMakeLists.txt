@@ -1,0 +1,18 @@
+# The C++ library. Public headers live in include/sparsemocap and never
+# include nanoflann or pybind11.
+add_library(sparsemocap_core STATIC
+  version.cpp
+)
+add_library(sparsemocap::core ALIAS sparsemocap_core)
+set_target_properties(sparsemocap_core PROPERTIES
+  POSITION_INDEPENDENT_CODE ON
+  EXPORT_NAME core
+  OUTPUT_NAME sparsemocap_core)
+target_include_directories(sparsemocap_core PUBLIC
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(sparsemocap_core PRIVATE $<BUILD_INTERFACE:nanoflann::nanoflann>)
+target_compile_features(sparsemocap_core PUBLIC cxx_std_17)
+find_package(Threads REQUIRED)
+target_link_libraries(sparsemocap_core PUBLIC Threads::Threads)
+sparsemocap_set_warnings(sparsemocap_core)

@@ -1,0 +1,3 @@
+"""Type stub of the compiled module sparsemocap._core (private)."""
+
+__version__: str
