@@ -1,0 +1,43 @@
+"""Shared fixtures.
+
+Real data is read from ``$SPARSEMOCAP_DATA`` (default ``../shared/data``
+beside the repository).  Tests that need it use the ``data_dir`` fixture and
+are skipped, with the reason shown by ``-ra``, when it is absent.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _data_root() -> Path:
+    return Path(os.environ.get("SPARSEMOCAP_DATA", REPO.parent / "shared" / "data")).resolve()
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    """Root of the real mocap data (``hdm05/``, ``bandai/``, ``archives/``)."""
+    root = _data_root()
+    if not (root / "hdm05").is_dir():
+        pytest.skip(f"real mocap data not found at {root} (set SPARSEMOCAP_DATA)")
+    return root
+
+
+@pytest.fixture(scope="session")
+def hdm05_dir(data_dir: Path) -> Path:
+    """The HDM05 folder with ``asf/`` and ``amc/<class>/``."""
+    return data_dir / "hdm05"
+
+
+@pytest.fixture(scope="session")
+def bandai1_dir(data_dir: Path) -> Path:
+    """The Bandai-Namco dataset-1 folder."""
+    path = data_dir / "bandai" / "dataset-1"
+    if not path.is_dir():
+        pytest.skip(f"Bandai dataset-1 not found at {path}")
+    return path
