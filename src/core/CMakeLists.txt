@@ -1,8 +1,9 @@
 # The C++ library. Public headers live in include/sparsemocap and never
 # include nanoflann or pybind11.
-add_library(sparsemocap_core STATIC
-  version.cpp
-)
+# Every .cpp in this folder belongs to the library (CONFIGURE_DEPENDS re-globs
+# on build, so adding a file needs no edit here).
+file(GLOB _smc_core_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*.cpp")
+add_library(sparsemocap_core STATIC ${_smc_core_sources})
 add_library(sparsemocap::core ALIAS sparsemocap_core)
 set_target_properties(sparsemocap_core PROPERTIES
   POSITION_INDEPENDENT_CODE ON
