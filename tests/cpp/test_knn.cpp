@@ -1,0 +1,295 @@
+// KdTree against a brute-force scan written here from the arithmetic that
+// knn.hpp documents; the two must agree bit for bit on indices and distances.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "sparsemocap/errors.hpp"
+#include "sparsemocap/knn.hpp"
+
+namespace {
+
+using sparsemocap::Hit;
+using sparsemocap::InvalidArgument;
+using sparsemocap::KdTree;
+
+std::vector<float> expand_weights(const std::vector<float>& w, std::size_t dim) {
+  if (w.empty()) return std::vector<float>(dim, 1.0f);
+  if (w.size() == dim) return w;
+  std::vector<float> out(dim);
+  for (std::size_t c = 0; c < dim; ++c) out[c] = w[c / 3];
+  return out;
+}
+
+// Brute force per the documented arithmetic: scale by float(sqrt(w)), sum the
+// squared double differences in column order, sqrt, round to float, then rank
+// by (distance, index).
+std::vector<Hit> brute_force(const std::vector<float>& data, std::size_t dim,
+                             const std::vector<float>& weights, const float* q, std::size_t k) {
+  const std::vector<float> w = expand_weights(weights, dim);
+  std::vector<float> s(dim), qs(dim);
+  for (std::size_t c = 0; c < dim; ++c) {
+    s[c] = std::sqrt(w[c]);
+    qs[c] = q[c] * s[c];
+  }
+  const std::size_t n = data.size() / dim;
+  std::vector<Hit> all(n);
+  for (std::size_t r = 0; r < n; ++r) {
+    double acc = 0.0;
+    for (std::size_t c = 0; c < dim; ++c) {
+      const float x = data[r * dim + c] * s[c];
+      const double d = static_cast<double>(qs[c]) - static_cast<double>(x);
+      acc += d * d;
+    }
+    all[r] = Hit{static_cast<std::int64_t>(r), static_cast<float>(std::sqrt(acc))};
+  }
+  std::sort(all.begin(), all.end(), [](const Hit& a, const Hit& b) {
+    return a.distance < b.distance || (a.distance == b.distance && a.index < b.index);
+  });
+  all.resize(k);
+  return all;
+}
+
+std::vector<float> random_rows(std::size_t n, std::size_t dim, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> normal(0.0f, 3.0f);
+  std::vector<float> v(n * dim);
+  for (auto& x : v) x = normal(rng);
+  return v;
+}
+
+// Rows drawn from a few distinct prototypes, many exact duplicates, and
+// coarse values (multiples of 0.5) so that distinct rows also tie often.
+std::vector<float> rows_with_duplicates(std::size_t n, std::size_t dim, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> coarse(-3, 3);
+  const std::size_t n_proto = 7;
+  std::vector<float> proto(n_proto * dim);
+  for (auto& x : proto) x = 0.5f * static_cast<float>(coarse(rng));
+  std::uniform_int_distribution<std::size_t> pick(0, n_proto - 1);
+  std::vector<float> v(n * dim);
+  for (std::size_t r = 0; r < n; ++r) {
+    const std::size_t p = pick(rng);
+    std::copy(proto.begin() + static_cast<std::ptrdiff_t>(p * dim),
+              proto.begin() + static_cast<std::ptrdiff_t>((p + 1) * dim),
+              v.begin() + static_cast<std::ptrdiff_t>(r * dim));
+  }
+  return v;
+}
+
+void expect_equal_hits(const std::vector<Hit>& got, const std::vector<Hit>& want,
+                       const std::string& where) {
+  ASSERT_EQ(got.size(), want.size()) << where;
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    ASSERT_EQ(got[i].index, want[i].index) << where << " rank " << i;
+    ASSERT_EQ(got[i].distance, want[i].distance) << where << " rank " << i;
+  }
+}
+
+struct Case {
+  std::size_t n, dim, k;
+  std::vector<float> weights;
+  bool duplicates;
+};
+
+void check_case(const Case& c, std::uint32_t seed, std::size_t leaf = KdTree::kDefaultLeafSize) {
+  const auto data = c.duplicates ? rows_with_duplicates(c.n, c.dim, seed) : random_rows(c.n, c.dim, seed);
+  KdTree tree(data.data(), c.n, c.dim, c.weights, leaf);
+  ASSERT_EQ(tree.size(), c.n);
+  ASSERT_EQ(tree.dim(), c.dim);
+  // Queries: fresh random points, and database rows themselves (distance 0
+  // and, with duplicates, many ties at 0).
+  const std::size_t m = 12;
+  auto queries = c.duplicates ? rows_with_duplicates(m, c.dim, seed + 1) : random_rows(m, c.dim, seed + 1);
+  for (std::size_t i = 0; i < 4; ++i) {
+    std::copy(data.begin() + static_cast<std::ptrdiff_t>(i * 37 % c.n * c.dim),
+              data.begin() + static_cast<std::ptrdiff_t>((i * 37 % c.n + 1) * c.dim),
+              queries.begin() + static_cast<std::ptrdiff_t>(i * c.dim));
+  }
+  for (std::size_t i = 0; i < m; ++i) {
+    const float* q = queries.data() + i * c.dim;
+    const std::string where = "n=" + std::to_string(c.n) + " dim=" + std::to_string(c.dim) +
+                              " k=" + std::to_string(c.k) + " w=" + std::to_string(c.weights.size()) +
+                              (c.duplicates ? " dup" : "") + " query " + std::to_string(i);
+    expect_equal_hits(tree.query(q, c.k), brute_force(data, c.dim, c.weights, q, c.k), where);
+  }
+  // The batch search gives the same hits as one query at a time.
+  const auto batch = tree.query_batch(queries.data(), m, c.k, 3);
+  for (std::size_t i = 0; i < m; ++i) {
+    const std::vector<Hit> row(batch.begin() + static_cast<std::ptrdiff_t>(i * c.k),
+                               batch.begin() + static_cast<std::ptrdiff_t>((i + 1) * c.k));
+    expect_equal_hits(row, tree.query(queries.data() + i * c.dim, c.k), "batch row " + std::to_string(i));
+  }
+}
+
+TEST(KdTree, EqualsBruteForceOnRandomData) {
+  std::uint32_t seed = 1;
+  for (std::size_t dim : {3u, 6u, 9u, 12u, 15u, 18u, 21u}) {
+    for (std::size_t k : {1u, 16u, 256u}) {
+      check_case({3000, dim, k, {}, false}, seed++);
+    }
+  }
+}
+
+TEST(KdTree, EqualsBruteForceWithSensorWeights) {
+  std::uint32_t seed = 100;
+  for (std::size_t dim : {3u, 12u, 21u}) {
+    std::vector<float> w(dim / 3);
+    for (std::size_t s = 0; s < w.size(); ++s) w[s] = 0.25f + 0.7f * static_cast<float>(s);
+    if (w.size() > 1) w[1] = 0.0f;  // a sensor can be switched off
+    for (std::size_t k : {1u, 16u, 256u}) check_case({2000, dim, k, w, false}, seed++);
+  }
+}
+
+TEST(KdTree, EqualsBruteForceWithColumnWeights) {
+  std::vector<float> w(12);
+  for (std::size_t c = 0; c < 12; ++c) w[c] = 0.1f * static_cast<float>(c + 1);
+  check_case({2000, 12, 16, w, false}, 7);
+  check_case({2000, 12, 256, w, true}, 8);
+}
+
+TEST(KdTree, EqualsBruteForceOnDuplicatesAndTies) {
+  std::uint32_t seed = 200;
+  for (std::size_t dim : {3u, 12u, 21u}) {
+    for (std::size_t k : {1u, 16u, 256u}) {
+      check_case({2000, dim, k, {}, true}, seed++);
+      std::vector<float> w = {1.0f, 2.0f, 0.5f, 3.0f, 1.0f, 1.0f, 1.0f};
+      w.resize(dim / 3);
+      check_case({2000, dim, k, w, true}, seed++);
+    }
+  }
+}
+
+TEST(KdTree, AllRowsIdenticalGivesLowestIndices) {
+  const std::size_t n = 1000, dim = 6;
+  std::vector<float> data(n * dim, 1.5f);
+  for (std::size_t leaf : {1u, 4u, 16u, 200u}) {
+    KdTree tree(data.data(), n, dim, {}, leaf);
+    const std::vector<float> q(dim, 1.5f);
+    const auto hits = tree.query(q.data(), 300);
+    for (std::size_t i = 0; i < hits.size(); ++i) {
+      EXPECT_EQ(hits[i].index, static_cast<std::int64_t>(i));
+      EXPECT_EQ(hits[i].distance, 0.0f);
+    }
+  }
+}
+
+TEST(KdTree, SmallLeavesAndKEqualsN) {
+  check_case({300, 9, 300, {}, false}, 300, 1);
+  check_case({300, 9, 300, {}, true}, 301, 2);
+  check_case({1, 3, 1, {}, false}, 302);
+}
+
+TEST(KdTree, DistanceIsPlainWeightedEuclidean) {
+  const std::vector<float> data = {0, 0, 0, 0, 0, 0, 3, 0, 0, 0, 4, 0};  // 2 rows, 6 columns
+  KdTree tree(data.data(), 2, 6, {4.0f, 1.0f});                       // per sensor
+  const std::vector<float> q = {0, 0, 0, 0, 0, 0};
+  const auto hits = tree.query(q.data(), 2);
+  EXPECT_EQ(hits[0].index, 0);
+  EXPECT_EQ(hits[0].distance, 0.0f);
+  EXPECT_EQ(hits[1].index, 1);
+  EXPECT_FLOAT_EQ(hits[1].distance, std::sqrt(4.0f * 9.0f + 16.0f));
+  EXPECT_EQ(tree.weights(), (std::vector<float>{4, 4, 4, 1, 1, 1}));
+}
+
+TEST(KdTree, ConcurrentQueriesAreIdentical) {
+  const std::size_t n = 20000, dim = 12, k = 64, m = 64;
+  const auto data = rows_with_duplicates(n, dim, 400);
+  const auto noise = random_rows(n, dim, 401);
+  std::vector<float> mixed(data);
+  for (std::size_t i = 0; i < mixed.size(); i += 2) mixed[i] += 0.01f * noise[i];
+  KdTree tree(mixed.data(), n, dim, {1, 2, 3, 4});
+  const auto queries = random_rows(m, dim, 402);
+  const auto reference = tree.query_batch(queries.data(), m, k, 1);
+
+  const unsigned n_threads = 8;
+  std::vector<std::vector<Hit>> results(n_threads);
+  std::vector<std::thread> pool;
+  for (unsigned t = 0; t < n_threads; ++t) {
+    pool.emplace_back([&, t] {
+      std::vector<Hit> out;
+      for (int rep = 0; rep < 3; ++rep) {
+        for (std::size_t i = 0; i < m; ++i) {
+          tree.query(queries.data() + i * dim, k, out);
+          results[t].insert(results[t].end(), out.begin(), out.end());
+        }
+      }
+    });
+  }
+  for (auto& th : pool) th.join();
+  for (unsigned t = 0; t < n_threads; ++t) {
+    ASSERT_EQ(results[t].size(), 3 * m * k);
+    for (std::size_t i = 0; i < results[t].size(); ++i) {
+      ASSERT_EQ(results[t][i], reference[i % (m * k)]) << "thread " << t << " item " << i;
+    }
+  }
+  // query_batch with many workers (and more workers than queries).
+  EXPECT_EQ(tree.query_batch(queries.data(), m, k, 7), reference);
+  EXPECT_EQ(tree.query_batch(queries.data(), m, k, 0), reference);
+  EXPECT_EQ(tree.query_batch(queries.data(), 3, k, 16),
+            std::vector<Hit>(reference.begin(), reference.begin() + 3 * k));
+}
+
+template <class F>
+std::string error_of(F&& f) {
+  try {
+    f();
+  } catch (const InvalidArgument& e) {
+    return e.what();
+  }
+  return "(no InvalidArgument thrown)";
+}
+
+TEST(KdTree, RefusesBadInput) {
+  const auto data = random_rows(10, 6, 500);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const float inf = std::numeric_limits<float>::infinity();
+
+  EXPECT_NE(error_of([&] { KdTree(data.data(), 0, 6); }).find("empty"), std::string::npos);
+  EXPECT_NE(error_of([&] { KdTree(data.data(), 10, 0); }).find("dim = 0"), std::string::npos);
+  EXPECT_NE(error_of([&] { KdTree(data.data(), 10, 6, {1, 2, 3}); }).find("3 weights"), std::string::npos);
+  EXPECT_NE(error_of([&] { KdTree(data.data(), 10, 6, {1, -2}); }).find("weight"), std::string::npos);
+  EXPECT_NE(error_of([&] { KdTree(data.data(), 10, 6, {1, nan}); }).find("weight"), std::string::npos);
+  EXPECT_NE(error_of([&] { KdTree(data.data(), 10, 6, {}, 0); }).find("leaf_size"), std::string::npos);
+  auto bad = data;
+  bad[4 * 6 + 2] = nan;
+  EXPECT_NE(error_of([&] { KdTree(bad.data(), 10, 6); }).find("row 4 has NaN in column 2"), std::string::npos);
+  bad[4 * 6 + 2] = -inf;
+  EXPECT_NE(error_of([&] { KdTree(bad.data(), 10, 6); }).find("-inf"), std::string::npos);
+
+  KdTree tree(data.data(), 10, 6);
+  std::vector<float> q(6, 0.0f);
+  EXPECT_NE(error_of([&] { tree.query(q.data(), 0); }).find("k must be at least 1"), std::string::npos);
+  EXPECT_NE(error_of([&] { tree.query(q.data(), 11); }).find("larger than the database (10 rows)"),
+            std::string::npos);
+  EXPECT_EQ(tree.query(q.data(), 10).size(), 10u);
+  q[3] = nan;
+  EXPECT_NE(error_of([&] { tree.query(q.data(), 1); }).find("NaN in column 3"), std::string::npos);
+  std::vector<float> qs(3 * 6, 0.0f);
+  qs[2 * 6 + 5] = inf;
+  EXPECT_NE(error_of([&] { tree.query_batch(qs.data(), 3, 2); }).find("row 2 has +inf in column 5"),
+            std::string::npos);
+  EXPECT_TRUE(tree.query_batch(qs.data(), 0, 2).empty());
+  // Every InvalidArgument is a sparsemocap::Error and a std::runtime_error.
+  EXPECT_THROW(tree.query(q.data(), 1), sparsemocap::Error);
+  EXPECT_THROW(tree.query(q.data(), 1), std::runtime_error);
+}
+
+TEST(KdTree, MovedTreeStillWorks) {
+  const auto data = random_rows(100, 3, 600);
+  KdTree a(data.data(), 100, 3);
+  const std::vector<float> q = {0.1f, 0.2f, 0.3f};
+  const auto before = a.query(q.data(), 5);
+  KdTree b(std::move(a));
+  EXPECT_EQ(b.query(q.data(), 5), before);
+  EXPECT_EQ(b.size(), 100u);
+}
+
+}  // namespace
