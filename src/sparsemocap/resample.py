@@ -1,0 +1,169 @@
+"""Resampling of motion clips and time series to another frame rate.
+
+Output frame ``k`` is at time ``k / fps`` (the first output frame is the
+first source frame), for ``k = 0 .. floor(duration * fps + 1e-9)`` with
+``duration = (T - 1) / source_fps``.  Rotations are interpolated on the
+quaternion sphere (:class:`scipy.spatial.transform.Slerp`), translations and
+other signals linearly.  Output times that coincide with a source frame copy
+it bit for bit, so 120 Hz → 30 Hz keeps every fourth frame exactly.
+
+Rates that differ by less than ``rate_tolerance`` (relative, default 1e-5)
+count as equal: BVH files store ``Frame Time`` with about six digits
+(``0.0333333`` is 30.00003 fps), and treating that as a different rate would
+drop the last frame and blur all others by a sub-frame shift.  Equal rates
+keep every frame and relabel the clip with the requested rate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from .errors import SparsemocapError
+from .skeleton import Motion
+
+__all__ = ["resample", "resample_vectors", "resampled_length"]
+
+#: Output times within this many source frames of a source frame copy it.
+_SNAP = 1e-6
+
+
+def _check_rate(value: float, what: str) -> float:
+    rate = float(value)
+    if not (math.isfinite(rate) and rate > 0):
+        raise SparsemocapError(f"{what} must be a positive frame rate, got {value!r}")
+    return rate
+
+
+def _step(src_fps: float, dst_fps: float, rate_tolerance: float) -> float:
+    """Source frames per output frame (exactly 1 for rates within tolerance)."""
+    ratio = _check_rate(src_fps, "source fps") / _check_rate(dst_fps, "target fps")
+    return 1.0 if abs(ratio - 1.0) <= rate_tolerance else ratio
+
+
+def resampled_length(n_frames: int, src_fps: float, dst_fps: float,
+                     rate_tolerance: float = 1e-5) -> int:
+    """Number of output frames of :func:`resample`: ``floor(duration·fps + 1e-9) + 1``.
+
+    Args:
+        n_frames: source frame count ``T`` (at least 1).
+        src_fps, dst_fps: source and target frame rates.
+        rate_tolerance: relative rate difference treated as equal rates.
+    """
+    if n_frames < 1:
+        raise SparsemocapError("cannot resample a clip without frames")
+    step = _step(src_fps, dst_fps, rate_tolerance)
+    return int(math.floor((n_frames - 1) / step + 1e-9)) + 1
+
+
+def _sample_points(n_src: int, n_out: int, step: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each output frame: left source frame ``i``, fraction ``f`` towards
+    ``i + 1``, and whether it falls on a source frame (``exact``).
+
+    Output times past the last source frame are clamped to it.
+    """
+    u = np.minimum(np.arange(n_out) * step, n_src - 1.0)
+    nearest = np.rint(u)
+    exact = np.abs(u - nearest) < _SNAP
+    u = np.where(exact, nearest, u)
+    left = np.minimum(np.floor(u).astype(np.int64), max(n_src - 2, 0))
+    return left, u - left, exact
+
+
+def _lerp(values: np.ndarray, left: np.ndarray, frac: np.ndarray,
+          exact: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``values[T, ...]`` at ``left + frac``."""
+    out = np.empty((len(left),) + values.shape[1:])
+    nearest = np.rint(left + frac).astype(np.int64)
+    out[exact] = values[nearest[exact]]
+    move = ~exact
+    if move.any():
+        f = frac[move].reshape((-1,) + (1,) * (values.ndim - 1))
+        a, b = values[left[move]], values[left[move] + 1]
+        out[move] = (1.0 - f) * a + f * b
+    return out
+
+
+def _slerp(quats: np.ndarray, left: np.ndarray, frac: np.ndarray,
+           exact: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of ``quats[T, J, 4]`` (x-first) at ``left + frac``."""
+    n_src, n_nodes, _ = quats.shape
+    out = np.empty((len(left), n_nodes, 4))
+    nearest = np.rint(left + frac).astype(np.int64)
+    out[exact] = quats[nearest[exact]]
+    move = ~exact
+    if not move.any():
+        return out
+    times = left[move] + frac[move]
+    keys = np.arange(n_src, dtype=np.float64)
+    for j in range(n_nodes):
+        q = Slerp(keys, Rotation.from_quat(quats[:, j]))(times).as_quat()
+        # Keep the hemisphere of the source frame so signs stay continuous.
+        flip = np.sum(q * quats[left[move], j], axis=-1) < 0
+        q[flip] *= -1.0
+        out[move, j] = q
+    return out
+
+
+def resample(motion: Motion, fps: float = 30.0, *, rate_tolerance: float = 1e-5) -> Motion:
+    """The clip resampled to ``fps`` frames per second.
+
+    Output frame ``k`` is at ``k / fps`` seconds; there are
+    :func:`resampled_length` frames.  Local rotations are slerped per node,
+    the root translation is interpolated linearly, output frames on source
+    frames are copies.  A single-frame clip stays a single frame.
+
+    Args:
+        motion: the clip.
+        fps: target frame rate.
+        rate_tolerance: relative rate difference treated as equal rates (the
+            frames are then kept unchanged and only ``fps`` is relabelled).
+
+    Raises:
+        SparsemocapError: for a clip without frames or a bad rate.
+    """
+    step = _step(motion.fps, fps, rate_tolerance)
+    n_out = resampled_length(motion.n_frames, motion.fps, fps, rate_tolerance)
+    if step == 1.0 or motion.n_frames == 1:
+        return replace(motion, fps=float(fps),
+                       root_translation=motion.root_translation[:n_out].copy(),
+                       rotations=motion.rotations[:n_out].copy())
+    left, frac, exact = _sample_points(motion.n_frames, n_out, step)
+    return replace(motion, fps=float(fps),
+                   root_translation=_lerp(motion.root_translation, left, frac, exact),
+                   rotations=_slerp(motion.rotations, left, frac, exact))
+
+
+def resample_vectors(values: np.ndarray, src_fps: float, dst_fps: float,
+                     n_out: int | None = None, *, rate_tolerance: float = 1e-5) -> np.ndarray:
+    """Linearly resample a time series ``values[T, ...]`` from ``src_fps`` to ``dst_fps``.
+
+    Uses the same output times as :func:`resample` (``k / dst_fps``), so a
+    sensor signal resampled with it stays aligned with a resampled clip.
+
+    Args:
+        values: ``[T, ...]`` samples at ``src_fps`` (``T >= 1``).
+        src_fps, dst_fps: source and target rates.
+        n_out: number of output samples; default :func:`resampled_length`.
+            Samples past the last source sample repeat it.
+        rate_tolerance: relative rate difference treated as equal rates.
+
+    Returns:
+        ``float64`` array ``[n_out, ...]``.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim < 1 or values.shape[0] < 1:
+        raise SparsemocapError("cannot resample a time series without samples")
+    step = _step(src_fps, dst_fps, rate_tolerance)
+    if n_out is None:
+        n_out = resampled_length(values.shape[0], src_fps, dst_fps, rate_tolerance)
+    if n_out < 0:
+        raise SparsemocapError(f"n_out must be non-negative, got {n_out}")
+    left, frac, exact = _sample_points(values.shape[0], int(n_out), step)
+    if values.shape[0] == 1:
+        return np.repeat(values, int(n_out), axis=0)
+    return _lerp(values, left, frac, exact)
