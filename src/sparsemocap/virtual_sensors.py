@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from .errors import SensorError
 from .forward_kinematics import Pose, heading_rotation, motion_positions
+from .resample import resample_vectors
 from .sites import SensorSite, hip_nodes, validate_sites
 from .skeleton import Motion, Skeleton
 
@@ -269,31 +270,6 @@ def free_acceleration(positions: np.ndarray, heading: Rotation, fps: float,
     return _rotate_inverse(quats, acc)
 
 
-# ------------------------------------------------------------------ resampling
-
-
-def _resample_linear(values: np.ndarray, src_fps: float, dst_fps: float) -> np.ndarray:
-    """Linear interpolation of ``[T, ...]`` samples onto ``k / dst_fps``."""
-    t = values.shape[0]
-    duration = (t - 1) / src_fps
-    n_out = int(np.floor(duration * dst_fps + 1e-9)) + 1
-    src = np.arange(t) / src_fps
-    dst = np.arange(n_out) / dst_fps
-    flat = values.reshape(t, -1)
-    out = np.empty((n_out, flat.shape[1]))
-    for c in range(flat.shape[1]):
-        out[:, c] = np.interp(dst, src, flat[:, c])
-    return out.reshape((n_out, *values.shape[1:]))
-
-
-def _resample(values: np.ndarray, src_fps: float, dst_fps: float) -> np.ndarray:
-    try:  # the package's resampler, when present, fixes the output length rule
-        from .resample import resample_vectors
-    except ImportError:  # pragma: no cover - only before resample.py exists
-        return _resample_linear(values, src_fps, dst_fps)
-    return np.asarray(resample_vectors(values, src_fps, dst_fps))
-
-
 # ------------------------------------------------------------------ one call
 
 
@@ -327,7 +303,7 @@ def simulate(motion: Motion, sites: Sequence[SensorSite], fps_out: float | None 
     else:
         values = free_acceleration(positions, body_heading(motion.skeleton, pose), motion.fps, step)
     if fps_out != motion.fps:
-        values = _resample(values, motion.fps, fps_out)
+        values = resample_vectors(values, motion.fps, fps_out)
     times = np.arange(values.shape[0]) / fps_out
     return SensorSignals(times, values, tuple(s.name for s in sites), fps_out, kind,
                          source=motion.source, metadata={"step": str(step), "source_fps": f"{motion.fps:g}"})
