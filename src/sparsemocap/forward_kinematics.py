@@ -52,7 +52,7 @@ def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray,
     orientations = np.empty((t, j, 4))
     globals_: list[Rotation] = [None] * j  # type: ignore[list-item]
     parents = skeleton.parents
-    offsets = skeleton.offsets
+    offsets = np.array(skeleton.offsets)  # writable copy: scipy rejects read-only buffers
     for n in range(j):
         local = Rotation.from_quat(rotations[:, n])
         p = parents[n]
