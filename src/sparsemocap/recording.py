@@ -91,7 +91,8 @@ def _fmt(x: float) -> str:
 def _csv_text(signals: SensorSignals) -> str:
     out = io.StringIO()
     out.write(f"# {FORMAT_NAME} {FORMAT_VERSION}\n")
-    out.write(f"# fps: {signals.fps:g}\n# kind: {signals.kind}\n# units: {UNITS}\n")
+    fps = str(int(signals.fps)) if signals.fps.is_integer() else repr(signals.fps)  # exact
+    out.write(f"# fps: {fps}\n# kind: {signals.kind}\n# units: {UNITS}\n")
     if signals.source:
         out.write(f"# source: {signals.source}\n")
     for key, value in signals.metadata.items():

@@ -35,6 +35,11 @@ def test_round_trip(tmp_path: Path, suffix: str, kind: str) -> None:
     assert_same(read_recording(path), sig)
 
 
+def test_odd_rate_round_trips_exactly(tmp_path: Path) -> None:
+    sig = sample(fps=1 / 0.0333333)  # a BVH "Frame Time: 0.0333333"
+    assert read_recording(write_recording(tmp_path / "r.csv", sig)).fps == sig.fps
+
+
 def test_csv_layout(tmp_path: Path) -> None:
     path = write_recording(tmp_path / "rec.csv", sample(n=3))
     lines = path.read_text().splitlines()
