@@ -153,7 +153,7 @@ def test_site_kinematics_offsets_and_orientations() -> None:
     pos, ori = site_kinematics(motion, sites)
     pose = motion_positions(motion)
     j = sk.index("lradius")
-    np.testing.assert_allclose(pos[:, 0], pose.positions[:, j] + yaw.apply(sites[0].offset))
+    np.testing.assert_allclose(pos[:, 0], pose.positions[:, j] + yaw.apply(np.array(sites[0].offset)))
     np.testing.assert_allclose(pos[:, 1], motion.root_translation)
     np.testing.assert_allclose(Rotation.from_quat(ori[:, 1]).as_quat(), np.tile(yaw.as_quat(), (3, 1)))
     with pytest.raises(SensorError, match="no node"):
