@@ -7,5 +7,8 @@
 namespace sparsemocap::bindings {
 
 void bind_version(pybind11::module_& m);
+void bind_errors(pybind11::module_& m);
+void bind_knn(pybind11::module_& m);
+void bind_database(pybind11::module_& m);
 
 }  // namespace sparsemocap::bindings

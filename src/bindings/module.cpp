@@ -5,4 +5,7 @@
 PYBIND11_MODULE(_core, m) {
   m.doc() = "Compiled core of sparsemocap (private; use the sparsemocap package)";
   sparsemocap::bindings::bind_version(m);
+  sparsemocap::bindings::bind_errors(m);
+  sparsemocap::bindings::bind_knn(m);
+  sparsemocap::bindings::bind_database(m);
 }
