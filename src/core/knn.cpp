@@ -108,6 +108,9 @@ class RankedResultSet {
   bool full() const { return heap_.size() == k_; }
 
   bool addPoint(double d2, RowIndex index) {
+    // The leaf loop compares with the bound of the leaf's start; the bound
+    // may have shrunk since. Beyond it the point cannot enter (no sqrt needed).
+    if (d2 > bound_) return true;
     const Entry e{to_distance(d2), index};
     if (heap_.size() < k_) {
       heap_.push_back(e);
