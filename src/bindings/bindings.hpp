@@ -10,5 +10,6 @@ void bind_version(pybind11::module_& m);
 void bind_errors(pybind11::module_& m);
 void bind_knn(pybind11::module_& m);
 void bind_database(pybind11::module_& m);
+void bind_graph(pybind11::module_& m);
 
 }  // namespace sparsemocap::bindings

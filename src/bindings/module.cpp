@@ -8,4 +8,5 @@ PYBIND11_MODULE(_core, m) {
   sparsemocap::bindings::bind_errors(m);
   sparsemocap::bindings::bind_knn(m);
   sparsemocap::bindings::bind_database(m);
+  sparsemocap::bindings::bind_graph(m);
 }
