@@ -127,8 +127,10 @@ class RankedResultSet {
 
   double worstDist() const { return full() ? bound_ : std::numeric_limits<double>::max(); }
 
-  /// Sort the heap into ascending (distance, index) order.
-  void finish() { std::sort_heap(heap_.begin(), heap_.end(), ranks_before); }
+  /// Sort into ascending (distance, index) order. Idempotent. nanoflann
+  /// >= 1.5.5 calls it at the end of findNeighbors when the search
+  /// parameters ask for sorted results; we call it ourselves in any case.
+  void sort() { std::sort(heap_.begin(), heap_.end(), ranks_before); }
 
  private:
   void update_bound() {
@@ -197,7 +199,7 @@ struct KdTree::Impl {
   void search(const float* scaled, std::size_t k, std::vector<Entry>& heap) const {
     RankedResultSet result(k, heap);
     index->findNeighbors(result, scaled, nf::exact_search());
-    result.finish();
+    result.sort();
   }
 };
 

@@ -6,11 +6,16 @@
 //   - 1.5 renamed SearchParams(checks, eps, sorted) to SearchParameters(eps, sorted)
 //     (1.4's first argument is an ignored "checks", so SearchParams(0.5f) is
 //     not eps = 0.5 there);
-//   - the fourth template argument of KDTreeSingleIndexAdaptor is called
-//     AccessorType up to 1.5 and IndexType from 1.6; the metric's default
-//     index type changed in 1.8. We spell out every template argument.
-// The metric and the result set are ours (see knn.cpp), which keeps the
-// arithmetic identical across versions.
+//   - the fourth template argument of KDTreeSingleIndexAdaptor (the row
+//     index type) is called AccessorType in 1.4 and IndexType later; the
+//     member typedef IndexType exists only from 1.6, and the metric's
+//     default index type changed in 1.8. We spell out every template
+//     argument (uint32_t rows) and never name those typedefs.
+//   - 1.5.5 calls result.sort() at the end of findNeighbors when
+//     SearchParameters::sorted (the default); our result set provides it.
+// Checked: Debian 1.4.3, and 1.5.5 (as vendored by the napf sdist) with the
+// KdTree tests. The metric and the result set are ours (see knn.cpp), which
+// keeps the arithmetic identical across versions.
 #pragma once
 
 #include <cstddef>
