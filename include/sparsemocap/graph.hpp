@@ -45,8 +45,11 @@
 // warm-up a push allocates nothing.
 //
 // Complexity per push, k hits, S sensors:
-//   sort of the previous column by database index     O(k log k) (once per column)
-//   temporal edges: binary search of [j-max_step, j-1] O(k (log k + e)), e <= edges per node
+//   sort of the new column by database index           O(k log k) (reused as the
+//                                                      "previous" column next push)
+//   temporal edges: merge sweep of the two sorted      O(k + k e), e = candidates in
+//   columns, window [j-max_step, j-1] per node         [j-max_step, j-1] (<= max_step
+//                                                      per clip without duplicate hits)
 //   DP update and chain copy                           O(k (e + w))
 //   reconstruction, when triggered                     O(k S) preparation + O(k * k_r * S)
 //                                                      pairs, k_r = nodes without a temporal

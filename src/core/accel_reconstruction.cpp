@@ -27,12 +27,15 @@ Vec3 cross(Vec3 a, Vec3 b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
 
-/// R_y(psi) v: rotation about +Y (x' = c x + s z, z' = -s x + c z).
-Vec3 rot_y(double psi, Vec3 v) {
-  const double c = std::cos(psi);
-  const double s = std::sin(psi);
-  return {c * v.x + s * v.z, v.y, -s * v.x + c * v.z};
-}
+/// R_y(psi): rotation about +Y (x' = c x + s z, z' = -s x + c z), with its
+/// cosine and sine computed once.
+struct RotY {
+  double c = 1.0, s = 0.0;
+  explicit RotY(double psi) : c(std::cos(psi)), s(std::sin(psi)) {}
+  RotY(double cosine, double sine) : c(cosine), s(sine) {}
+  Vec3 operator()(Vec3 v) const { return {c * v.x + s * v.z, v.y, -s * v.x + c * v.z}; }
+  RotY inverse() const { return {c, -s}; }
+};
 
 /// A unit quaternion x y z w (normalised on load; a zero quaternion is
 /// taken as the identity).
@@ -155,7 +158,7 @@ SourceState source_state(const KinematicsView& k, std::size_t a, std::size_t b, 
   s.root_b = {0.0, k.root_height[b], 0.0};
   if (a != b) {
     s.psi_a = -h * (static_cast<double>(k.root_yaw_rate[a]) + k.root_yaw_rate[b]);
-    const Vec3 step = h * (rot_y(s.psi_a, horizontal(k.root_velocity + 3 * a)) + vb);
+    const Vec3 step = h * (RotY(s.psi_a)(horizontal(k.root_velocity + 3 * a)) + vb);
     s.root_a = {-step.x, k.root_height[a], -step.z};
   } else {
     s.root_a = s.root_b;
@@ -178,15 +181,16 @@ void AccelReconstructor::specific_force(std::int64_t i, std::int64_t j, float* o
   const SourceState src = source_state(kin_, a, b, dt);
   // Target frame c: yaw and root after the trapezoid step b -> c.
   const double psi_c = h * (static_cast<double>(kin_.root_yaw_rate[b]) + kin_.root_yaw_rate[c]);
-  const Vec3 step_c = src.d_b + h * rot_y(psi_c, horizontal(kin_.root_velocity + 3 * c));
+  const RotY rot_a(src.psi_a), rot_c(psi_c);
+  const Vec3 step_c = src.d_b + h * rot_c(horizontal(kin_.root_velocity + 3 * c));
   const Vec3 root_c{step_c.x, kin_.root_height[c], step_c.z};
   const Vec3 g{0.0, kGravityY, 0.0};
   const std::size_t S = kin_.n_sites;
   for (std::size_t u = 0; u < sites_.size(); ++u) {
     const std::size_t s = sites_[u];
-    const Vec3 pa = src.root_a + rot_y(src.psi_a, load3(kin_.site_positions + 3 * (a * S + s)));
+    const Vec3 pa = src.root_a + rot_a(load3(kin_.site_positions + 3 * (a * S + s)));
     const Vec3 pb = src.root_b + load3(kin_.site_positions + 3 * (b * S + s));
-    const Vec3 pc = root_c + rot_y(psi_c, load3(kin_.site_positions + 3 * (c * S + s)));
+    const Vec3 pc = root_c + rot_c(load3(kin_.site_positions + 3 * (c * S + s)));
     const Vec3 acc = (1.0 / (dt * dt)) * (pa - 2.0 * pb + pc);
     // Sensor orientation at the stencil's time, then f = R^T (p'' - g).
     Vec3 f;
@@ -195,7 +199,7 @@ void AccelReconstructor::specific_force(std::int64_t i, std::int64_t j, float* o
     } else {
       // R = R_y(psi_c) q_c, so R^T v = q_c* (R_y(-psi_c) v).
       f = rotate_inverse(load_quat(kin_.site_orientations + 4 * (c * S + s)),
-                         rot_y(-psi_c, acc - g));
+                         rot_c.inverse()(acc - g));
     }
     out[3 * u + 0] = static_cast<float>(f.x);
     out[3 * u + 1] = static_cast<float>(f.y);
@@ -242,16 +246,17 @@ void AccelReconstructor::prepare_sources(const std::int64_t* frames, std::size_t
     const auto a = static_cast<std::size_t>(source_predecessor(i));
     const auto b = static_cast<std::size_t>(i);
     const SourceState src = source_state(kin_, a, b, dt);
+    const RotY rot_a(src.psi_a), unturn(-src.alpha);
     for (std::size_t u = 0; u < sites_.size(); ++u) {
       const std::size_t s = sites_[u];
-      const Vec3 pa = src.root_a + rot_y(src.psi_a, load3(kin_.site_positions + 3 * (a * S + s)));
+      const Vec3 pa = src.root_a + rot_a(load3(kin_.site_positions + 3 * (a * S + s)));
       const Vec3 pb = src.root_b + load3(kin_.site_positions + 3 * (b * S + s));
       Vec3 w = pa - 2.0 * pb + src.d_b - g_dt2;
       if (central) {
         const Quat qb = load_quat(kin_.site_orientations + 4 * (b * S + s));
         w = w - (dt * dt) * rotate(qb, load3(measured + 3 * u));
       }
-      const Vec3 x = (fps2 * sqrt_weights_[u]) * rot_y(-src.alpha, w);
+      const Vec3 x = (fps2 * sqrt_weights_[u]) * unturn(w);
       X[(3 * u + 0) * stride + n] = static_cast<float>(x.x);
       X[(3 * u + 1) * stride + n] = static_cast<float>(x.y);
       X[(3 * u + 2) * stride + n] = static_cast<float>(x.z);
@@ -273,7 +278,7 @@ void AccelReconstructor::prepare_targets(const std::int64_t* frames, std::size_t
     const std::int64_t j = frames[n];
     check_frame(j, "target");
     const auto c = static_cast<std::size_t>(j);
-    const double beta = h * kin_.root_yaw_rate[c];
+    const RotY turn(h * kin_.root_yaw_rate[c]);
     const Vec3 vc = h * horizontal(kin_.root_velocity + 3 * c);
     const Vec3 up{0.0, kin_.root_height[c], 0.0};
     for (std::size_t u = 0; u < sites_.size(); ++u) {
@@ -283,7 +288,7 @@ void AccelReconstructor::prepare_targets(const std::int64_t* frames, std::size_t
         const Quat qc = load_quat(kin_.site_orientations + 4 * (c * S + s));
         p = p - (dt * dt) * rotate(qc, load3(measured + 3 * u));
       }
-      const Vec3 y = (fps2 * sqrt_weights_[u]) * (rot_y(beta, p) + up);
+      const Vec3 y = (fps2 * sqrt_weights_[u]) * (turn(p) + up);
       Y[(3 * u + 0) * stride + n] = static_cast<float>(y.x);
       Y[(3 * u + 1) * stride + n] = static_cast<float>(y.y);
       Y[(3 * u + 2) * stride + n] = static_cast<float>(y.z);
@@ -293,13 +298,29 @@ void AccelReconstructor::prepare_targets(const std::int64_t* frames, std::size_t
 
 namespace {
 
+// The kernel is auto-vectorised for the baseline ISA; on x86-64 Linux with
+// GCC it is also compiled for AVX2 (8 float lanes) and chosen at load time
+// (target_clones / ifunc). AVX2 without FMA: the results are bit-identical.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && \
+    !defined(SPARSEMOCAP_NO_TARGET_CLONES)
+#define SMC_KERNEL_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define SMC_KERNEL_CLONES
+#endif
+#if defined(__GNUC__)
+#define SMC_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define SMC_ALWAYS_INLINE inline
+#endif
+
 /// The k x k step with a compile-time number of components, so that the
 /// component loop is unrolled and the target loop vectorises (float32 lanes,
 /// branch-free select).
 template <std::size_t C>
-void nearest_fixed(const float* __restrict X, std::size_t nx, std::size_t xs,
-                   const float* __restrict Y, std::size_t ny, std::size_t ys,
-                   float* __restrict best_d2, std::int32_t* __restrict best_source) {
+SMC_ALWAYS_INLINE void nearest_fixed(const float* __restrict X, std::size_t nx, std::size_t xs,
+                                     const float* __restrict Y, std::size_t ny, std::size_t ys,
+                                     float* __restrict best_d2,
+                                     std::int32_t* __restrict best_source) {
   for (std::size_t n = 0; n < nx; ++n) {
     float x[C];
     for (std::size_t c = 0; c < C; ++c) x[c] = X[c * xs + n];
@@ -322,7 +343,7 @@ void nearest_fixed(const float* __restrict X, std::size_t nx, std::size_t xs,
 }
 
 /// Any number of components: accumulate over blocks of targets.
-void nearest_generic(const float* __restrict X, std::size_t nx, std::size_t xs,
+SMC_ALWAYS_INLINE void nearest_generic(const float* __restrict X, std::size_t nx, std::size_t xs,
                      const float* __restrict Y, std::size_t ny, std::size_t ys, std::size_t C,
                      float* __restrict best_d2, std::int32_t* __restrict best_source) {
   constexpr std::size_t kBlock = 64;
@@ -350,6 +371,22 @@ void nearest_generic(const float* __restrict X, std::size_t nx, std::size_t xs,
   }
 }
 
+SMC_KERNEL_CLONES
+void nearest_dispatch(const float* X, std::size_t nx, std::size_t xs, const float* Y,
+                      std::size_t ny, std::size_t ys, std::size_t C, float* best_d2,
+                      std::int32_t* best_source) {
+  switch (C) {
+    case 3: return nearest_fixed<3>(X, nx, xs, Y, ny, ys, best_d2, best_source);
+    case 6: return nearest_fixed<6>(X, nx, xs, Y, ny, ys, best_d2, best_source);
+    case 9: return nearest_fixed<9>(X, nx, xs, Y, ny, ys, best_d2, best_source);
+    case 12: return nearest_fixed<12>(X, nx, xs, Y, ny, ys, best_d2, best_source);
+    case 15: return nearest_fixed<15>(X, nx, xs, Y, ny, ys, best_d2, best_source);
+    case 18: return nearest_fixed<18>(X, nx, xs, Y, ny, ys, best_d2, best_source);
+    case 21: return nearest_fixed<21>(X, nx, xs, Y, ny, ys, best_d2, best_source);
+    default: return nearest_generic(X, nx, xs, Y, ny, ys, C, best_d2, best_source);
+  }
+}
+
 }  // namespace
 
 void AccelReconstructor::nearest_sources(const float* X, std::size_t nx, std::size_t x_stride,
@@ -361,18 +398,7 @@ void AccelReconstructor::nearest_sources(const float* X, std::size_t nx, std::si
     best_source[m] = -1;
   }
   if (nx == 0 || ny == 0) return;
-  switch (n_components) {
-    case 3: return nearest_fixed<3>(X, nx, x_stride, Y, ny, y_stride, best_d2, best_source);
-    case 6: return nearest_fixed<6>(X, nx, x_stride, Y, ny, y_stride, best_d2, best_source);
-    case 9: return nearest_fixed<9>(X, nx, x_stride, Y, ny, y_stride, best_d2, best_source);
-    case 12: return nearest_fixed<12>(X, nx, x_stride, Y, ny, y_stride, best_d2, best_source);
-    case 15: return nearest_fixed<15>(X, nx, x_stride, Y, ny, y_stride, best_d2, best_source);
-    case 18: return nearest_fixed<18>(X, nx, x_stride, Y, ny, y_stride, best_d2, best_source);
-    case 21: return nearest_fixed<21>(X, nx, x_stride, Y, ny, y_stride, best_d2, best_source);
-    default:
-      return nearest_generic(X, nx, x_stride, Y, ny, y_stride, n_components, best_d2,
-                             best_source);
-  }
+  nearest_dispatch(X, nx, x_stride, Y, ny, y_stride, n_components, best_d2, best_source);
 }
 
 }  // namespace sparsemocap

@@ -122,6 +122,8 @@ struct NeighbourhoodGraph::Impl {
   std::vector<std::int32_t> best_src;
   std::vector<std::int32_t> rank;
   std::size_t scratch_k = 0;  // the scratch vectors hold at least this many nodes
+  std::vector<std::uint64_t> keys;  // sort keys of a column
+  static constexpr unsigned kSlotBits = 24;
   std::vector<std::int64_t> hit_index;  // push(const Hit*) split into arrays
   std::vector<float> hit_dist;
 
@@ -198,13 +200,28 @@ struct NeighbourhoodGraph::Impl {
     }
   }
 
+  /// Sorts the column's slots by (database index, slot) into order and
+  /// sorted_index. Packed 64-bit keys (index << 24 | slot) when they fit,
+  /// else an indirect comparison sort.
   void sort_column(Column& c) {
-    std::iota(c.order.begin(), c.order.begin() + static_cast<std::ptrdiff_t>(c.k), 0);
     const std::int64_t* idx = c.index.data();
-    std::sort(c.order.begin(), c.order.begin() + static_cast<std::ptrdiff_t>(c.k),
-              [idx](std::int32_t a, std::int32_t b) {
-                return idx[a] != idx[b] ? idx[a] < idx[b] : a < b;
-              });
+    const auto n = static_cast<std::ptrdiff_t>(c.k);
+    if (c.k < (std::size_t{1} << kSlotBits) && kin.n_frames < (std::size_t{1} << (63 - kSlotBits))) {
+      keys.resize(c.k);
+      for (std::size_t p = 0; p < c.k; ++p)
+        keys[p] = (static_cast<std::uint64_t>(idx[p]) << kSlotBits) | p;
+      std::sort(keys.begin(), keys.begin() + n);
+      constexpr std::uint64_t mask = (std::uint64_t{1} << kSlotBits) - 1;
+      for (std::size_t p = 0; p < c.k; ++p) {
+        c.order[p] = static_cast<std::int32_t>(keys[p] & mask);
+        c.sorted_index[p] = static_cast<std::int64_t>(keys[p] >> kSlotBits);
+      }
+      return;
+    }
+    std::iota(c.order.begin(), c.order.begin() + n, 0);
+    std::sort(c.order.begin(), c.order.begin() + n, [idx](std::int32_t a, std::int32_t b) {
+      return idx[a] != idx[b] ? idx[a] < idx[b] : a < b;
+    });
     for (std::size_t p = 0; p < c.k; ++p)
       c.sorted_index[p] = idx[static_cast<std::size_t>(c.order[p])];
   }
@@ -220,6 +237,7 @@ struct NeighbourhoodGraph::Impl {
       best_d2.reserve(k);
       best_src.reserve(k);
       rank.reserve(k);
+      keys.reserve(k);
       scratch_k = k;
     }
     Column& cur = ring[head];
@@ -247,19 +265,24 @@ struct NeighbourhoodGraph::Impl {
     Column* prev = pushed > 0 ? &col(1) : nullptr;
     if (prev != nullptr && prev->k == 0) prev = nullptr;
 
-    // Temporal edges: binary search of [j - max_step, j - 1] in the previous
-    // column sorted by database index; same clip only.
+    // Temporal edges. Both columns sorted by database index, a merge sweep
+    // finds for each j the previous nodes in [j - max_step, j - 1]: O(k +
+    // edges) after the O(k log k) sort of the new column (which the next
+    // push reuses). Same clip only.
+    sort_column(cur);
     if (prev != nullptr) {
       const auto step = static_cast<std::int64_t>(cfg.max_step);
-      const std::int64_t* sorted_begin = prev->sorted_index.data();
-      const std::int64_t* sorted_end = sorted_begin + prev->k;
-      for (std::size_t j = 0; j < k; ++j) {
-        const std::int64_t fj = cur.index[j];
-        const std::int64_t* p = std::lower_bound(sorted_begin, sorted_end, fj - step);
+      const std::int64_t* ps = prev->sorted_index.data();
+      const std::size_t pk = prev->k;
+      std::size_t lo = 0;
+      for (std::size_t q = 0; q < k; ++q) {
+        const auto j = static_cast<std::size_t>(cur.order[q]);
+        const std::int64_t fj = cur.sorted_index[q];
+        while (lo < pk && ps[lo] < fj - step) ++lo;
         Extension best;
         std::int32_t best_i = -1;
-        for (; p != sorted_end && *p < fj; ++p) {
-          const std::int32_t i = prev->order[static_cast<std::size_t>(p - sorted_begin)];
+        for (std::size_t p = lo; p < pk && ps[p] < fj; ++p) {
+          const std::int32_t i = prev->order[p];
           if (prev->clip[static_cast<std::size_t>(i)] != cur.clip[j]) continue;
           const Extension e = extend(*prev, i, static_cast<double>(cur.dist[j]), false);
           if (best_i < 0 || e.len > best.len || (e.len == best.len && e.sum < best.sum)) {
@@ -364,7 +387,6 @@ struct NeighbourhoodGraph::Impl {
       res.paths.push_back(path);
     }
 
-    sort_column(cur);
     ++pushed;
 
     ++stats.frames;
@@ -403,6 +425,7 @@ struct NeighbourhoodGraph::Impl {
          Y.capacity() * sizeof(float) + best_d2.capacity() * sizeof(float) +
          best_src.capacity() * sizeof(std::int32_t) + rank.capacity() * sizeof(std::int32_t) +
          hit_index.capacity() * sizeof(std::int64_t) + hit_dist.capacity() * sizeof(float) +
+         keys.capacity() * sizeof(std::uint64_t) +
          result.paths.capacity() * sizeof(GraphPath) +
          result.nodes.capacity() * sizeof(std::int64_t);
     return b;
