@@ -1,0 +1,103 @@
+"""``sparsemocap reconstruct``: full-body motion from a sensor recording."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "reconstruct", help="reconstruct full-body motion from a sensor recording",
+        description="Reconstruct a full-body pose sequence from a sensor recording (CSV or NPZ, "
+                    "see the README) by online search of a motion database, and write it as BVH "
+                    "(three rotation channels per joint, six on the root, degrees). The pose is "
+                    "exact relative to the root; the root's heading and position in the BVH are "
+                    "integrated estimates. A recording at another frame rate than the database "
+                    "is resampled to the database rate (with a warning).")
+    p.add_argument("--db", required=True, metavar="DB_DIR", help="motion database directory")
+    p.add_argument("--input", required=True, metavar="REC", help="sensor recording (.csv or .npz)")
+    p.add_argument("--out", required=True, metavar="OUT.bvh", help="BVH file to write")
+    p.add_argument("--sensors", default=None,
+                   help="comma-separated sensors to use (default: every recording sensor that the "
+                        "database has, in the recording's order)")
+    p.add_argument("--mode", choices=("select",), default="select",
+                   help="pose synthesis: 'select' = pose of the best path (or a blend of the best "
+                        "--blend paths)")
+    p.add_argument("--no-accel-reconstruction", action="store_true",
+                   help="temporal edges only (the Tautges 2011 baseline)")
+    p.add_argument("-k", type=int, default=256, help="nearest neighbours per frame (default: 256)")
+    p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
+    p.add_argument("--min-path", type=int, default=None,
+                   help="minimum path length M in [3, w] (default: w)")
+    p.add_argument("--max-step", type=int, default=4,
+                   help="largest database step of a temporal edge (default: 4)")
+    p.add_argument("--blend", type=int, default=1,
+                   help="blend the poses of the best N paths by cost (default: 1 = best path only)")
+    p.add_argument("--smoothing", choices=("causal", "zero-phase", "none"), default="causal",
+                   help="output smoothing: causal (live, small lag), zero-phase (offline, no lag) "
+                        "or none (default: causal)")
+    p.add_argument("--positions", metavar="FILE",
+                   help="also write root-relative heading-frame joint positions (.csv or .npz)")
+    p.add_argument("--units", default="cm", help="length unit of the BVH written (default: cm)")
+    p.add_argument("--quiet", "-q", action="store_true", help="print no summary")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bvh import write_bvh
+    from ..database import MotionDatabase
+    from ..errors import SensorError
+    from ..recording import read_recording
+    from ..reconstruction import Reconstructor
+
+    db = MotionDatabase.open(args.db)
+    recording = read_recording(args.input)
+    if args.sensors:
+        sensors = [s.strip() for s in args.sensors.split(",") if s.strip()]
+    else:
+        sensors = [s for s in recording.sites if s in db.site_names]
+        if not sensors:
+            raise SensorError(f"{args.input}: none of its sensors {list(recording.sites)} is in the "
+                              f"database ({list(db.site_names)})")
+    rec = Reconstructor(db, sensors, k=args.k, window=args.window, min_path=args.min_path,
+                        max_step=args.max_step, n_paths=max(8, args.blend), blend=args.blend,
+                        mode=args.mode, reconstruct_accelerations=not args.no_accel_reconstruction,
+                        smoothing="none" if args.smoothing == "zero-phase" else args.smoothing)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = rec.run(recording, smoothing=args.smoothing)
+    for w in caught:
+        print(f"sparsemocap reconstruct: warning: {w.message}", file=sys.stderr)
+    write_bvh(result.motion, args.out, units=_units(args.units))
+    if args.positions:
+        write_positions(args.positions, result.joint_positions, db.skeleton.names, db.fps)
+    if not args.quiet:
+        summary = {"frames": result.motion.n_frames, "sensors": list(result.sensors),
+                   "out": str(args.out), **{k: result.stats[k] for k in sorted(result.stats)}}
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
+def write_positions(path: str, positions, names, fps: float) -> None:  # noqa: ANN001
+    """Joint positions ``[T, J, 3]`` (m) as NPZ (``positions``, ``names``, ``fps``) or CSV."""
+    import numpy as np
+
+    out = Path(path)
+    if out.suffix.lower() == ".npz":
+        np.savez(out, positions=np.asarray(positions, np.float32), names=np.array(names), fps=fps)
+        return
+    header = ["time"] + [f"{n}_{a}" for n in names for a in "xyz"]
+    t = np.arange(len(positions)) / fps
+    table = np.column_stack([t, np.asarray(positions).reshape(len(positions), -1)])
+    np.savetxt(out, table, delimiter=",", header=",".join(header), comments="", fmt="%.6g")
+
+
+def _units(text: str) -> str | float:
+    try:
+        return float(text)
+    except ValueError:
+        return text
