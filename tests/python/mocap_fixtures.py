@@ -74,13 +74,14 @@ def write_asf(path: Path, scale: float = 1.0) -> Path:
     return path
 
 
-def amc_values(n_frames: int, fps: float = 120.0, walk_speed: float = 0.0) -> list[dict[str, list[float]]]:
-    """Per-frame dof values (degrees, ASF length units for the root)."""
+def amc_values(n_frames: int, fps: float = 120.0, walk_speed: float = 0.0,
+               freq: float = 0.8) -> list[dict[str, list[float]]]:
+    """Per-frame dof values (degrees, ASF length units for the root); ``freq`` in Hz."""
     frames = []
     for f in range(n_frames):
         t = f / fps
-        s = np.sin(2 * np.pi * 0.8 * t)
-        c = np.cos(2 * np.pi * 0.8 * t)
+        s = np.sin(2 * np.pi * freq * t)
+        c = np.cos(2 * np.pi * freq * t)
         values = {"root": [0.0, 17.0 + 0.3 * s, walk_speed * t / 0.056444,
                            2 * s, 10 * t, 1.5 * c]}
         for name, _parent, _d, _l, dof in BONES:
@@ -89,16 +90,16 @@ def amc_values(n_frames: int, fps: float = 120.0, walk_speed: float = 0.0) -> li
             n = len(dof.split())
             amp = 25.0 if name in ("lfemur", "rfemur", "lhumerus", "rhumerus") else 8.0
             phase = 0.0 if name.startswith("l") else np.pi
-            values[name] = [amp * np.sin(2 * np.pi * 0.8 * t + phase + k) for k in range(n)]
+            values[name] = [amp * np.sin(2 * np.pi * freq * t + phase + k) for k in range(n)]
         frames.append(values)
     return frames
 
 
 def write_amc(path: Path, n_frames: int = 240, fps: float = 120.0, walk_speed: float = 0.0,
-              first_frame: int = 1) -> Path:
+              first_frame: int = 1, freq: float = 0.8) -> Path:
     """Write a motion on the skeleton of :func:`write_asf`."""
     lines = ["#!OML:ASF synthetic", ":FULLY-SPECIFIED", ":DEGREES"]
-    for k, values in enumerate(amc_values(n_frames, fps, walk_speed)):
+    for k, values in enumerate(amc_values(n_frames, fps, walk_speed, freq)):
         lines.append(str(first_frame + k))
         for name, vals in values.items():
             lines.append(name + " " + " ".join(f"{v:.6f}" for v in vals))
@@ -116,5 +117,6 @@ def write_performer(folder: Path, performer: str, motion_class: str, takes: int 
     out = []
     for k in range(takes):
         p = folder / "amc" / motion_class / f"HDM_{performer}_{motion_class}_{k + 1:03d}_120.amc"
-        out.append(write_amc(p, n_frames=n_frames + 17 * k, walk_speed=0.5 * k))
+        # takes differ in tempo, so that their accelerations differ
+        out.append(write_amc(p, n_frames=n_frames + 17 * k, walk_speed=0.5 * k, freq=0.8 + 0.35 * k))
     return out

@@ -1,0 +1,144 @@
+"""The Reconstructor on hand-built databases where the answer is known."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sparsemocap.database import MotionDatabase, build_database
+from sparsemocap.errors import ReconstructionError, SensorError
+from sparsemocap.reconstruction import Reconstructor, SensorDroppedWarning
+from sparsemocap.virtual_sensors import SensorSignals
+
+from mocap_fixtures import write_performer
+
+SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
+    root = tmp_path_factory.mktemp("corpus")
+    write_performer(root, "aa", "walk", takes=2, n_frames=240)
+    write_performer(root, "bb", "walk", takes=2, n_frames=200, scale=1.05)
+    return build_database([root], tmp_path_factory.mktemp("db") / "db")
+
+
+def _replay(db: MotionDatabase, clip: int, sensors=SENSORS) -> SensorSignals:  # noqa: ANN001
+    c = db.clips[clip]
+    idx = db.site_indices(sensors)
+    values = np.array(db.accelerations[c.start:c.start + c.length][:, idx], dtype=np.float64)
+    return SensorSignals(np.arange(c.length) / db.fps, values, tuple(sensors), db.fps)
+
+
+def test_replaying_a_clip_returns_its_frames(db: MotionDatabase) -> None:
+    c = db.clips[2]
+    rec = Reconstructor(db, SENSORS, k=16, smoothing="none")
+    out = rec.run(_replay(db, 2))
+    expected = np.arange(c.start, c.start + c.length)
+    # after the window has filled, the best path follows the clip exactly
+    assert np.array_equal(out.database_frames[8:], expected[8:])
+    np.testing.assert_allclose(out.joint_positions[8:], db.joint_positions[expected[8:]], atol=1e-6)
+    assert out.stats["frames"] == c.length
+    assert out.motion.n_frames == c.length and out.motion.fps == db.fps
+    norms = np.linalg.norm(out.motion.rotations, axis=-1)
+    np.testing.assert_allclose(norms, 1.0, atol=1e-6)
+
+
+def test_switching_reconstruction_off_gives_temporal_edges_only(db: MotionDatabase) -> None:
+    rec = Reconstructor(db, SENSORS, k=16, reconstruct_accelerations=False)
+    out = rec.run(_replay(db, 1))
+    assert out.stats["reconstructed_frames"] == 0
+    assert out.stats["ratio"] == 0.0
+    assert not out.reconstructed.any()
+
+
+def test_jump_between_clips_uses_a_reconstruction_edge(db: MotionDatabase) -> None:
+    a, b = _replay(db, 0), _replay(db, 3)
+    values = np.concatenate([a.values[:30], b.values[10:40]])
+    jump = SensorSignals(np.arange(60) / db.fps, values, SENSORS, db.fps)
+    with_rec = Reconstructor(db, SENSORS, k=16, smoothing="none").run(jump)
+    assert with_rec.stats["reconstructed_frames"] >= 1
+    c3 = db.clips[3]
+    assert c3.start + 30 <= with_rec.database_frames[-1] < c3.start + c3.length
+
+
+def test_blend_and_smoothing_give_unit_quaternions(db: MotionDatabase) -> None:
+    rec = Reconstructor(db, SENSORS, k=32, blend=4, n_paths=8, smoothing="causal")
+    out = rec.run(_replay(db, 1))
+    np.testing.assert_allclose(np.linalg.norm(out.motion.rotations, axis=-1), 1.0, atol=1e-6)
+    offline = Reconstructor(db, SENSORS, k=32, blend=4).run(_replay(db, 1), smoothing="zero-phase")
+    np.testing.assert_allclose(np.linalg.norm(offline.motion.rotations, axis=-1), 1.0, atol=1e-6)
+
+
+def test_short_gap_is_held(db: MotionDatabase) -> None:
+    signals = _replay(db, 2)
+    signals.values[20:23, 1] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = Reconstructor(db, SENSORS, k=16, max_gap=5).run(signals)
+    assert out.motion.n_frames == signals.n_frames
+    assert out.sensors == SENSORS
+
+
+def test_long_gap_drops_the_sensor_with_a_warning(db: MotionDatabase) -> None:
+    signals = _replay(db, 2)
+    signals.values[20:, 3] = np.nan
+    with pytest.warns(SensorDroppedWarning, match="rankle"):
+        out = Reconstructor(db, SENSORS, k=16, max_gap=3).run(signals)
+    assert out.motion.n_frames == signals.n_frames
+    assert out.sensors == SENSORS[:3]
+    assert np.isfinite(out.joint_positions).all()
+
+
+def test_sensor_comes_back(db: MotionDatabase) -> None:
+    signals = _replay(db, 2)
+    signals.values[10:20, 0] = np.nan
+    rec = Reconstructor(db, SENSORS, k=16, max_gap=2)
+    with pytest.warns(SensorDroppedWarning):
+        poses = [rec.push(f) for f in signals.values[:30]]
+    assert poses[15].sensors == SENSORS[1:]
+    assert poses[-1].sensors == SENSORS
+
+
+def test_other_frame_rate_is_resampled(db: MotionDatabase) -> None:
+    sig = _replay(db, 1)
+    t = np.arange(0, sig.times[-1] + 1e-9, 1 / 60)
+    up = np.stack([np.stack([np.interp(t, sig.times, sig.values[:, s, a]) for a in range(3)], -1)
+                   for s in range(4)], 1)
+    with pytest.warns(UserWarning, match="resampled"):
+        out = Reconstructor(db, SENSORS, k=16).run(SensorSignals(t, up, SENSORS, 60.0))
+    assert out.motion.n_frames == sig.n_frames
+
+
+def test_bad_inputs(db: MotionDatabase) -> None:
+    sig = _replay(db, 1, sensors=("lwrist", "rwrist"))
+    with pytest.raises(SensorError, match="lacks sensor"):
+        Reconstructor(db, SENSORS, k=16).run(sig)
+    with pytest.raises(ReconstructionError, match="mode"):
+        Reconstructor(db, SENSORS, k=16, mode="magic")
+    with pytest.raises(ReconstructionError, match="k must be"):
+        Reconstructor(db, SENSORS, k=10 ** 9)
+    rec = Reconstructor(db, SENSORS, k=16)
+    with pytest.raises(SensorError, match="no sensor has delivered"):
+        rec.push(np.full((4, 3), np.nan))
+
+
+def test_reconstruct_cli_writes_bvh(db: MotionDatabase, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from sparsemocap.bvh import read_bvh
+    from sparsemocap.cli import main
+    from sparsemocap.recording import write_recording
+
+    rec_path = write_recording(tmp_path / "rec.csv", _replay(db, 1))
+    out = tmp_path / "out.bvh"
+    assert main(["reconstruct", "--db", str(db.path), "--input", str(rec_path), "--out", str(out),
+                 "-k", "16", "--positions", str(tmp_path / "pos.npz"), "--no-accel-reconstruction"]) == 0
+    assert '"reconstructed_frames": 0' in capsys.readouterr().out
+    motion = read_bvh(out)
+    assert motion.n_frames == db.clips[1].length
+    assert abs(motion.fps - db.fps) < 1e-9
+    pos = np.load(tmp_path / "pos.npz")
+    assert pos["positions"].shape == (db.clips[1].length, db.skeleton.n_nodes, 3)
