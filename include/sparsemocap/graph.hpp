@@ -123,7 +123,10 @@ struct FrameResult {
 /// Counters since construction or reset() (the paper's Table 1).
 struct GraphStats {
   std::uint64_t frames = 0;                ///< pushes
-  std::uint64_t reconstructed_frames = 0;  ///< frames where reconstruction was triggered (needed)
+  /// Frames where reconstruction was needed: the trigger held and at least
+  /// one node had no temporal edge (with the paper's trigger this includes
+  /// the first w - 2 frames after a reset, while no path can have M nodes).
+  std::uint64_t reconstructed_frames = 0;
   std::uint64_t frames_with_reconstructed_edges = 0;  ///< ... and at least one edge accepted
   std::uint64_t reconstructed_edges = 0;   ///< reconstruction edges accepted, all nodes
   /// Frames whose best reported path contains at least one reconstruction
