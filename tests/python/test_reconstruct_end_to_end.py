@@ -1,0 +1,63 @@
+"""Issue 4's acceptance: a held-out HDM05 take reconstructed through the CLI.
+
+The performer bd is excluded from the database; 4 virtual sensors are
+simulated on one of bd's takes with ``sparsemocap simulate``; ``sparsemocap
+reconstruct`` writes a BVH, which our reader reads back; its error under the
+main metric (DESIGN.md 1.5) must be far below the mean-pose baseline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sparsemocap.bvh import read_bvh, write_bvh
+from sparsemocap.cli import main
+from sparsemocap.database import MotionDatabase
+from sparsemocap.evaluation import evaluate_take, mean_pose
+from sparsemocap.forward_kinematics import motion_positions
+from sparsemocap.mocap_files import load_motion
+from sparsemocap.resample import resample
+
+TAKE = "amc/jogLeftCircle4StepsRstart/HDM_bd_jogLeftCircle4StepsRstart_001_120.amc"
+
+
+def _by_name(motion, skeleton) -> np.ndarray:  # noqa: ANN001
+    """Rotations of ``motion`` reordered to ``skeleton``'s node order."""
+    order = [motion.skeleton.index(n) for n in skeleton.names]
+    return motion.rotations[:, order]
+
+
+def test_bvh_of_a_real_take_round_trips_within_1mm(hdm05_dir: Path, tmp_path: Path) -> None:
+    motion = load_motion(hdm05_dir / TAKE)
+    write_bvh(motion, tmp_path / "take.bvh")
+    back = read_bvh(tmp_path / "take.bvh")
+    a = motion_positions(motion).positions
+    b = motion_positions(back).positions[:, [back.skeleton.index(n) for n in motion.skeleton.names]]
+    assert np.abs(a - b).max() < 1e-3
+
+
+@pytest.mark.slow
+def test_held_out_take_through_the_cli(hdm05_dir: Path, tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    db_dir, rec, out = tmp_path / "db", tmp_path / "rec.csv", tmp_path / "out.bvh"
+    assert main(["build-db", str(db_dir), str(hdm05_dir), "--exclude-performer", "bd",
+                 "-j", "2", "-q"]) == 0
+    assert main(["simulate", str(hdm05_dir / TAKE), "--sensors", "lwrist,rwrist,lankle,rankle",
+                 "--out", str(rec), "--fps", "30"]) == 0
+    assert main(["reconstruct", "--db", str(db_dir), "--input", str(rec), "--out", str(out),
+                 "-q"]) == 0
+    db = MotionDatabase.open(db_dir)
+    assert "bd" not in db.performers
+    truth = resample(load_motion(hdm05_dir / TAKE), db.fps)
+    result = read_bvh(out)
+    assert result.n_frames == truth.n_frames
+    rotations = _by_name(result, truth.skeleton)
+    method = evaluate_take(truth, rotations)
+    baseline = evaluate_take(truth, mean_pose(db, truth.n_frames))
+    capsys.readouterr()
+    print(f"\nheld-out {Path(TAKE).stem}: reconstruction {method.rms_cm:.2f} cm, "
+          f"mean pose {baseline.rms_cm:.2f} cm, {truth.n_frames} frames")
+    assert method.rms_cm < 0.7 * baseline.rms_cm
