@@ -4,7 +4,10 @@ What is drawn:
 
 * Bones as lines from every node to its parent, one colour per motion (the
   first, e.g. the ground truth, in grey-blue; the second, e.g. a
-  reconstruction, in orange), with a legend naming them.  Each skeleton also
+  reconstruction, in orange), with a legend naming them.  Bones of the
+  body's left side (known from the node names) are drawn in a lighter shade
+  of the same colour, so that left and right, and so the facing direction,
+  can be told apart.  Each skeleton also
   casts a faint "shadow" (its bones projected onto the floor), which helps
   to judge depth.
 * A floor grid (0.5 m squares by default) at the height of the lowest point
@@ -44,6 +47,7 @@ import html
 import json
 import math
 import os
+import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +70,7 @@ __all__ = [
     "render_positions",
     "render",
     "frames_json",
+    "lighter",
 ]
 
 #: Colours of the motions in order: ground truth grey-blue, reconstruction
@@ -93,6 +98,9 @@ class Track:
         fps: frame rate of ``positions``.
         label: name shown in the legend.
         color: line colour (``#rrggbb``).
+        names: node names, if known; bones of the body's left side
+            (``lfemur``, ``LeftArm``, ``UpperArm_L``, …) are then drawn in a
+            lighter shade, so that left and right can be told apart.
     """
 
     positions: np.ndarray
@@ -100,6 +108,7 @@ class Track:
     fps: float
     label: str
     color: str
+    names: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64)
@@ -131,11 +140,22 @@ class Track:
         child = np.flatnonzero(self.parents >= 0)
         return np.stack([child, self.parents[child]], axis=1)
 
+    def left_nodes(self) -> np.ndarray:
+        """``[J]`` bool: nodes on the body's left side (by name; all False without names)."""
+        if self.names is None or len(self.names) != len(self.parents):
+            return np.zeros(len(self.parents), dtype=bool)
+        return np.array([bool(_LEFT.search(n)) for n in self.names])
+
+
+# ASF (lfemur, lhumerus_end, …), CMU BVH (LeftArm, LHipJoint), Bandai (UpperArm_L), mixamo (mixamorig:LeftArm)
+_LEFT = re.compile(r"^(l(hip|femur|tibia|foot|toes|clavicle|humerus|radius|wrist|hand|fingers|thumb|shoulder)"
+                   r"|left|l_)|[_.:]l$|[_.:]left|^left|(?<=:)left|_l_", re.IGNORECASE)
+
 
 def make_tracks(motions: Sequence[MotionLike], *, labels: Sequence[str] | None = None,
                 parents: Sequence[Any] | np.ndarray | None = None,
                 source_fps: float | Sequence[float] | None = None,
-                colors: Sequence[str] | None = None) -> list[Track]:
+                colors: Sequence[str] | None = None, names: Sequence[Any] | None = None) -> list[Track]:
     """Turn motions or position arrays into :class:`Track` objects.
 
     Args:
@@ -146,6 +166,8 @@ def make_tracks(motions: Sequence[MotionLike], *, labels: Sequence[str] | None =
         parents: for arrays, one ``[J]`` parent array for all or one per item.
         source_fps: for arrays, one frame rate for all or one per item.
         colors: line colours; default :data:`COLORS`.
+        names: for arrays, node names (one list for all or one per item),
+            used to shade the left side.
     """
     from .forward_kinematics import motion_positions
 
@@ -159,12 +181,12 @@ def make_tracks(motions: Sequence[MotionLike], *, labels: Sequence[str] | None =
     for i, m in enumerate(motions):
         label = labels[i] if labels is not None else None
         if isinstance(m, Track):
-            tracks.append(m if label is None else Track(m.positions, m.parents, m.fps, label, m.color))
+            tracks.append(m if label is None else Track(m.positions, m.parents, m.fps, label, m.color, m.names))
             continue
         if isinstance(m, Motion):
             pos = motion_positions(m).positions
             tracks.append(Track(pos, m.skeleton.parents, m.fps, label or m.name or f"motion {i + 1}",
-                                colors[i]))
+                                colors[i], m.skeleton.names))
             continue
         arr = np.asarray(m, dtype=np.float64)
         if parents is None:
@@ -173,7 +195,10 @@ def make_tracks(motions: Sequence[MotionLike], *, labels: Sequence[str] | None =
         if source_fps is None:
             raise SparsemocapError("position arrays need their frame rate (source_fps=...)")
         fps = source_fps[i] if isinstance(source_fps, (list, tuple, np.ndarray)) else source_fps
-        tracks.append(Track(arr, np.asarray(par), float(fps), label or f"motion {i + 1}", colors[i]))
+        nm = None
+        if names is not None:
+            nm = tuple(names[i]) if _is_per_item(names, n) else tuple(names)
+        tracks.append(Track(arr, np.asarray(par), float(fps), label or f"motion {i + 1}", colors[i], nm))
     return tracks
 
 
@@ -234,17 +259,19 @@ def make_scene(tracks: Sequence[Track], *, fps: float, max_frames: int, layout: 
         raise SparsemocapError(f"output frame rate must be positive, got {fps}")
     if max_frames < 1:
         raise SparsemocapError(f"max_frames must be at least 1, got {max_frames}")
-    tracks = [Track(t.positions.copy(), t.parents, t.fps, t.label, t.color) for t in tracks]
+    tracks = [Track(t.positions.copy(), t.parents, t.fps, t.label, t.color, t.names) for t in tracks]
     duration = max(t.duration for t in tracks)
     n = int(math.floor(duration * fps + 1e-9)) + 1
-    lowered = n > max_frames
-    if lowered:
+    if n > max_frames:
         fps = (max_frames - 1) / duration if max_frames > 1 else fps
     if gif_timing:
         # GIF delays are whole centiseconds (and browsers slow down delays
-        # under 20 ms): use a rate whose frame delay is exact.
-        cs = 100.0 / fps
-        fps = 100.0 / max(2, math.ceil(cs - 1e-9) if lowered else max(1, round(cs)))
+        # under 20 ms): use the nearest rate whose frame delay is exact and
+        # that still fits the whole clip in max_frames.
+        cs = max(2, int(round(100.0 / fps)))
+        while cs < 65535 and int(math.floor(duration * 100.0 / cs + 1e-9)) + 1 > max_frames:
+            cs += 1
+        fps = 100.0 / cs
     n = min(int(math.floor(duration * fps + 1e-9)) + 1, max_frames)
     times = np.arange(n) / fps
     indices = [np.clip(np.rint(times * t.fps).astype(np.int64), 0, t.n_frames - 1) for t in tracks]
@@ -278,6 +305,13 @@ def make_scene(tracks: Sequence[Track], *, fps: float, max_frames: int, layout: 
          math.floor((lo[2] - pad) / grid_step) * grid_step, math.ceil((hi[2] + pad) / grid_step) * grid_step,
          float(grid_step))
     return Scene(tracks, float(fps), times, indices, lo, hi, floor, g, yaw, _PITCH, title)
+
+
+def lighter(color: str, amount: float = 0.45) -> str:
+    """``color`` mixed with white (the shade of left-side bones)."""
+    c = color.lstrip("#")
+    rgb = [int(c[k:k + 2], 16) for k in (0, 2, 4)]
+    return "#" + "".join(f"{round(v + (255 - v) * amount):02x}" for v in rgb)
 
 
 def _default_title(tracks: Sequence[Track], motions: Sequence[MotionLike]) -> str:
@@ -322,7 +356,7 @@ def render_gif(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
                max_frames: int = GIF_MAX_FRAMES, title: str | None = None, layout: str = "overlay",
                parents: Any = None, source_fps: float | Sequence[float] | None = None,
                colors: Sequence[str] | None = None, size: tuple[int, int] = (640, 480),
-               progress: ProgressCallback | None = None) -> Path:
+               names: Sequence[Any] | None = None, progress: ProgressCallback | None = None) -> Path:
     """Write an animated GIF of one or more motions.
 
     Args:
@@ -335,6 +369,7 @@ def render_gif(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
         title: title line; default the first motion's name and labels.
         layout: ``"overlay"`` or ``"side"`` (side by side).
         size: ``(width, height)`` in pixels.
+        names: for arrays, node names (to shade the left side lighter).
         progress: called as ``progress(done, total, "frame")``.
 
     Returns:
@@ -342,7 +377,8 @@ def render_gif(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
     """
     path = Path(path)
     _check_suffix(path, (".gif",), "GIF")
-    tracks = make_tracks(motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors)
+    tracks = make_tracks(motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors,
+                         names=names)
     scene = make_scene(tracks, fps=fps, max_frames=max_frames, layout=layout, gif_timing=True,
                        title=_default_title(tracks, motions) if title is None else title)
     frames = _gif_frames(scene, size, progress)
@@ -434,9 +470,11 @@ def _gif_frames(scene: Scene, size: tuple[int, int], progress: ProgressCallback 
     for t in scene.tracks:
         b = t.bones()
         bones.append(b)
-        empty = np.zeros((1, 2, 3))
+        empty = np.zeros((len(b), 2, 3))
+        left = t.left_nodes()[b[:, 0]]
         shadow = Line3DCollection(empty, colors="#000000", linewidths=2.0, alpha=0.10)
-        lines = Line3DCollection(empty, colors=t.color, linewidths=2.4)
+        lines = Line3DCollection(empty, colors=[lighter(t.color) if lf else t.color for lf in left],
+                                 linewidths=2.4)
         ax.add_collection3d(shadow, autolim=False)
         ax.add_collection3d(lines, autolim=False)
         bone_art.append(lines)
@@ -487,8 +525,10 @@ def frames_json(scene: Scene) -> dict:
     ``units`` (``"mm"``), ``floor`` (mm), ``grid`` (``xmin, xmax, zmin, zmax,
     step`` in mm), ``bounds`` (``[[x, y, z] lo, hi]`` mm), ``camera``
     (``yaw``, ``pitch`` radians, ``target`` mm) and ``tracks``: per track
-    ``label``, ``color``, ``fps`` (source), ``parents`` ``[J]``,
-    ``source_frames`` ``[N]`` and ``positions`` ``[N][J][3]`` integer mm.
+    ``label``, ``color``, ``color_left`` (lighter, for left-side bones),
+    ``fps`` (source), ``parents`` ``[J]``, ``left`` (indices of left-side
+    nodes), ``source_frames`` ``[N]`` and ``positions`` ``[N][J][3]``
+    integer mm.
     """
     def mm(a: np.ndarray) -> Any:
         return np.rint(np.asarray(a) * 1000.0).astype(np.int64).tolist()
@@ -499,7 +539,9 @@ def frames_json(scene: Scene) -> dict:
             "label": t.label,
             "color": t.color,
             "fps": t.fps,
+            "color_left": lighter(t.color),
             "parents": t.parents.tolist(),
+            "left": np.flatnonzero(t.left_nodes()).tolist(),
             "source_frames": idx.tolist(),
             "positions": mm(t.positions[idx]),
         })
@@ -522,7 +564,7 @@ def render_html(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
                 labels: Sequence[str] | None = None, fps: float = HTML_FPS,
                 max_frames: int = HTML_MAX_FRAMES, title: str | None = None, layout: str = "overlay",
                 parents: Any = None, source_fps: float | Sequence[float] | None = None,
-                colors: Sequence[str] | None = None) -> Path:
+                colors: Sequence[str] | None = None, names: Sequence[Any] | None = None) -> Path:
     """Write a self-contained HTML page with an interactive 3D view of the motions.
 
     The page needs no network: the script and the frames (JSON, integer mm)
@@ -534,7 +576,8 @@ def render_html(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
     """
     path = Path(path)
     _check_suffix(path, (".html", ".htm"), "HTML")
-    tracks = make_tracks(motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors)
+    tracks = make_tracks(motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors,
+                         names=names)
     scene = make_scene(tracks, fps=fps, max_frames=max_frames, layout=layout,
                        title=_default_title(tracks, motions) if title is None else title)
     page = _html_page(scene)
@@ -609,9 +652,11 @@ _VIEWER_JS = r"""
   var frame = 0, playing = N > 1, t0 = null, f0 = 0;
   slider.max = String(N - 1);
   var tracks = D.tracks.map(function (t) {
-    var bones = [];
-    for (var j = 0; j < t.parents.length; j++) if (t.parents[j] >= 0) bones.push([j, t.parents[j]]);
-    return { t: t, bones: bones };
+    var isLeft = {}, sides = [[], []];
+    t.left.forEach(function (j) { isLeft[j] = true; });
+    for (var j = 0; j < t.parents.length; j++)
+      if (t.parents[j] >= 0) sides[isLeft[j] ? 1 : 0].push([j, t.parents[j]]);
+    return { t: t, bones: sides[0].concat(sides[1]), sides: sides };
   });
 
   function basis() {
@@ -684,12 +729,14 @@ _VIEWER_JS = r"""
     });
     tracks.forEach(function (T) {
       var pos = T.t.positions[frame];
-      ctx.beginPath(); ctx.strokeStyle = T.t.color; ctx.lineWidth = 3 * dpr;
-      T.bones.forEach(function (b) {
-        var a = pos[b[0]], c = pos[b[1]];
-        line(P, [a[0] / 1000, a[1] / 1000, a[2] / 1000], [c[0] / 1000, c[1] / 1000, c[2] / 1000]);
+      [T.t.color, T.t.color_left].forEach(function (color, side) {
+        ctx.beginPath(); ctx.strokeStyle = color; ctx.lineWidth = 3 * dpr;
+        T.sides[side].forEach(function (b) {
+          var a = pos[b[0]], c = pos[b[1]];
+          line(P, [a[0] / 1000, a[1] / 1000, a[2] / 1000], [c[0] / 1000, c[1] / 1000, c[2] / 1000]);
+        });
+        ctx.stroke();
       });
-      ctx.stroke();
     });
     var t1 = D.tracks[0];
     clock.textContent = "t = " + D.times[frame].toFixed(2) + " s  frame " + (t1.source_frames[frame] + 1) +

@@ -28,9 +28,20 @@ from .render import COLORS, Track
 __all__ = ["LiveView", "play", "free_port"]
 
 
-def _rgb(color: str) -> tuple[int, int, int]:
+def _rgb(color: str, decode: bool = False) -> tuple[int, int, int]:
+    """``#rrggbb`` as an RGB tuple; with ``decode`` converted from sRGB to linear.
+
+    viser's client treats colours as linear and encodes them to sRGB, so a
+    colour comes out lighter than given (seen in a screenshot: #4c72b0 came
+    out as #8facd4); decoding first brings the main colour back close to
+    the one of the GIF and HTML views, and the undecoded colour serves as
+    the lighter shade of the left side.
+    """
     c = color.lstrip("#")
-    return int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16)
+    rgb = [int(c[k:k + 2], 16) / 255.0 for k in (0, 2, 4)]
+    if decode:
+        rgb = [v / 12.92 if v <= 0.04045 else ((v + 0.055) / 1.055) ** 2.4 for v in rgb]
+    return tuple(int(round(v * 255)) for v in rgb)  # type: ignore[return-value]
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -56,6 +67,8 @@ class LiveView:
             floor grid cover; default a 4 m square around the origin.
         floor: floor height (default ``lo[1]`` of ``bounds``, else 0).
         history: seconds of sensor signal kept in the plot.
+        names: node names (one list for all tracks or one per track); bones
+            of the left side are then drawn in a lighter shade.
         verbose: let viser print its banner.
 
     Use as a context manager or call :meth:`close`.
@@ -64,7 +77,8 @@ class LiveView:
     def __init__(self, parents: Any, *, labels: Sequence[str] = ("motion",),
                  colors: Sequence[str] | None = None, host: str = "127.0.0.1", port: int = 8080,
                  title: str = "sparsemocap", bounds: tuple[np.ndarray, np.ndarray] | None = None,
-                 floor: float | None = None, history: float = 5.0, verbose: bool = False) -> None:
+                 floor: float | None = None, history: float = 5.0, names: Any = None,
+                 verbose: bool = False) -> None:
         try:
             import viser
         except ImportError as exc:  # pragma: no cover - depends on the install
@@ -108,13 +122,30 @@ class LiveView:
         cam.position = (float(centre[0] + 1.2 * radius), float(centre[1] + 0.6 * radius),
                         float(centre[2] + 2.0 * radius))
         cam.up = (0.0, 1.0, 0.0)
+        # Per track two line sets of one colour each (right/centre, and the
+        # left side lighter): viser shades per-vertex colours differently.
         self._lines = []
+        self._sides: list[list[np.ndarray]] = []
         for i in range(n):
             b = self._bones[i]
-            pts = np.zeros((len(b), 2, 3), dtype=np.float32)
-            self._lines.append(scene.add_line_segments(
-                f"/track{i}", points=pts, colors=_rgb(self.colors[i]), thickness=4.0,
-                thickness_units="screen"))
+            left = np.zeros(len(self._parents[i]), dtype=bool)
+            if names is not None:
+                nm = names[i] if isinstance(names[0], (list, tuple)) else names
+                left = Track(np.zeros((1, len(nm), 3)), self._parents[i], 1.0, "", "#000000",
+                             tuple(nm)).left_nodes()
+            is_left = left[b[:, 0]]
+            sides = [b[~is_left], b[is_left]]
+            handles = []
+            shades = (_rgb(self.colors[i], decode=True), _rgb(self.colors[i]))
+            for k, (bones, color) in enumerate(zip(sides, shades)):
+                if len(bones) == 0:
+                    handles.append(None)
+                    continue
+                handles.append(scene.add_line_segments(
+                    f"/track{i}_{'left' if k else 'main'}", points=np.zeros((len(bones), 2, 3), np.float32),
+                    colors=color, thickness=4.0, thickness_units="screen"))
+            self._lines.append(handles)
+            self._sides.append(sides)
         gui = self.server.gui
         gui.add_markdown(f"**{title}**\n\n" + "  \n".join(
             f"<span style='color:{c}'>&#9632;</span> {lab}" for lab, c in zip(self.labels, self.colors)))
@@ -154,8 +185,9 @@ class LiveView:
                     raise SparsemocapError(
                         f"update: track {self.labels[i]!r} needs [{len(self._parents[i])}, 3] positions, "
                         f"got {p.shape}")
-                b = self._bones[i]
-                self._lines[i].points = np.stack([p[b[:, 0]], p[b[:, 1]]], axis=1)
+                for handle, bones in zip(self._lines[i], self._sides[i]):
+                    if handle is not None:
+                        handle.points = np.stack([p[bones[:, 0]], p[bones[:, 1]]], axis=1)
             if sensors:
                 self._update_sensors(sensors)
             self._frames += 1

@@ -92,10 +92,16 @@ def test_gif_rate_is_lowered_to_fit_max_frames(motion, tmp_path: Path) -> None: 
     assert n * durations[0] / 1000 >= motion.duration
 
 
-def test_gif_delays_are_whole_centiseconds(motion) -> None:  # noqa: ANN001
-    tracks = make_tracks([motion])
-    scene = make_scene(tracks, fps=15, max_frames=1000, gif_timing=True)
-    assert 100 / scene.fps == pytest.approx(round(100 / scene.fps))
+@pytest.mark.parametrize("fps, max_frames", [(15, 1000), (12.5, 240), (30, 20), (50, 7), (15, 1)])
+def test_gif_delays_are_whole_centiseconds_and_cover_the_clip(fps: float, max_frames: int) -> None:
+    from sparsemocap.render import Track
+
+    track = Track(np.zeros((2400, 2, 3)), [-1, 0], 120.0, "a", "#000000")  # 20 s
+    scene = make_scene([track], fps=fps, max_frames=max_frames, gif_timing=True)
+    delay = 100 / scene.fps
+    assert delay == pytest.approx(round(delay)) and delay >= 2
+    assert scene.n_frames <= max_frames
+    assert scene.n_frames / scene.fps >= track.duration  # the last frame is not cut off
 
 
 def test_html_holds_frames_and_no_external_urls(takes: list[Path], tmp_path: Path) -> None:

@@ -50,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
     with LiveView([t.parents for t in scene.tracks], labels=[t.label for t in scene.tracks],
                   colors=[t.color for t in scene.tracks], host=args.host, port=port,
                   title=motions[0].name or "sparsemocap", bounds=(scene.lo, scene.hi),
-                  floor=scene.floor) as view:
+                  floor=scene.floor, names=[list(t.names or ()) for t in scene.tracks]
+                  if all(t.names for t in scene.tracks) else None) as view:
         print(f"sparsemocap view: serving {view.url} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         try:
             play(view, scene.tracks, speed=args.speed, loop=not args.once, stop_after=args.stop_after)
