@@ -185,6 +185,10 @@ class Reconstructor:
                                 threshold=threshold)
         self.smoothing, self.smoothing_alpha = smoothing, smoothing_alpha
         self._pelvis_mount_inv = self._pelvis_mount()
+        # plain ndarray views: indexing a np.memmap per frame is slow
+        self._arrays = {name: np.asarray(self.db.array(name)) for name in
+                        ("rotations", "site_orientations", "joint_positions", "root_velocity",
+                         "root_yaw_rate", "root_height")}
         self._searches: dict[tuple[str, ...], _Search] = {}
         self._totals: dict[str, float] = {}
         self.reset()
@@ -197,7 +201,7 @@ class Reconstructor:
         for site in self.db.sites:
             if site.joint == root_name and not np.any(site.offset):
                 self._root_site = self.db.site_names.index(site.name)
-                return Rotation.from_quat(np.array(site.mount)).inv()
+                return Rotation.from_quat(np.array(site.mount)).inv().as_quat()
         raise ReconstructionError(f"{self.db.path}: no sensor site on the root node {root_name!r}; "
                                   "cannot express the root rotation in the heading frame")
 
@@ -295,21 +299,20 @@ class Reconstructor:
         costs = np.array([p.cost for p in chosen])
         weights = 1.0 / (costs + 1e-6)
         weights /= weights.sum()
-        db = self.db
-        rotations = np.array(db.rotations[frames], dtype=np.float64)            # [P, J, 4]
-        root_h = (Rotation.from_quat(np.array(db.site_orientations[frames, self._root_site],
-                                              dtype=np.float64)) * self._pelvis_mount_inv).as_quat()
-        rotations[:, 0] = root_h                                                # heading removed
+        a = self._arrays
+        rotations = a["rotations"][frames].astype(np.float64)                 # [P, J, 4]
+        # the root's own rotation in the heading frame (heading removed)
+        rotations[:, 0] = quat_multiply(a["site_orientations"][frames, self._root_site],
+                                        self._pelvis_mount_inv)
         local = _blend_quaternions(rotations, weights)
-        positions = np.einsum("p,pjk->jk", weights, np.asarray(db.joint_positions[frames], float))
-        velocity = weights @ np.asarray(db.root_velocity[frames], float)
-        yaw_rate = float(weights @ np.asarray(db.root_yaw_rate[frames], float))
-        height = float(weights @ np.asarray(db.root_height[frames], float))
+        positions = np.einsum("p,pjk->jk", weights, a["joint_positions"][frames])
+        velocity = weights @ a["root_velocity"][frames]
+        yaw_rate = float(weights @ a["root_yaw_rate"][frames])
+        height = float(weights @ a["root_height"][frames])
         if self._filter is not None:
             local = self._filter(local)
-        root_rot, root_pos = self._integrate_root(local[0], velocity, yaw_rate, height)
         local = local.copy()
-        local[0] = root_rot
+        local[0], root_pos = self._integrate_root(local[0], velocity, yaw_rate, height)
         best = paths[0]
         return FramePose(local, root_pos, positions, frames, float(best.cost), int(best.length),
                          bool(best.n_reconstructed > 0), active)
@@ -317,16 +320,14 @@ class Reconstructor:
     def _integrate_root(self, root_heading_frame: np.ndarray, velocity: np.ndarray,
                         yaw_rate: float, height: float) -> tuple[np.ndarray, np.ndarray]:
         """Dead-reckon the root: heading from yaw rates, position from velocities."""
-        dt = 1.0 / self.db.fps
-        heading = Rotation.from_rotvec([0.0, self._yaw, 0.0])
         if self._root is None:
             self._root = np.array([0.0, height, 0.0])
         else:
+            dt = 1.0 / self.db.fps
             self._yaw += yaw_rate * dt
-            heading = Rotation.from_rotvec([0.0, self._yaw, 0.0])
-            self._root = self._root + heading.apply(velocity) * dt
+            self._root = self._root + _yaw_apply(self._yaw, velocity) * dt
             self._root[1] = height
-        return (heading * Rotation.from_quat(root_heading_frame)).as_quat(), self._root.copy()
+        return quat_multiply(_yaw_quat(self._yaw), root_heading_frame), self._root.copy()
 
     # -- whole recordings --------------------------------------------------------
     def run(self, recording: SensorSignals, smoothing: str | None = None) -> Reconstruction:
@@ -408,6 +409,33 @@ class Reconstructor:
             totals[f"{key[:-2]}_seconds_per_frame"] = self._totals[key] / frames
         totals["seconds_per_frame"] = sum(self._totals[k] for k in ("search_s", "graph_s", "pose_s")) / frames
         return totals
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of x-first quaternions (broadcasting); ``a·b`` applies ``b`` first.
+
+    Written out because scipy's Rotation costs ~0.5 ms per construction,
+    too much on the per-frame path; tests check it against scipy.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def _yaw_quat(angle: float) -> np.ndarray:
+    """x-first quaternion of a rotation by ``angle`` about +Y."""
+    return np.array([0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2)])
+
+
+def _yaw_apply(angle: float, v: np.ndarray) -> np.ndarray:
+    """``R_y(angle) · v``."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * v[0] + s * v[2], v[1], -s * v[0] + c * v[2]])
 
 
 def _blend_quaternions(quats: np.ndarray, weights: np.ndarray) -> np.ndarray:

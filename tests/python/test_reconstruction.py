@@ -142,3 +142,19 @@ def test_reconstruct_cli_writes_bvh(db: MotionDatabase, tmp_path: Path,
     assert abs(motion.fps - db.fps) < 1e-9
     pos = np.load(tmp_path / "pos.npz")
     assert pos["positions"].shape == (db.clips[1].length, db.skeleton.n_nodes, 3)
+
+
+def test_quaternion_helpers_match_scipy() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from sparsemocap.reconstruction import _yaw_apply, _yaw_quat, quat_multiply
+
+    rng = np.random.default_rng(1)
+    a, b = Rotation.random(50, random_state=2), Rotation.random(50, random_state=3)
+    ours = Rotation.from_quat(quat_multiply(a.as_quat(), b.as_quat()))
+    np.testing.assert_allclose((ours * (a * b).inv()).magnitude(), 0.0, atol=1e-7)
+    for angle in rng.uniform(-4, 4, 5):
+        r = Rotation.from_rotvec([0, angle, 0])
+        v = rng.normal(size=3)
+        np.testing.assert_allclose(_yaw_apply(angle, v), r.apply(v), atol=1e-12)
+        np.testing.assert_allclose(Rotation.from_quat(_yaw_quat(angle)).apply(v), r.apply(v), atol=1e-12)
