@@ -34,7 +34,10 @@ GIF: matplotlib (Agg) 3D axes with equal aspect, quantised with one shared
 palette by Pillow.  HTML: one page with no external resources; the frames
 are embedded as JSON (integer millimetres) and a small inline script draws
 them on a ``<canvas>`` with a perspective camera (drag to rotate, wheel to
-zoom, double-click to reset, space to play/pause, a frame slider).
+zoom, double-click to reset, space to play/pause, arrow keys to step, a
+frame slider; the address may carry a start state such as
+``page.html#frame=120&yaw=90&pitch=20&zoom=0.8&paused``, yaw and pitch in
+degrees).
 
 Entry points: :func:`render_gif`, :func:`render_html` (motions or position
 arrays) and :func:`render_positions` (raw ``[T, J, 3]`` arrays plus parents,
@@ -622,7 +625,7 @@ _HTML_TEMPLATE = """<!DOCTYPE html>
 </head>
 <body>
 <header><h1>%TITLE%</h1><div>%LEGEND%</div>
-<span class="hint">drag: rotate &middot; wheel: zoom &middot; double-click: reset &middot; space: play/pause</span></header>
+<span class="hint">drag: rotate &middot; wheel: zoom &middot; double-click: reset &middot; space: play/pause &middot; &larr;/&rarr;: step</span></header>
 <div id="wrap"><canvas id="view"></canvas></div>
 <footer>
 <button id="play" type="button">Pause</button>
@@ -786,6 +789,18 @@ _VIEWER_JS = r"""
   });
   window.addEventListener("resize", function () { resize(); draw(); });
   resetView();
+  // Optional start state from the address: #frame=120&yaw=90&pitch=20&zoom=0.8&paused
+  var opts = {};
+  location.hash.replace(/^#/, "").split("&").forEach(function (kv) {
+    var p = kv.split("="); if (p[0]) opts[p[0]] = p.length > 1 ? decodeURIComponent(p[1]) : "1";
+  });
+  if (opts.yaw !== undefined) cam.yaw = parseFloat(opts.yaw) * Math.PI / 180;
+  if (opts.pitch !== undefined) cam.pitch = parseFloat(opts.pitch) * Math.PI / 180;
+  if (opts.yaw !== undefined || opts.pitch !== undefined) cam.dist = fitDistance();
+  if (opts.zoom !== undefined) cam.zoom = parseFloat(opts.zoom) || 1;
+  if (opts.frame !== undefined) frame = Math.max(0, Math.min(N - 1, parseInt(opts.frame, 10) || 0));
+  if (opts.paused !== undefined) playing = false;
+  draw();
   setPlaying(playing);
 })();
 """
