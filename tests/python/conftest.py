@@ -41,3 +41,13 @@ def bandai1_dir(data_dir: Path) -> Path:
     if not path.is_dir():
         pytest.skip(f"Bandai dataset-1 not found at {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def hdm05_db_without_bd(hdm05_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A database of the HDM05 takes of bk and dg (bd held out), built once per run."""
+    from sparsemocap.database import build_database
+
+    path = tmp_path_factory.mktemp("hdm05-db") / "without-bd"
+    build_database([hdm05_dir], path, exclude_performers=["bd"], jobs=2)
+    return path

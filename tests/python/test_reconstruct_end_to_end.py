@@ -43,7 +43,10 @@ def test_bvh_of_a_real_take_round_trips_within_1mm(hdm05_dir: Path, tmp_path: Pa
 def test_held_out_take_through_the_cli(hdm05_dir: Path, tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     db_dir, rec, out = tmp_path / "db", tmp_path / "rec.csv", tmp_path / "out.bvh"
-    assert main(["build-db", str(db_dir), str(hdm05_dir), "--exclude-performer", "bd",
+    # a subset of classes keeps the build short; the performer bd stays out
+    classes = [hdm05_dir / "amc" / c for c in ("jogLeftCircle4StepsRstart", "sneak2StepsLStart",
+                                              "hopBothLegs1hops", "kickLFront1Reps")]
+    assert main(["build-db", str(db_dir), *map(str, classes), "--exclude-performer", "bd",
                  "-j", "2", "-q"]) == 0
     assert main(["simulate", str(hdm05_dir / TAKE), "--sensors", "lwrist,rwrist,lankle,rankle",
                  "--out", str(rec), "--fps", "30"]) == 0
