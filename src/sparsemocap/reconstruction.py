@@ -130,6 +130,13 @@ class _Search:
 class Reconstructor:
     """Online reconstruction of full-body poses from sensor frames.
 
+    Defaults were chosen by ``bench/sweep_parameters.py`` on a held-out
+    performer (HDM05 bd, every third take, database of bk and dg, 4
+    sensors): blending the best 16 paths lowered the mean RMS error from
+    20.2 to 18.8 cm, ``max_step`` 2 was best among 1/2/4/8 (19.3/18.7/18.8/
+    19.1 cm), smoothing gain 0.4 among 0.2–1.0, and k = 256, w = 8 among
+    k ∈ {32, 128, 256, 1024}, w ∈ {4, 8, 16, 32} (differences ≤ 0.5 cm).
+
     Args:
         database: a :class:`MotionDatabase` or the path of one.
         sensors: the sensors of the stream, in the order of a frame's rows.
@@ -156,10 +163,10 @@ class Reconstructor:
 
     def __init__(self, database: MotionDatabase | str | Path,
                  sensors: Sequence[str] = DEFAULT_SENSORS, weights: Sequence[float] | None = None,
-                 k: int = 256, window: int = 8, min_path: int | None = None, max_step: int = 4,
-                 n_paths: int = 8, blend: int = 1, mode: str = "select",
+                 k: int = 256, window: int = 8, min_path: int | None = None, max_step: int = 2,
+                 n_paths: int = 16, blend: int = 16, mode: str = "select",
                  reconstruct_accelerations: bool = True, threshold: float = math.inf,
-                 smoothing: str = "causal", smoothing_alpha: float = 0.6, max_gap: int = 5) -> None:
+                 smoothing: str = "causal", smoothing_alpha: float = 0.4, max_gap: int = 5) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
         if mode not in MODES:
             raise ReconstructionError(f"mode {mode!r} is not one of {list(MODES)}")

@@ -6,8 +6,8 @@ quaternions per joint, ``q_t = normalise((1 − α)·q_{t−1} + α·q'_t)`` wit
 which follows the great circle for the small steps between frames).
 
 * :class:`CausalRotationFilter` — live use, no look-ahead.  For a steady
-  rate of rotation its lag is ``(1 − α)/α`` frames (α = 0.6 → 0.67 frames,
-  22 ms at 30 fps).
+  rate of rotation its lag is ``(1 − α)/α`` frames (α = 0.4, the default of the Reconstructor → 1.5 frames,
+  50 ms at 30 fps).
 * :func:`zero_phase_smooth` — offline: the same filter forwards and then
   backwards over the whole sequence, so the lags cancel (zero phase) at the
   price of needing the future.

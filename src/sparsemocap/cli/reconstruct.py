@@ -33,10 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
     p.add_argument("--min-path", type=int, default=None,
                    help="minimum path length M in [3, w] (default: w)")
-    p.add_argument("--max-step", type=int, default=4,
-                   help="largest database step of a temporal edge (default: 4)")
-    p.add_argument("--blend", type=int, default=1,
-                   help="blend the poses of the best N paths by cost (default: 1 = best path only)")
+    p.add_argument("--max-step", type=int, default=2,
+                   help="largest database step of a temporal edge (default: 2)")
+    p.add_argument("--blend", type=int, default=16,
+                   help="blend the poses of the best N paths by cost (default: 16; 1 = the best "
+                        "path's pose only, the paper's rule)")
     p.add_argument("--smoothing", choices=("causal", "zero-phase", "none"), default="causal",
                    help="output smoothing: causal (live, small lag), zero-phase (offline, no lag) "
                         "or none (default: causal)")
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
             raise SensorError(f"{args.input}: none of its sensors {list(recording.sites)} is in the "
                               f"database ({list(db.site_names)})")
     rec = Reconstructor(db, sensors, k=args.k, window=args.window, min_path=args.min_path,
-                        max_step=args.max_step, n_paths=max(8, args.blend), blend=args.blend,
+                        max_step=args.max_step, n_paths=max(16, args.blend), blend=args.blend,
                         mode=args.mode, reconstruct_accelerations=not args.no_accel_reconstruction,
                         smoothing="none" if args.smoothing == "zero-phase" else args.smoothing)
     with warnings.catch_warnings(record=True) as caught:
