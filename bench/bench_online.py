@@ -66,6 +66,8 @@ def main() -> None:
     build = time.perf_counter() - t0
     sites = db.site_indices(sensors)
     takes = streams(db, args.inputs, sensors, args.frames)
+    if not takes:
+        raise SystemExit("no test take outside the database among the inputs")
     graphs = {"paper (R)": make_graph(db, sites, True, args.window),
               "tautges (UR)": make_graph(db, sites, False, args.window)}
     search, times = [], {name: [] for name in graphs}
