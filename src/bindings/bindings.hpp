@@ -11,5 +11,6 @@ void bind_errors(pybind11::module_& m);
 void bind_knn(pybind11::module_& m);
 void bind_database(pybind11::module_& m);
 void bind_graph(pybind11::module_& m);
+void bind_pose_solver(pybind11::module_& m);
 
 }  // namespace sparsemocap::bindings

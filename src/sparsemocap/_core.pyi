@@ -223,3 +223,58 @@ class NeighbourhoodGraph:
     def size(self) -> int: ...
     @property
     def state_bytes(self) -> int: ...
+
+# --- pose solver: energy-minimisation pose synthesis (bind_pose_solver.cpp) ---
+
+class PoseSolver:
+    """Tautges-style energy minimisation over the pose of frame t (one per stream)."""
+
+    def __init__(
+        self,
+        parents: npt.ArrayLike,
+        offsets: npt.ArrayLike,
+        site_joints: list[int],
+        site_offsets: npt.ArrayLike,
+        site_mounts: npt.ArrayLike,
+        weights: list[float] | None = None,
+        fps: float = 30.0,
+        *,
+        w_control: float = ...,
+        w_prior: float = ...,
+        w_smooth: float = ...,
+        iterations: int = ...,
+        damping: float = ...,
+        pca_components: int = ...,
+        prior_epsilon: float = ...,
+        smooth_order: int = ...,
+        stencil: str = "central",
+        tolerance: float = ...,
+        control: str = ...,
+    ) -> None: ...
+    def solve(
+        self,
+        candidates: npt.ArrayLike,
+        candidate_weights: npt.ArrayLike | None,
+        previous: npt.ArrayLike | None,
+        root_velocity: npt.ArrayLike,
+        yaw_rate: float,
+        height: float,
+        measured: npt.ArrayLike,
+        root_acceleration: npt.ArrayLike | None = None,
+        site_accelerations: npt.ArrayLike | None = None,
+    ) -> tuple[npt.NDArray[np.float64], dict[str, object]]:
+        """candidates [K, J, 4] -> (pose [J, 4], info)."""
+    def reset(self) -> None: ...
+    def forward_kinematics(self, pose: npt.ArrayLike) -> dict[str, npt.NDArray[np.float64]]: ...
+    @property
+    def history_length(self) -> int: ...
+    @property
+    def n_nodes(self) -> int: ...
+    @property
+    def n_sensors(self) -> int: ...
+    @property
+    def fps(self) -> float: ...
+    @property
+    def weights(self) -> list[float]: ...
+    @property
+    def config(self) -> dict[str, float | int | str]: ...
