@@ -11,6 +11,10 @@ One sensor frame in, one pose out (DESIGN.md 1.4):
 3. pose synthesis from the best paths: ``mode="select"`` takes the pose of
    the best path's newest node, or a cost-weighted blend of the best
    ``blend`` paths' poses (quaternions sign-aligned, averaged, normalised);
+   ``mode="optimise"`` minimises Tautges' energy over the pose in C++
+   (:class:`sparsemocap._core.PoseSolver`): a prior under the local
+   distribution of the best paths' poses, a smoothness term and a control
+   term matching the sensor readings;
 4. optional smoothing (causal for live use, zero-phase offline).
 
 The pose is the database pose *relative to the root in the heading frame*:
@@ -49,7 +53,9 @@ __all__ = [
 ]
 
 DEFAULT_SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
-MODES = ("select",)
+MODES = ("select", "optimise")
+#: candidate poses handed to the pose solver in ``mode="optimise"``
+OPTIMISE_CANDIDATES = 32
 
 
 class SensorDroppedWarning(UserWarning):
@@ -125,6 +131,7 @@ class _Search:
     sensors: tuple[str, ...]
     tree: "_core.KdTree"
     graph: "_core.NeighbourhoodGraph"
+    solver: "_core.PoseSolver | None"
 
 
 class Reconstructor:
@@ -176,6 +183,10 @@ class Reconstructor:
             raise ReconstructionError(f"smoothing_alpha must be in (0, 1], got {smoothing_alpha}")
         if not 1 <= blend <= n_paths:
             raise ReconstructionError(f"blend must be in [1, n_paths={n_paths}], got {blend}")
+        if mode == "optimise":
+            # the solver's prior is the distribution of many candidates
+            n_paths = max(n_paths, OPTIMISE_CANDIDATES)
+            blend = max(blend, OPTIMISE_CANDIDATES)
         if k < 1 or k > self.db.n_frames:
             raise ReconstructionError(f"k must be in [1, {self.db.n_frames}] (database frames), got {k}")
         self.sensors = tuple(sensors)
@@ -195,7 +206,7 @@ class Reconstructor:
         # plain ndarray views: indexing a np.memmap per frame is slow
         self._arrays = {name: np.asarray(self.db.array(name)) for name in
                         ("rotations", "site_orientations", "joint_positions", "root_velocity",
-                         "root_yaw_rate", "root_height")}
+                         "root_yaw_rate", "root_height", "free_accelerations")}
         self._searches: dict[tuple[str, ...], _Search] = {}
         self._totals: dict[str, float] = {}
         self.reset()
@@ -224,13 +235,24 @@ class Reconstructor:
                 db.clip_index, db.site_positions, db.site_orientations, db.root_velocity,
                 db.root_height, db.root_yaw_rate, db.fps,
                 [self._site_index[s] for s in sensors], weights.tolist(), **self._graph_args)
-            found = self._searches[sensors] = _Search(sensors, tree, graph)
+            solver = self._make_solver(sensors) if self.mode == "optimise" else None
+            found = self._searches[sensors] = _Search(sensors, tree, graph, solver)
         return found
+
+    def _make_solver(self, sensors: tuple[str, ...]) -> "_core.PoseSolver":
+        """The pose solver of a sensor subset, with its measured default weights."""
+        skel = self.db.skeleton
+        sites = [self.db.sites[i] for i in self.db.site_indices(sensors)]
+        return _core.PoseSolver(skel.parents, skel.offsets, [skel.index(s.joint) for s in sites],
+                                np.array([s.offset for s in sites]), np.array([s.mount for s in sites]),
+                                [self._weights[s] for s in sensors], self.db.fps)
 
     def reset(self) -> None:
         """Forget the stream: empty windows, filters, gap state and counters."""
         for search in self._searches.values():
             search.graph.reset()
+            if search.solver is not None:
+                search.solver.reset()
         self._state = {s: _SensorState() for s in self.sensors}
         self._active: tuple[str, ...] = self.sensors
         self._filter = CausalRotationFilter(self.smoothing_alpha) if self.smoothing == "causal" else None
@@ -267,7 +289,7 @@ class Reconstructor:
         t1 = time.perf_counter()
         paths = search.graph.push(indices, distances, query)
         t2 = time.perf_counter()
-        pose = self._synthesise(paths, active)
+        pose = self._synthesise(paths, active, search)
         t3 = time.perf_counter()
         self._totals["frames"] += 1
         self._totals["search_s"] += t1 - t0
@@ -295,10 +317,13 @@ class Reconstructor:
     def _switch(self, active: tuple[str, ...]) -> None:
         """Start a fresh window on another sensor subset (paths do not carry over)."""
         self._accumulate_stats()
-        self._search(active).graph.reset()
+        search = self._search(active)
+        search.graph.reset()
+        if search.solver is not None:
+            search.solver.reset()
         self._active = active
 
-    def _synthesise(self, paths: list, active: tuple[str, ...]) -> FramePose:
+    def _synthesise(self, paths: list, active: tuple[str, ...], search: _Search) -> FramePose:
         if not paths:
             raise ReconstructionError("the neighbourhood graph returned no path")
         chosen = paths[:self.blend]
@@ -311,11 +336,15 @@ class Reconstructor:
         # the root's own rotation in the heading frame (heading removed)
         rotations[:, 0] = quat_multiply(a["site_orientations"][frames, self._root_site],
                                         self._pelvis_mount_inv)
-        local = _blend_quaternions(rotations, weights)
-        positions = np.einsum("p,pjk->jk", weights, a["joint_positions"][frames])
         velocity = weights @ a["root_velocity"][frames]
         yaw_rate = float(weights @ a["root_yaw_rate"][frames])
         height = float(weights @ a["root_height"][frames])
+        if search.solver is None:
+            local = _blend_quaternions(rotations, weights)
+            positions = np.einsum("p,pjk->jk", weights, a["joint_positions"][frames])
+        else:
+            local, positions = self._optimise(search, active, rotations, frames, weights,
+                                              velocity, yaw_rate, height)
         if self._filter is not None:
             local = self._filter(local)
         local = local.copy()
@@ -323,6 +352,19 @@ class Reconstructor:
         best = paths[0]
         return FramePose(local, root_pos, positions, frames, float(best.cost), int(best.length),
                          bool(best.n_reconstructed > 0), active)
+
+    def _optimise(self, search: _Search, active: tuple[str, ...], rotations: np.ndarray,
+                  frames: np.ndarray, weights: np.ndarray, velocity: np.ndarray, yaw_rate: float,
+                  height: float) -> tuple[np.ndarray, np.ndarray]:
+        """The solver's pose and its root-relative heading-frame positions."""
+        free = self._arrays["free_accelerations"][frames]                       # [P, 7, 3]
+        root_acc = weights @ free[:, self._root_site]
+        site_acc = np.einsum("p,psc->sc", weights, free[:, [self._site_index[s] for s in active]])
+        measured = np.stack([self._state[s].last for s in active])
+        pose, _info = search.solver.solve(rotations, weights, None, velocity, yaw_rate, height,
+                                          measured, root_acc, site_acc)
+        positions = search.solver.forward_kinematics(pose)["positions"]
+        return pose, positions
 
     def _integrate_root(self, root_heading_frame: np.ndarray, velocity: np.ndarray,
                         yaw_rate: float, height: float) -> tuple[np.ndarray, np.ndarray]:

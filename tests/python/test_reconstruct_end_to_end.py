@@ -50,17 +50,17 @@ def test_held_out_take_through_the_cli(hdm05_dir: Path, tmp_path: Path,
                  "-j", "2", "-q"]) == 0
     assert main(["simulate", str(hdm05_dir / TAKE), "--sensors", "lwrist,rwrist,lankle,rankle",
                  "--out", str(rec), "--fps", "30"]) == 0
-    assert main(["reconstruct", "--db", str(db_dir), "--input", str(rec), "--out", str(out),
-                 "-q"]) == 0
     db = MotionDatabase.open(db_dir)
     assert "bd" not in db.performers
     truth = resample(load_motion(hdm05_dir / TAKE), db.fps)
-    result = read_bvh(out)
-    assert result.n_frames == truth.n_frames
-    rotations = _by_name(result, truth.skeleton)
-    method = evaluate_take(truth, rotations)
     baseline = evaluate_take(truth, mean_pose(db, truth.n_frames))
-    capsys.readouterr()
-    print(f"\nheld-out {Path(TAKE).stem}: reconstruction {method.rms_cm:.2f} cm, "
-          f"mean pose {baseline.rms_cm:.2f} cm, {truth.n_frames} frames")
-    assert method.rms_cm < 0.7 * baseline.rms_cm
+    for mode in ("select", "optimise"):
+        assert main(["reconstruct", "--db", str(db_dir), "--input", str(rec), "--out", str(out),
+                     "--mode", mode, "-q"]) == 0
+        result = read_bvh(out)
+        assert result.n_frames == truth.n_frames
+        method = evaluate_take(truth, _by_name(result, truth.skeleton))
+        capsys.readouterr()
+        print(f"\nheld-out {Path(TAKE).stem}, {mode}: reconstruction {method.rms_cm:.2f} cm, "
+              f"mean pose {baseline.rms_cm:.2f} cm, {truth.n_frames} frames")
+        assert method.rms_cm < 0.7 * baseline.rms_cm

@@ -158,3 +158,22 @@ def test_quaternion_helpers_match_scipy() -> None:
         v = rng.normal(size=3)
         np.testing.assert_allclose(_yaw_apply(angle, v), r.apply(v), atol=1e-12)
         np.testing.assert_allclose(Rotation.from_quat(_yaw_quat(angle)).apply(v), r.apply(v), atol=1e-12)
+
+
+def test_optimise_mode_replays_a_clip(db: MotionDatabase) -> None:
+    c = db.clips[2]
+    out = Reconstructor(db, SENSORS, k=16, mode="optimise", smoothing="none").run(_replay(db, 2))
+    expected = np.arange(c.start, c.start + c.length)
+    # on an exact replay the best candidate is the clip's own frame; the solved
+    # pose stays near it (the smoothness term lags a moving pose by a little)
+    err = np.linalg.norm(out.joint_positions[10:] - db.joint_positions[expected[10:]], axis=-1)
+    assert err.mean() < 0.04 and err.max() < 0.1
+    np.testing.assert_allclose(np.linalg.norm(out.motion.rotations, axis=-1), 1.0, atol=1e-9)
+
+
+def test_optimise_mode_survives_a_dropped_sensor(db: MotionDatabase) -> None:
+    signals = _replay(db, 1)
+    signals.values[15:, 0] = np.nan
+    with pytest.warns(SensorDroppedWarning):
+        out = Reconstructor(db, SENSORS, k=16, mode="optimise", max_gap=2).run(signals)
+    assert out.sensors == SENSORS[1:] and np.isfinite(out.motion.rotations).all()

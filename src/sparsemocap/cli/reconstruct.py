@@ -24,9 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensors", default=None,
                    help="comma-separated sensors to use (default: every recording sensor that the "
                         "database has, in the recording's order)")
-    p.add_argument("--mode", choices=("select",), default="select",
+    p.add_argument("--mode", choices=("select", "optimise"), default="select",
                    help="pose synthesis: 'select' = pose of the best path (or a blend of the best "
-                        "--blend paths)")
+                        "--blend paths); 'optimise' = energy minimisation over the pose (prior "
+                        "of the best 32 paths' poses, smoothness, sensor control term) in C++")
     p.add_argument("--no-accel-reconstruction", action="store_true",
                    help="temporal edges only (the Tautges 2011 baseline)")
     p.add_argument("-k", type=int, default=256, help="nearest neighbours per frame (default: 256)")
