@@ -30,7 +30,7 @@ import time
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -379,7 +379,8 @@ class Reconstructor:
         return quat_multiply(_yaw_quat(self._yaw), root_heading_frame), self._root.copy()
 
     # -- whole recordings --------------------------------------------------------
-    def run(self, recording: SensorSignals, smoothing: str | None = None) -> Reconstruction:
+    def run(self, recording: SensorSignals, smoothing: str | None = None,
+            on_frame: Callable[[int, FramePose, np.ndarray], None] | None = None) -> Reconstruction:
         """Reconstruct a whole recording (resampled to the database rate if needed).
 
         Args:
@@ -387,6 +388,8 @@ class Reconstructor:
             smoothing: ``None`` keeps the live setting; ``"zero-phase"``
                 smooths the whole sequence forwards and backwards afterwards
                 (no lag; offline only); ``"none"`` or ``"causal"``.
+            on_frame: called as ``on_frame(t, pose, reading [S, 3])`` after
+                each frame (e.g. a live view).
         """
         signals = self._prepare(recording)
         live_filter = self._filter
@@ -398,7 +401,11 @@ class Reconstructor:
             raise ReconstructionError(f"smoothing {smoothing!r} is not one of "
                                       "'causal', 'zero-phase', 'none'")
         try:
-            poses = [self.push(frame) for frame in signals]
+            poses = []
+            for t, frame in enumerate(signals):
+                poses.append(self.push(frame))
+                if on_frame is not None:
+                    on_frame(t, poses[-1], frame)
         finally:
             self._filter = live_filter
         rotations = np.stack([p.rotations for p in poses])

@@ -177,3 +177,37 @@ def test_optimise_mode_survives_a_dropped_sensor(db: MotionDatabase) -> None:
     with pytest.warns(SensorDroppedWarning):
         out = Reconstructor(db, SENSORS, k=16, mode="optimise", max_gap=2).run(signals)
     assert out.sensors == SENSORS[1:] and np.isfinite(out.motion.rotations).all()
+
+
+def test_reconstruct_cli_live_view(db: MotionDatabase, tmp_path: Path) -> None:
+    import socket
+    import threading
+    import time
+    import urllib.request
+
+    from sparsemocap.cli import main
+    from sparsemocap.recording import write_recording
+
+    pytest.importorskip("viser")
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    rec_path = write_recording(tmp_path / "rec.csv", _replay(db, 3))
+    out = tmp_path / "out.bvh"
+    status: list[int] = []
+    worker = threading.Thread(target=lambda: status.append(main(
+        ["reconstruct", "--db", str(db.path), "--input", str(rec_path), "--out", str(out), "-k", "16",
+         "--view", "--port", str(port), "-q"])))
+    worker.start()
+    page = b""
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and worker.is_alive() and not page:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
+                page = response.read()
+        except OSError:
+            time.sleep(0.1)
+    worker.join(timeout=60)
+    assert not worker.is_alive() and status == [0]
+    assert b"<html" in page.lower()
+    assert out.is_file()

@@ -45,6 +45,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--positions", metavar="FILE",
                    help="also write root-relative heading-frame joint positions (.csv or .npz)")
     p.add_argument("--units", default="cm", help="length unit of the BVH written (default: cm)")
+    p.add_argument("--view", action="store_true",
+                   help="show the skeleton frame by frame in a live 3D view (a local web page, "
+                        "viser) while reconstructing, with the sensor signals beside it; paced at "
+                        "the database frame rate")
+    p.add_argument("--port", type=int, default=8080, help="port of the live view (default: 8080)")
     p.add_argument("--quiet", "-q", action="store_true", help="print no summary")
     p.set_defaults(func=run)
 
@@ -69,9 +74,14 @@ def run(args: argparse.Namespace) -> int:
                         max_step=args.max_step, n_paths=max(16, args.blend), blend=args.blend,
                         mode=args.mode, reconstruct_accelerations=not args.no_accel_reconstruction,
                         smoothing="none" if args.smoothing == "zero-phase" else args.smoothing)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = rec.run(recording, smoothing=args.smoothing)
+    view, on_frame = _live_view(args, db, rec) if args.view else (None, None)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = rec.run(recording, smoothing=args.smoothing, on_frame=on_frame)
+    finally:
+        if view is not None:
+            view.close()
     for w in caught:
         print(f"sparsemocap reconstruct: warning: {w.message}", file=sys.stderr)
     write_bvh(result.motion, args.out, units=_units(args.units))
@@ -82,6 +92,29 @@ def run(args: argparse.Namespace) -> int:
                    "out": str(args.out), **{k: result.stats[k] for k in sorted(result.stats)}}
         print(json.dumps(summary, indent=2))
     return 0
+
+
+def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
+    """A viser view and the per-frame callback that feeds it in real time."""
+    import time
+
+    from ..viewer import LiveView
+
+    view = LiveView(db.skeleton.parents, labels=("reconstruction",), port=args.port,
+                    names=list(db.skeleton.names), title=f"sparsemocap reconstruct {args.input}")
+    print(f"sparsemocap reconstruct: live view at {view.url}", file=sys.stderr)
+    start = time.perf_counter()
+
+    def on_frame(t: int, pose, reading) -> None:  # noqa: ANN001
+        standing = pose.joint_positions.copy()
+        standing[:, 1] += pose.root_translation[1]
+        view.update(standing, sensors=dict(zip(rec.sensors, reading)),
+                    status=f"frame {t}  cost {pose.cost:.2f}")
+        delay = start + (t + 1) / db.fps - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+
+    return view, on_frame
 
 
 def write_positions(path: str, positions, names, fps: float) -> None:  # noqa: ANN001
