@@ -69,15 +69,19 @@ _INT_RE = re.compile(r"[0-9]+\Z")
 
 
 def units_to_metres(units: str | float) -> float:
-    """Metres per file unit for ``units`` ("m", "cm", "mm", "inch", or a number)."""
+    """Metres per file unit for ``units`` ("m", "cm", "mm", "inch", or a number,
+    also written as a string such as ``"0.01"`` — the form a command line gives)."""
     if isinstance(units, str):
-        try:
+        if units in UNITS:
             return UNITS[units]
-        except KeyError:
+        try:
+            scale = float(units)
+        except ValueError:
             raise SparsemocapError(
                 f"unknown length unit {units!r}; use one of {sorted(UNITS)} "
                 "or a number of metres per file unit") from None
-    scale = float(units)
+    else:
+        scale = float(units)
     if not (math.isfinite(scale) and scale > 0):
         raise SparsemocapError(f"metres per file unit must be positive, got {units!r}")
     return scale

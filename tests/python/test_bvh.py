@@ -695,3 +695,13 @@ def test_bandai2_sample() -> None:
         assert m.n_frames == declared_frames(f)
         names = names or m.skeleton.names
         assert m.skeleton.names == names and names[0] == "Hips"
+
+
+def test_units_given_as_a_number_string() -> None:
+    from sparsemocap.bvh import units_to_metres
+
+    assert units_to_metres("0.01") == units_to_metres("cm") == 0.01
+    with pytest.raises(SparsemocapError, match="unknown length unit"):
+        units_to_metres("furlong")
+    with pytest.raises(SparsemocapError, match="positive"):
+        units_to_metres("-1")

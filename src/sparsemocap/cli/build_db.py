@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         db = build_database(args.inputs, args.out_dir, fps=args.fps,
                             exclude_performers=args.exclude_performer, asf=args.asf,
-                            labels=args.labels, step=args.step, units=_units(args.units),
+                            labels=args.labels, step=args.step, units=args.units,
                             jobs=args.jobs,
                             overwrite=args.force, progress=progress)
     finally:
@@ -57,10 +57,3 @@ def run(args: argparse.Namespace) -> int:
         summary["build_seconds"] = round(time.perf_counter() - t0, 2)
         print(json.dumps(summary, indent=2))
     return 0
-
-
-def _units(text: str) -> str | float:
-    try:
-        return float(text)
-    except ValueError:
-        return text

@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
             view.close()
     for w in caught:
         print(f"sparsemocap reconstruct: warning: {w.message}", file=sys.stderr)
-    write_bvh(result.motion, args.out, units=_units(args.units))
+    write_bvh(result.motion, args.out, units=args.units)
     if args.positions:
         write_positions(args.positions, result.joint_positions, db.skeleton.names, db.fps)
     if not args.quiet:
@@ -129,10 +129,3 @@ def write_positions(path: str, positions, names, fps: float) -> None:  # noqa: A
     t = np.arange(len(positions)) / fps
     table = np.column_stack([t, np.asarray(positions).reshape(len(positions), -1)])
     np.savetxt(out, table, delimiter=",", header=",".join(header), comments="", fmt="%.6g")
-
-
-def _units(text: str) -> str | float:
-    try:
-        return float(text)
-    except ValueError:
-        return text

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     names = parse_sensor_list(args.sensors, known)
     if not (args.fps > 0):
         raise SensorError(f"--fps must be positive, got {args.fps}")
-    motion = load_motion(args.mocap, asf=args.asf, units=_units(args.units))
+    motion = load_motion(args.mocap, asf=args.asf, units=args.units)
     sites = resolve_sites(motion.skeleton, names, extra)
     signals = simulate(motion, sites, fps_out=args.fps, step=args.step, kind=args.kind)
     model = get_preset(args.noise)
@@ -83,10 +83,3 @@ def run(args: argparse.Namespace) -> int:
     signals = apply(signals, model, seed=args.seed)
     write_recording(args.out, signals)
     return 0
-
-
-def _units(text: str) -> str | float:
-    try:
-        return float(text)
-    except ValueError:
-        return text
