@@ -26,7 +26,9 @@ import numpy as np
 from .bvh import write_bvh
 from .database import MotionDatabase, build_database
 from .errors import SparsemocapError
-from .evaluation import evaluate_take, heading_frame_positions, mean_pose, nearest_neighbour, prepare_test_take
+from .evaluation import (evaluate_take, heading_frame_positions, mean_pose, nearest_neighbour,
+                         prepare_test_take)
+from .evaluation.report import plot_per_frame
 from .mocap_files import MocapFile, discover
 from .progress import ProgressCallback
 from .reconstruction import DEFAULT_SENSORS, Reconstructor
@@ -71,31 +73,6 @@ def _standing(positions: np.ndarray, root_height: np.ndarray) -> np.ndarray:
     return out
 
 
-def _error_plot(path: Path, per_frame_cm: np.ndarray, fps: float, title: str,
-                baseline_cm: float | None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = np.arange(len(per_frame_cm)) / fps
-    fig, ax = plt.subplots(figsize=(7, 3.2), dpi=120)
-    ax.plot(t, per_frame_cm, color="#dd8452", lw=1.5, label="reconstruction")
-    ax.axhline(float(np.mean(per_frame_cm)), color="#dd8452", ls="--", lw=1,
-               label=f"mean {np.mean(per_frame_cm):.1f} cm")
-    if baseline_cm is not None:
-        ax.axhline(baseline_cm, color="0.5", ls=":", lw=1, label=f"mean pose {baseline_cm:.1f} cm")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("RMS joint error (cm)")
-    ax.set_title(title, fontsize=10)
-    ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
 def run_demo(data_dir: str | Path, out_dir: str | Path, performer: str | None = None,
              take: str | None = None, sensors: Sequence[str] = DEFAULT_SENSORS,
              db_dir: str | Path | None = None, jobs: int = 2,
@@ -130,15 +107,18 @@ def run_demo(data_dir: str | Path, out_dir: str | Path, performer: str | None = 
     per_frame_s = (time.perf_counter() - t1) / max(truth.n_frames, 1)
     metrics = evaluate_take(truth, result.motion.rotations, name=test.path.stem)
     baseline = evaluate_take(truth, mean_pose(db, truth.n_frames)).rms_cm
-    nn = evaluate_take(truth, nearest_neighbour(db, signals, sensors)).rms_cm
+    nn_metrics = evaluate_take(truth, nearest_neighbour(db, signals, sensors))
+    nn = nn_metrics.rms_cm
 
     files_out = {"bvh": out / "reconstruction.bvh", "gif": out / "comparison.gif",
                  "html": out / "comparison.html", "plot": out / "per_frame_error.png",
                  "summary": out / "summary.txt", "json": out / "summary.json"}
     write_bvh(result.motion, files_out["bvh"])
     _render(files_out, truth, result, test.path.stem)
-    _error_plot(files_out["plot"], metrics.per_frame_rms_cm, db.fps,
-                f"{test.path.stem}: performer {held_out} held out, {len(sensors)} sensors", baseline)
+    plot_per_frame(files_out["plot"], test.path.stem,
+                   {"with_reconstruction": metrics.per_frame_rms_cm,
+                    "nearest_neighbour": nn_metrics.per_frame_rms_cm}, db.fps,
+                   f"{test.path.stem}: performer {held_out} held out, {len(sensors)} sensors")
     summary = {
         "take": test.path.stem, "performer_held_out": held_out, "sensors": list(sensors),
         "frames": truth.n_frames, "fps": db.fps, "database_frames": db.n_frames,

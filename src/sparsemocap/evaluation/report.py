@@ -273,8 +273,10 @@ def metrics_document(ev: Evaluation, command: str | None = None) -> dict:
     return _clean(doc)
 
 
-def _plot_per_frame(path: Path, take: str, series: Mapping[str, Sequence[float]], fps: float,
-                    title: str) -> Path:
+def plot_per_frame(path: Path, take: str, series: Mapping[str, Sequence[float]], fps: float,
+                   title: str) -> Path:
+    """Per-frame RMS error of one take, one line per method or baseline
+    (keys of ``COLOURS``), in the colours every report uses."""
     fig, ax = _figure(9.0, 4.8)
     order = [m for m in ("nearest_neighbour", "oracle_floor", *METHODS[::-1]) if m in series]
     for m in order:
@@ -358,7 +360,7 @@ def write_evaluation(ev: Evaluation, out_dir: str | Path, command: str | None = 
         raise SparsemocapError(f"--plot-take {plot_take!r} is not one of the test takes")
     series = {m: next(r for r in ev.results[m] if r.name == plot_take).metrics.per_frame_rms_cm
               for m in methods if m != "mean_pose"}
-    _plot_per_frame(out / "per_frame.png", plot_take, series, take.metrics.fps,
+    plot_per_frame(out / "per_frame.png", plot_take, series, take.metrics.fps,
                     f"Per-frame error of {plot_take} ({len(ev.sensors)} sensors)")
     # per-class plot
     classes = list(doc["per_class"])
@@ -628,7 +630,7 @@ def write_experiments(doc: Mapping, out_dir: str | Path, command: str | None = N
         rc = e["reconstruction"]
         L += ["", f"With reconstruction: {rc['reconstructed_frames']} reconstructed frames "
               f"(ratio {_f(rc['ratio'], 3)}), {rc['reconstructed_paths']} reconstructed paths.", ""]
-        plots.append(_plot_per_frame(out / "fig5_per_frame.png", e["take"],
+        plots.append(plot_per_frame(out / "fig5_per_frame.png", e["take"],
                                      {m: s["per_frame_rms_cm"] for m, s in e["series"].items()}, e["fps"],
                                      f"Per-frame error of {e['take']} ({proto})").name)
 
