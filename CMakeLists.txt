@@ -1,7 +1,7 @@
 cmake_minimum_required(VERSION 3.18...3.31)
 
 # The version comes from the one header that also feeds the Python metadata.
-file(READ "${CMAKE_CURRENT_SOURCE_DIR}/include/sparsemocap/version.hpp" _smc_version_header)
+file(READ "${CMAKE_CURRENT_SOURCE_DIR}/cpp/include/sparsemocap/version.hpp" _smc_version_header)
 string(REGEX MATCH "#define SPARSEMOCAP_VERSION \"([0-9]+\\.[0-9]+\\.[0-9]+)[^\"]*\"" _ "${_smc_version_header}")
 set(SPARSEMOCAP_VERSION "${CMAKE_MATCH_1}")
 
@@ -34,10 +34,10 @@ include(CompilerWarnings)
 include(Sanitizers)
 include(Dependencies)
 
-add_subdirectory(src/core)
+add_subdirectory(cpp/src)
 
 if(SPARSEMOCAP_BUILD_PYTHON)
-  add_subdirectory(src/bindings)
+  add_subdirectory(python/bindings)
 endif()
 
 if(SPARSEMOCAP_BUILD_TESTS)

@@ -9,7 +9,7 @@
 //     time,lwrist_x,lwrist_y,lwrist_z,rwrist_x,rwrist_y,rwrist_z
 //     0,0.12,9.79,-0.3,...
 //
-// The rules are those of the Python reader (src/sparsemocap/recording.py):
+// The rules are those of the Python reader (python/sparsemocap/recording.py):
 // the first line names the format and version 1; then "# key: value" lines
 // (keys [a-z0-9_-], each at most once; fps, kind and units required; fps a
 // positive number, kind "specific_force" or "free", units "m/s^2"); one

@@ -5,8 +5,8 @@ add_executable(sparsemocap_tests ${_smc_test_sources})
 target_link_libraries(sparsemocap_tests PRIVATE sparsemocap::core GTest::gtest_main)
 sparsemocap_set_warnings(sparsemocap_tests)
 gtest_discover_tests(sparsemocap_tests DISCOVERY_TIMEOUT 60)
-# Tests of private parts of the library (the JSON parser) see src/core.
-target_include_directories(sparsemocap_tests PRIVATE ${PROJECT_SOURCE_DIR}/src/core)
+# Tests of private parts of the library (the JSON parser) see cpp/src.
+target_include_directories(sparsemocap_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src)
 
 # find_package consumer: install this build tree into a temporary prefix, then
 # configure, build and run tests/cpp/consumer against it, and the same for the

@@ -1,4 +1,4 @@
-// The private strict JSON parser (src/core/json.hpp).
+// The private strict JSON parser (cpp/src/json.hpp).
 #include <gtest/gtest.h>
 
 #include <string>

@@ -1,4 +1,4 @@
-// .npy headers, memory-mapped files and SHA-256 (include/sparsemocap/npy.hpp).
+// .npy headers, memory-mapped files and SHA-256 (cpp/include/sparsemocap/npy.hpp).
 #include <gtest/gtest.h>
 
 #include <cstdint>

@@ -11,7 +11,7 @@ from pathlib import Path
 import sparsemocap
 from sparsemocap import _core
 
-HEADER = Path(__file__).resolve().parents[2] / "include" / "sparsemocap" / "version.hpp"
+HEADER = Path(__file__).resolve().parents[2] / "cpp" / "include" / "sparsemocap" / "version.hpp"
 
 
 def test_versions_agree() -> None:

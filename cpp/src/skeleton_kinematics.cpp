@@ -1,5 +1,5 @@
 // Forward kinematics of one pose (formulas in
-// include/sparsemocap/skeleton_kinematics.hpp).
+// cpp/include/sparsemocap/skeleton_kinematics.hpp).
 #include "sparsemocap/skeleton_kinematics.hpp"
 
 #include <string>

@@ -1,4 +1,4 @@
-# The C++ library. Public headers live in include/sparsemocap and never
+# The C++ library. Public headers live in cpp/include/sparsemocap and never
 # include nanoflann or pybind11.
 # Every .cpp in this folder belongs to the library (CONFIGURE_DEPENDS re-globs
 # on build, so adding a file needs no edit here).
@@ -10,7 +10,7 @@ set_target_properties(sparsemocap_core PROPERTIES
   EXPORT_NAME core
   OUTPUT_NAME sparsemocap_core)
 target_include_directories(sparsemocap_core PUBLIC
-  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/cpp/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(sparsemocap_core PRIVATE $<BUILD_INTERFACE:nanoflann::nanoflann>)
 target_compile_features(sparsemocap_core PUBLIC cxx_std_17)

@@ -1,6 +1,6 @@
 // sparsemocap._core.NeighbourhoodGraph and GraphPath: the online lazy
 // neighbourhood graph with acceleration-reconstruction edges
-// (include/sparsemocap/graph.hpp, accel_reconstruction.hpp).
+// (cpp/include/sparsemocap/graph.hpp, accel_reconstruction.hpp).
 // Kinematics arrays: float32 / int32 C-contiguous input is used in place
 // (zero-copy); anything else is converted once. Either way the graph object
 // keeps the arrays alive. The GIL is released while the graph works; a mutex

@@ -1,5 +1,5 @@
 // Energy-minimisation pose synthesis (formulas in
-// include/sparsemocap/pose_solver.hpp).
+// cpp/include/sparsemocap/pose_solver.hpp).
 #include "sparsemocap/pose_solver.hpp"
 
 #include <algorithm>

@@ -1,5 +1,5 @@
 // sparsemocap._core.Database: the C++ reader of a database directory
-// (include/sparsemocap/database.hpp). Arrays are read-only numpy views of the
+// (cpp/include/sparsemocap/database.hpp). Arrays are read-only numpy views of the
 // memory-mapped files, without copies; each view holds a reference to the
 // Database object, so the mapping lives as long as any view.
 #include <pybind11/numpy.h>

@@ -1,5 +1,5 @@
 // sparsemocap._core.PoseSolver: energy-minimisation pose synthesis
-// (include/sparsemocap/pose_solver.hpp, skeleton_kinematics.hpp).
+// (cpp/include/sparsemocap/pose_solver.hpp, skeleton_kinematics.hpp).
 // Arrays are converted to float64 copies with the GIL held; the solve runs
 // with the GIL released; a mutex serialises calls on one solver.
 #include <pybind11/numpy.h>

@@ -1,6 +1,6 @@
 // Acceleration-reconstruction edges: re-simulation of the accelerations of a
 // transition between two database frames (formulas in
-// include/sparsemocap/accel_reconstruction.hpp).
+// cpp/include/sparsemocap/accel_reconstruction.hpp).
 #include "sparsemocap/accel_reconstruction.hpp"
 
 #include <algorithm>

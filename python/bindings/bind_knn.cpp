@@ -1,4 +1,4 @@
-// sparsemocap._core.KdTree: exact weighted k-NN (include/sparsemocap/knn.hpp).
+// sparsemocap._core.KdTree: exact weighted k-NN (cpp/include/sparsemocap/knn.hpp).
 // Arrays: float32 C-contiguous input is used in place (no conversion copy);
 // anything else is converted to float32 C order first. The tree always keeps
 // its own weighted copy of the rows. The GIL is released while the tree is

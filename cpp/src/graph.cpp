@@ -1,5 +1,5 @@
 // Online lazy neighbourhood graph with acceleration-reconstruction edges
-// (method, definitions and complexity in include/sparsemocap/graph.hpp).
+// (method, definitions and complexity in cpp/include/sparsemocap/graph.hpp).
 #include "sparsemocap/graph.hpp"
 
 #include <algorithm>
