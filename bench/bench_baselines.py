@@ -27,13 +27,18 @@ import time
 from pathlib import Path
 
 from sparsemocap.database import MotionDatabase, build_database
-from sparsemocap.evaluation import (BASELINES, database_mask, run_baselines, summarize,
-                                    split_leave_one_performer_out, split_leave_one_take_out)
+from sparsemocap.evaluation import (
+    BASELINES,
+    database_mask,
+    run_baselines,
+    split_leave_one_performer_out,
+    split_leave_one_take_out,
+    summarize,
+)
 from sparsemocap.mocap_files import discover
 
 REPO = Path(__file__).resolve().parents[1]
-COLUMNS = ("rms_cm", "rms_reduced_cm", "angle_error_deg", "global_angle_error_deg",
-           "jitter_reconstructed")
+COLUMNS = ("rms_cm", "rms_reduced_cm", "angle_error_deg", "global_angle_error_deg", "jitter_reconstructed")
 
 
 def _open_or_build(path: Path, data: Path, jobs: int, exclude: list[str]) -> MotionDatabase:
@@ -49,8 +54,11 @@ def performer_out(data: Path, work: Path, sensors: list[str], jobs: int) -> dict
         t0 = time.perf_counter()
         db = _open_or_build(work / f"without_{fold.name}", data, jobs, [fold.name])
         out[fold.name] = run_baselines(db, fold.test, sensors)
-        print(f"  performer {fold.name}: {len(fold.test)} takes, database {db.n_frames} frames, "
-              f"{time.perf_counter() - t0:.1f} s", flush=True)
+        print(
+            f"  performer {fold.name}: {len(fold.test)} takes, database {db.n_frames} frames, "
+            f"{time.perf_counter() - t0:.1f} s",
+            flush=True,
+        )
     return out
 
 
@@ -62,36 +70,60 @@ def take_out(data: Path, work: Path, sensors: list[str], jobs: int) -> dict:
     t0 = time.perf_counter()
     for k, fold in enumerate(split_leave_one_take_out(files), 1):
         mask = database_mask(db, fold.database)
-        per_take[fold.name] = (fold.test[0].performer,
-                               run_baselines(db, fold.test, sensors, mask=mask, allow_overlap=True,
-                                             poses_cache=cache))
+        per_take[fold.name] = (
+            fold.test[0].performer,
+            run_baselines(db, fold.test, sensors, mask=mask, allow_overlap=True, poses_cache=cache),
+        )
         if k % 20 == 0:
             print(f"  {k} takes, {time.perf_counter() - t0:.1f} s", flush=True)
     # group the single-take summaries per performer
     out = {}
     for performer in sorted({p for p, _ in per_take.values()}):
-        out[performer] = {b: summarize([t for p, r in per_take.values() if p == performer
-                                        for t in r[b].takes]) for b in BASELINES}
+        out[performer] = {
+            b: summarize([t for p, r in per_take.values() if p == performer for t in r[b].takes])
+            for b in BASELINES
+        }
     return out
 
 
 def table(title: str, folds: dict) -> str:
-    lines = [f"### {title}", "",
-             "| fold | frames | " + " | ".join(f"{b} RMS cm" for b in BASELINES)
-             + " | " + " | ".join(f"{b} reduced cm" for b in BASELINES) + " |",
-             "|---|---|" + "---|" * (2 * len(BASELINES))]
+    lines = [
+        f"### {title}",
+        "",
+        "| fold | frames | "
+        + " | ".join(f"{b} RMS cm" for b in BASELINES)
+        + " | "
+        + " | ".join(f"{b} reduced cm" for b in BASELINES)
+        + " |",
+        "|---|---|" + "---|" * (2 * len(BASELINES)),
+    ]
     for name, res in folds.items():
         n = res[BASELINES[0]].n_frames
-        lines.append(f"| {name} | {n} | " + " | ".join(f"{res[b].rms_cm:.2f}" for b in BASELINES)
-                     + " | " + " | ".join(f"{res[b].rms_reduced_cm:.2f}" for b in BASELINES) + " |")
+        lines.append(
+            f"| {name} | {n} | "
+            + " | ".join(f"{res[b].rms_cm:.2f}" for b in BASELINES)
+            + " | "
+            + " | ".join(f"{res[b].rms_reduced_cm:.2f}" for b in BASELINES)
+            + " |"
+        )
     mean = {b: sum(r[b].rms_cm for r in folds.values()) / len(folds) for b in BASELINES}
     mean_r = {b: sum(r[b].rms_reduced_cm for r in folds.values()) / len(folds) for b in BASELINES}
-    lines.append("| mean of folds | | " + " | ".join(f"{mean[b]:.2f}" for b in BASELINES)
-                 + " | " + " | ".join(f"{mean_r[b]:.2f}" for b in BASELINES) + " |")
+    lines.append(
+        "| mean of folds | | "
+        + " | ".join(f"{mean[b]:.2f}" for b in BASELINES)
+        + " | "
+        + " | ".join(f"{mean_r[b]:.2f}" for b in BASELINES)
+        + " |"
+    )
     pooled = {b: summarize([t for r in folds.values() for t in r[b].takes]) for b in BASELINES}
     total = pooled[BASELINES[0]].n_frames
-    lines.append(f"| all frames | {total} | " + " | ".join(f"{pooled[b].rms_cm:.2f}" for b in BASELINES)
-                 + " | " + " | ".join(f"{pooled[b].rms_reduced_cm:.2f}" for b in BASELINES) + " |")
+    lines.append(
+        f"| all frames | {total} | "
+        + " | ".join(f"{pooled[b].rms_cm:.2f}" for b in BASELINES)
+        + " | "
+        + " | ".join(f"{pooled[b].rms_reduced_cm:.2f}" for b in BASELINES)
+        + " |"
+    )
     lines += ["", "| all frames | " + " | ".join(COLUMNS) + " |", "|---|" + "---|" * len(COLUMNS)]
     for b in BASELINES:
         lines.append(f"| {b} | " + " | ".join(f"{getattr(pooled[b], c):.2f}" for c in COLUMNS) + " |")
@@ -114,8 +146,9 @@ def main() -> None:
     for protocol in args.protocols.split(","):
         t0 = time.perf_counter()
         print(f"leave one {protocol} out, sensors {','.join(sensors)}", flush=True)
-        folds = (performer_out if protocol == "performer" else take_out)(args.data, args.work,
-                                                                          sensors, args.jobs)
+        folds = (performer_out if protocol == "performer" else take_out)(
+            args.data, args.work, sensors, args.jobs
+        )
         print(table(f"leave one {protocol} out ({time.perf_counter() - t0:.0f} s)", folds), flush=True)
         print(flush=True)
         results[protocol] = {name: {b: s.to_dict() for b, s in res.items()} for name, res in folds.items()}

@@ -31,8 +31,9 @@ print(json.dumps({"seconds": time.perf_counter() - t0, "frames": db.n_frames,
 
 def run_one(out: Path, source: str, jobs: int) -> dict:
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(out), source, str(jobs)],
-                          capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD, str(out), source, str(jobs)], capture_output=True, text=True, check=True
+    )
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     # ru_maxrss of RUSAGE_CHILDREN is the largest child so far (KiB on Linux)
     result["peak_rss_mb"] = max(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024
@@ -55,8 +56,10 @@ def main() -> None:
     print("| database | clips | frames | build s | size MB | peak RSS MB (largest process) |")
     print("|---|---|---|---|---|---|")
     for name, r in rows:
-        print(f"| {name} | {r['clips']} | {r['frames']} | {r['seconds']:.1f} | "
-              f"{r['bytes'] / 1e6:.1f} | {r['peak_rss_mb']:.0f} |")
+        print(
+            f"| {name} | {r['clips']} | {r['frames']} | {r['seconds']:.1f} | "
+            f"{r['bytes'] / 1e6:.1f} | {r['peak_rss_mb']:.0f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -80,15 +80,16 @@ def hit_stream(n: int, pushes: int, seed: int = 1) -> tuple[np.ndarray, np.ndarr
     return idx, dist, measured
 
 
-def run(graph: _core.NeighbourhoodGraph, idx: np.ndarray, dist: np.ndarray,
-        measured: np.ndarray) -> np.ndarray:
+def run(
+    graph: _core.NeighbourhoodGraph, idx: np.ndarray, dist: np.ndarray, measured: np.ndarray
+) -> np.ndarray:
     times = np.empty(len(idx))
     clock = time.perf_counter_ns
     for t in range(len(idx)):
         t0 = clock()
         graph.push(idx[t], dist[t], measured[t])
         times[t] = clock() - t0
-    return times[W + 1:] / 1e3  # microseconds, after warm-up
+    return times[W + 1 :] / 1e3  # microseconds, after warm-up
 
 
 def main() -> None:
@@ -97,27 +98,41 @@ def main() -> None:
     ap.add_argument("--sizes", type=str, default="11000,385000")
     args = ap.parse_args()
 
-    print(f"k = {K}, w = {W}, M = {W}, max_step = 4, {len(SENSORS)} sensors, "
-          f"{args.pushes} pushes, single thread; times in microseconds per push")
-    print(f"{'frames':>8} {'mode':>8} {'median':>8} {'p99':>8} {'max':>8} {'recon %':>8} "
-          f"{'edges/frame':>11} {'state bytes':>12}")
+    print(
+        f"k = {K}, w = {W}, M = {W}, max_step = 4, {len(SENSORS)} sensors, "
+        f"{args.pushes} pushes, single thread; times in microseconds per push"
+    )
+    print(
+        f"{'frames':>8} {'mode':>8} {'median':>8} {'p99':>8} {'max':>8} {'recon %':>8} "
+        f"{'edges/frame':>11} {'state bytes':>12}"
+    )
     for n in (int(s) for s in args.sizes.split(",")):
         kin = synthetic_kinematics(n)
         idx, dist, measured = hit_stream(n, args.pushes)
         for mode in ("tautges", "paper", "always"):
             g = _core.NeighbourhoodGraph(
-                **kin, fps=FPS, sites=SENSORS, window=W, max_step=4, n_paths=8,
+                **kin,
+                fps=FPS,
+                sites=SENSORS,
+                window=W,
+                max_step=4,
+                n_paths=8,
                 reconstruct=mode != "tautges",
-                trigger="always" if mode == "always" else "no_path_reaches_min")
+                trigger="always" if mode == "always" else "no_path_reaches_min",
+            )
             us = run(g, idx, dist, measured)
             s = g.stats
-            print(f"{n:>8} {mode:>8} {np.median(us):8.1f} {np.percentile(us, 99):8.1f} {us.max():8.1f} "
-                  f"{100 * s['ratio']:8.1f} {s['reconstructed_edges'] / s['frames']:11.1f} "
-                  f"{g.state_bytes:>12}")
+            print(
+                f"{n:>8} {mode:>8} {np.median(us):8.1f} {np.percentile(us, 99):8.1f} {us.max():8.1f} "
+                f"{100 * s['ratio']:8.1f} {s['reconstructed_edges'] / s['frames']:11.1f} "
+                f"{g.state_bytes:>12}"
+            )
         one = _core.NeighbourhoodGraph(**kin, fps=FPS, sites=SENSORS, window=W, reconstruct=False, n_paths=1)
         us = run(one, idx[:, :1], dist[:, :1], measured)
-        print(f"{n:>8} {'binding':>8} {np.median(us):8.1f} {np.percentile(us, 99):8.1f} {us.max():8.1f} "
-              f"{'':>8} {'':>11} {one.state_bytes:>12}   (k = 1, no reconstruction)")
+        print(
+            f"{n:>8} {'binding':>8} {np.median(us):8.1f} {np.percentile(us, 99):8.1f} {us.max():8.1f} "
+            f"{'':>8} {'':>11} {one.state_bytes:>12}   (k = 1, no reconstruction)"
+        )
 
 
 if __name__ == "__main__":

@@ -52,9 +52,11 @@ def synthetic_rows(n: int, sensors: int = 4, seed: int = 0) -> np.ndarray:
         b = mix.normal(size=(4, 3))
         ang = latent @ a
         pitch, roll = ang[:, 0], ang[:, 1]
-        g = 9.81 * np.stack([np.sin(pitch), np.cos(pitch) * np.cos(roll), np.cos(pitch) * np.sin(roll)], axis=1)
+        g = 9.81 * np.stack(
+            [np.sin(pitch), np.cos(pitch) * np.cos(roll), np.cos(pitch) * np.sin(roll)], axis=1
+        )
         motion = 1.5 * (velocity @ b) + 0.3 * rng.normal(size=(n, 3))
-        rows[:, 3 * s:3 * s + 3] = g + motion
+        rows[:, 3 * s : 3 * s + 3] = g + motion
     return rows
 
 
@@ -69,14 +71,14 @@ def brute_force(data: np.ndarray, queries: np.ndarray, k: int, chunk: int = 16):
     out_i = np.empty((len(queries), k), np.int64)
     out_d = np.empty((len(queries), k), np.float32)
     for a in range(0, len(queries), chunk):
-        q = queries[a:a + chunk].astype(np.float64)
+        q = queries[a : a + chunk].astype(np.float64)
         d2 = xx[None, :] - 2.0 * q @ x.T + np.einsum("ij,ij->i", q, q)[:, None]
         np.maximum(d2, 0.0, out=d2)
         part = np.argpartition(d2, k - 1, axis=1)[:, :k]
         pd = np.take_along_axis(d2, part, axis=1)
         order = np.lexsort((part, pd), axis=1)
-        out_i[a:a + chunk] = np.take_along_axis(part, order, axis=1)
-        out_d[a:a + chunk] = np.sqrt(np.take_along_axis(pd, order, axis=1))
+        out_i[a : a + chunk] = np.take_along_axis(part, order, axis=1)
+        out_d[a : a + chunk] = np.sqrt(np.take_along_axis(pd, order, axis=1))
     return out_i, out_d
 
 
@@ -116,9 +118,17 @@ def run(label: str, data: np.ndarray, queries: np.ndarray) -> dict:
     diff, same = agreement(ti, td, bi, bd)
     m = len(queries)
     return {
-        "label": label, "n": len(data), "dim": data.shape[1], "build_ms": 1e3 * build_s,
-        "one_us": 1e6 * one_s / m, "batch1_us": 1e6 * batch1_s / m, "batchn_us": 1e6 * batchn_s / m,
-        "threads": threads, "brute_us": 1e6 * brute_s / m, "max_diff": diff, "agree": same,
+        "label": label,
+        "n": len(data),
+        "dim": data.shape[1],
+        "build_ms": 1e3 * build_s,
+        "one_us": 1e6 * one_s / m,
+        "batch1_us": 1e6 * batch1_s / m,
+        "batchn_us": 1e6 * batchn_s / m,
+        "threads": threads,
+        "brute_us": 1e6 * brute_s / m,
+        "max_diff": diff,
+        "agree": same,
     }
 
 
@@ -139,17 +149,23 @@ def main(argv: list[str]) -> None:
             cases.append((f"synthetic {n // 1000}k", data, queries))
 
     print(f"k-NN benchmark: k = {K}, {N_QUERIES} queries, numpy {np.__version__}")
-    head = (f"{'data':<18} {'N':>8} {'D':>3} {'build ms':>9} {'1-by-1 us':>10} {'batch us':>9} "
-            f"{'batch/all us':>13} {'brute us':>9} {'speed-up':>9} {'max |dd|':>9} {'agree':>6}")
+    head = (
+        f"{'data':<18} {'N':>8} {'D':>3} {'build ms':>9} {'1-by-1 us':>10} {'batch us':>9} "
+        f"{'batch/all us':>13} {'brute us':>9} {'speed-up':>9} {'max |dd|':>9} {'agree':>6}"
+    )
     print(head)
     print("-" * len(head))
     for label, data, queries in cases:
         r = run(label, np.ascontiguousarray(data, np.float32), np.ascontiguousarray(queries, np.float32))
-        print(f"{r['label']:<18} {r['n']:>8} {r['dim']:>3} {r['build_ms']:>9.1f} {r['one_us']:>10.1f} "
-              f"{r['batch1_us']:>9.1f} {r['batchn_us']:>13.1f} {r['brute_us']:>9.1f} "
-              f"{r['brute_us'] / r['one_us']:>8.1f}x {r['max_diff']:>9.2e} {r['agree']:>6.0%}")
-    print(f"1-by-1: tree.query(q, k) per query; batch: query([M, D], k, threads=1); "
-          f"batch/all: threads=0 ({os.cpu_count()} cores); speed-up: brute / 1-by-1")
+        print(
+            f"{r['label']:<18} {r['n']:>8} {r['dim']:>3} {r['build_ms']:>9.1f} {r['one_us']:>10.1f} "
+            f"{r['batch1_us']:>9.1f} {r['batchn_us']:>13.1f} {r['brute_us']:>9.1f} "
+            f"{r['brute_us'] / r['one_us']:>8.1f}x {r['max_diff']:>9.2e} {r['agree']:>6.0%}"
+        )
+    print(
+        f"1-by-1: tree.query(q, k) per query; batch: query([M, D], k, threads=1); "
+        f"batch/all: threads=0 ({os.cpu_count()} cores); speed-up: brute / 1-by-1"
+    )
 
 
 if __name__ == "__main__":

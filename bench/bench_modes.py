@@ -13,7 +13,6 @@ All configurations run in one process on the same inputs.
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import numpy as np
@@ -47,12 +46,12 @@ def main() -> None:
     per_fold = []
     for performer in args.performers.split(","):
         db = fold_database(args.data, Path(args.cache), performer)
-        tests = [f for f in files if f.performer == performer][::args.every]
+        tests = [f for f in files if f.performer == performer][:: args.every]
         check_held_out(db, tests)
         prepared = [prepare_test_take(f, db, SENSORS) for f in tests]
         fold = {}
         for mode, recon in CONFIGS:
-            metrics, t0, frames = [], time.perf_counter(), 0
+            metrics, frames = [], 0
             for truth, signals in prepared:
                 out = Reconstructor(db, SENSORS, mode=mode, reconstruct_accelerations=recon).run(signals)
                 metrics.append(evaluate_take(truth, out.motion.rotations))
@@ -61,16 +60,23 @@ def main() -> None:
             rows[(mode, recon)].extend(metrics)
             fold[(mode, recon)] = summarize(metrics).rms_cm
         per_fold.append((performer, fold))
-        print(f"fold {performer}: " + ", ".join(f"{m}{'+R' if r else ''} {v:.2f}" for (m, r), v in fold.items()),
-              flush=True)
-    print("\n| mode | acceleration reconstruction | mean RMS cm (all frames) | fold means cm | "
-          "reduced cm | ms/frame (median over takes) |")
+        print(
+            f"fold {performer}: "
+            + ", ".join(f"{m}{'+R' if r else ''} {v:.2f}" for (m, r), v in fold.items()),
+            flush=True,
+        )
+    print(
+        "\n| mode | acceleration reconstruction | mean RMS cm (all frames) | fold means cm | "
+        "reduced cm | ms/frame (median over takes) |"
+    )
     print("|---|---|---|---|---|---|")
     for mode, recon in CONFIGS:
         s = summarize(rows[(mode, recon)])
         folds = " / ".join(f"{f[(mode, recon)]:.2f}" for _, f in per_fold)
-        print(f"| {mode} | {'on' if recon else 'off'} | {s.rms_cm:.2f} | {folds} | {s.rms_reduced_cm:.2f} | "
-              f"{1e3 * float(np.median(times[(mode, recon)])):.2f} |")
+        print(
+            f"| {mode} | {'on' if recon else 'off'} | {s.rms_cm:.2f} | {folds} | {s.rms_reduced_cm:.2f} | "
+            f"{1e3 * float(np.median(times[(mode, recon)])):.2f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -44,10 +44,22 @@ def streams(db: MotionDatabase, inputs: list[str], sensors: list[str], limit: in
     return out
 
 
-def make_graph(db: MotionDatabase, sites: list[int], reconstruct: bool, window: int) -> "_core.NeighbourhoodGraph":
-    return _core.NeighbourhoodGraph(db.clip_index, db.site_positions, db.site_orientations,
-                                    db.root_velocity, db.root_height, db.root_yaw_rate, db.fps,
-                                    sites, None, window=window, reconstruct=reconstruct)
+def make_graph(
+    db: MotionDatabase, sites: list[int], reconstruct: bool, window: int
+) -> _core.NeighbourhoodGraph:
+    return _core.NeighbourhoodGraph(
+        db.clip_index,
+        db.site_positions,
+        db.site_orientations,
+        db.root_velocity,
+        db.root_height,
+        db.root_yaw_rate,
+        db.fps,
+        sites,
+        None,
+        window=window,
+        reconstruct=reconstruct,
+    )
 
 
 def main() -> None:
@@ -68,8 +80,10 @@ def main() -> None:
     takes = streams(db, args.inputs, sensors, args.frames)
     if not takes:
         raise SystemExit("no test take outside the database among the inputs")
-    graphs = {"paper (R)": make_graph(db, sites, True, args.window),
-              "tautges (UR)": make_graph(db, sites, False, args.window)}
+    graphs = {
+        "paper (R)": make_graph(db, sites, True, args.window),
+        "tautges (UR)": make_graph(db, sites, False, args.window),
+    }
     search, times = [], {name: [] for name in graphs}
     for rows in takes:
         for name, graph in graphs.items():
@@ -84,8 +98,10 @@ def main() -> None:
                 times[name].append(c - b)
     frames = sum(len(r) for r in takes)
     print(f"database {args.db}: {db.n_frames} frames, {len(db.clips)} clips; tree build {build:.2f} s")
-    print(f"queries: {frames} frames from {len(takes)} held-out takes; k={args.k}, w={args.window}, "
-          f"sensors={','.join(sensors)}; single thread")
+    print(
+        f"queries: {frames} frames from {len(takes)} held-out takes; k={args.k}, w={args.window}, "
+        f"sensors={','.join(sensors)}; single thread"
+    )
     print("| stage | median ms | p99 ms |")
     print("|---|---|---|")
     s = np.array(search) * 1e3
@@ -97,9 +113,11 @@ def main() -> None:
         print(f"| search + graph {name} | {np.median(total):.3f} | {np.percentile(total, 99):.3f} |")
     for name, graph in graphs.items():
         st = graph.stats
-        print(f"{name}: state {graph.state_bytes / 1024:.1f} KiB; frames {st['frames']}, reconstructed "
-              f"frames {st['reconstructed_frames']} (ratio {st['ratio']:.3f}), reconstructed paths "
-              f"{st['reconstructed_paths']}")
+        print(
+            f"{name}: state {graph.state_bytes / 1024:.1f} KiB; frames {st['frames']}, reconstructed "
+            f"frames {st['reconstructed_frames']} (ratio {st['ratio']:.3f}), reconstructed paths "
+            f"{st['reconstructed_paths']}"
+        )
 
 
 if __name__ == "__main__":

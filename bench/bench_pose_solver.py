@@ -46,7 +46,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -69,9 +68,16 @@ def make_solver(db: MotionDatabase, sensors=SENSORS, weights=None, **config) -> 
     """A PoseSolver on the database skeleton with the sites of ``sensors``."""
     sk = db.skeleton
     sites = [db.sites[i] for i in db.site_indices(list(sensors))]
-    return _core.PoseSolver(sk.parents, sk.offsets, [sk.index(s.joint) for s in sites],
-                            np.array([s.offset for s in sites]), np.array([s.mount for s in sites]),
-                            weights, db.fps, **config)
+    return _core.PoseSolver(
+        sk.parents,
+        sk.offsets,
+        [sk.index(s.joint) for s in sites],
+        np.array([s.offset for s in sites]),
+        np.array([s.mount for s in sites]),
+        weights,
+        db.fps,
+        **config,
+    )
 
 
 class CandidatePoses:
@@ -86,15 +92,19 @@ class CandidatePoses:
 
     def poses(self, frames: np.ndarray) -> np.ndarray:
         rot = np.array(self.db.rotations[frames], dtype=np.float64)
-        root = Rotation.from_quat(np.array(self.db.site_orientations[frames, self.root_site], dtype=np.float64))
+        root = Rotation.from_quat(
+            np.array(self.db.site_orientations[frames, self.root_site], dtype=np.float64)
+        )
         rot[:, 0] = (root * self.mount_inv).as_quat()
         return rot
 
     def root_motion(self, frames: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, float, float]:
         db = self.db
-        return (weights @ np.asarray(db.root_velocity[frames], float),
-                float(weights @ np.asarray(db.root_yaw_rate[frames], float)),
-                float(weights @ np.asarray(db.root_height[frames], float)))
+        return (
+            weights @ np.asarray(db.root_velocity[frames], float),
+            float(weights @ np.asarray(db.root_yaw_rate[frames], float)),
+            float(weights @ np.asarray(db.root_height[frames], float)),
+        )
 
     def root_acceleration(self, frames: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Weighted mean free acceleration of the root site (heading frame)."""
@@ -132,12 +142,19 @@ def timing(db: MotionDatabase, n_solves: int, ks=(8, 16, 32), **config) -> dict:
             iters.append(info["iterations"])
         ms = np.array(times[2:]) * 1e3  # the first two frames have no control term
         cms = np.array(cpu[2:]) * 1e3
-        out[k] = {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),
-                  "cpu_median_ms": float(np.median(cms)), "cpu_p99_ms": float(np.percentile(cms, 99)),
-                  "mean_iterations": float(np.mean(iters[2:])), "n_parameters": info["n_parameters"]}
-        print(f"K={k:3d}  n={info['n_parameters']}  wall median {out[k]['median_ms']:.3f} ms  "
-              f"p99 {out[k]['p99_ms']:.3f} ms   thread CPU median {out[k]['cpu_median_ms']:.3f} ms  "
-              f"p99 {out[k]['cpu_p99_ms']:.3f} ms  iterations {out[k]['mean_iterations']:.2f}")
+        out[k] = {
+            "median_ms": float(np.median(ms)),
+            "p99_ms": float(np.percentile(ms, 99)),
+            "cpu_median_ms": float(np.median(cms)),
+            "cpu_p99_ms": float(np.percentile(cms, 99)),
+            "mean_iterations": float(np.mean(iters[2:])),
+            "n_parameters": info["n_parameters"],
+        }
+        print(
+            f"K={k:3d}  n={info['n_parameters']}  wall median {out[k]['median_ms']:.3f} ms  "
+            f"p99 {out[k]['p99_ms']:.3f} ms   thread CPU median {out[k]['cpu_median_ms']:.3f} ms  "
+            f"p99 {out[k]['cpu_p99_ms']:.3f} ms  iterations {out[k]['mean_iterations']:.2f}"
+        )
     return out
 
 
@@ -176,11 +193,12 @@ def collect(db: MotionDatabase, data: Path, cache: Path, n_paths: int, pattern: 
         frames = np.full((truth.n_frames, n_paths), -1, np.int64)
         costs = np.full((truth.n_frames, n_paths), np.inf)
         for t, (f, c) in enumerate(rec.recorded):
-            frames[t, :len(f)] = f
-            costs[t, :len(c)] = c
+            frames[t, : len(f)] = f
+            costs[t, : len(c)] = c
         assert np.array_equal(frames[:, 0], result.database_frames)
-        out.append({"name": path.stem, "truth": truth, "readings": signals.values, "frames": frames,
-                    "costs": costs})
+        out.append(
+            {"name": path.stem, "truth": truth, "readings": signals.values, "frames": frames, "costs": costs}
+        )
         print(f"  {path.stem}: {truth.n_frames} frames, {time.perf_counter() - t0:.1f} s", flush=True)
     np.savez(cache, takes=np.array(out, dtype=object), allow_pickle=True)
     return out
@@ -190,8 +208,15 @@ def run_select(cp: CandidatePoses, take: dict) -> np.ndarray:
     return cp.poses(take["frames"][:, 0])
 
 
-def run_optimise(db: MotionDatabase, cp: CandidatePoses, take: dict, n_candidates: int, config: dict,
-                 timings: list | None = None, diagnostics: list | None = None) -> np.ndarray:
+def run_optimise(
+    db: MotionDatabase,
+    cp: CandidatePoses,
+    take: dict,
+    n_candidates: int,
+    config: dict,
+    timings: list | None = None,
+    diagnostics: list | None = None,
+) -> np.ndarray:
     config = dict(config)
     use_acc = bool(config.pop("root_acceleration", True))
     solver = make_solver(db, **config)
@@ -237,8 +262,10 @@ def heldout(args) -> None:
     n_frames = sum(tk["truth"].n_frames for tk in takes)
     print(f"{len(takes)} takes, {n_frames} frames")
     sel = [run_select(cp, tk) for tk in takes]
-    print(f"select                       {error_cm(takes, sel):6.2f} cm   causal-smoothed "
-          f"{error_cm(takes, [causal(r) for r in sel]):6.2f} cm")
+    print(
+        f"select                       {error_cm(takes, sel):6.2f} cm   causal-smoothed "
+        f"{error_cm(takes, [causal(r) for r in sel]):6.2f} cm"
+    )
 
     def report(label: str, n_cand: int, config: dict) -> float:
         timings: list[float] = []
@@ -247,16 +274,26 @@ def heldout(args) -> None:
         e, es = error_cm(takes, opt), error_cm(takes, [causal(r) for r in opt])
         ms = np.array(timings) * 1e3
         d = np.mean(np.array(diag), axis=0)
-        print(f"{label:28s} {e:6.2f} cm   causal-smoothed {es:6.2f} cm   "
-              f"solve median {np.median(ms):.2f} ms p99 {np.percentile(ms, 99):.2f} ms   "
-              f"control distance {d[0]:.1f} -> {d[1]:.1f} m/s^2", flush=True)
+        print(
+            f"{label:28s} {e:6.2f} cm   causal-smoothed {es:6.2f} cm   "
+            f"solve median {np.median(ms):.2f} ms p99 {np.percentile(ms, 99):.2f} ms   "
+            f"control distance {d[0]:.1f} -> {d[1]:.1f} m/s^2",
+            flush=True,
+        )
         return e
 
     if args.grid:
         results = []
-        grid = json.loads(args.grid) if args.grid != "default" else {
-            "K": [8, 16, 32], "w_control": [0.0, 1e-4, 1e-3, 1e-2], "w_smooth": [0.0, 1.0, 10.0, 100.0],
-            "prior_epsilon": [1e-3, 1e-2, 1e-1]}
+        grid = (
+            json.loads(args.grid)
+            if args.grid != "default"
+            else {
+                "K": [8, 16, 32],
+                "w_control": [0.0, 1e-4, 1e-3, 1e-2],
+                "w_smooth": [0.0, 1.0, 10.0, 100.0],
+                "prior_epsilon": [1e-3, 1e-2, 1e-1],
+            }
+        )
         keys = list(grid)
         for values in itertools.product(*(grid[k] for k in keys)):
             cfg = dict(zip(keys, values))
@@ -271,10 +308,16 @@ def heldout(args) -> None:
         report(f"no control K={args.candidates}", args.candidates, {"w_control": 0.0})
         for stencil in ("central", "backward"):
             for w in (1e-5, 1e-3):
-                report(f"sequence {stencil} w={w:g} K={args.candidates}", args.candidates,
-                       {"control": "sequence", "stencil": stencil, "w_control": w})
-        report(f"sequence, integrated root K={args.candidates}", args.candidates,
-               {"control": "sequence", "w_control": 1e-3, "root_acceleration": False})
+                report(
+                    f"sequence {stencil} w={w:g} K={args.candidates}",
+                    args.candidates,
+                    {"control": "sequence", "stencil": stencil, "w_control": w},
+                )
+        report(
+            f"sequence, integrated root K={args.candidates}",
+            args.candidates,
+            {"control": "sequence", "w_control": 1e-3, "root_acceleration": False},
+        )
 
 
 def main() -> None:
@@ -285,10 +328,19 @@ def main() -> None:
     p.add_argument("--cache", default="/tmp/bench_pose_solver_cache.npz")
     p.add_argument("--solves", type=int, default=2000)
     p.add_argument("--candidates", type=int, default=32)
-    p.add_argument("--takes", choices=("001", "all"), default="001",
-                   help="the test takes: HDM_bd_*_001_120.amc (default) or every take of bd")
-    p.add_argument("--grid", nargs="?", const="default", default=None,
-                   help="weight search; optionally a JSON dict of lists, e.g. '{\"w_control\": [0, 1e-3]}'")
+    p.add_argument(
+        "--takes",
+        choices=("001", "all"),
+        default="001",
+        help="the test takes: HDM_bd_*_001_120.amc (default) or every take of bd",
+    )
+    p.add_argument(
+        "--grid",
+        nargs="?",
+        const="default",
+        default=None,
+        help="weight search; optionally a JSON dict of lists, e.g. '{\"w_control\": [0, 1e-3]}'",
+    )
     args = p.parse_args()
     if args.what == "timing":
         db = MotionDatabase.open(args.db, verify=False)

@@ -38,8 +38,17 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=None)
     args = ap.parse_args()
     for protocol in args.protocols.split(","):
-        argv = ["evaluate", "--experiment", args.experiments, "--protocol", protocol, "--data", args.data,
-                "--out", str(Path(args.out) / protocol)]
+        argv = [
+            "evaluate",
+            "--experiment",
+            args.experiments,
+            "--protocol",
+            protocol,
+            "--data",
+            args.data,
+            "--out",
+            str(Path(args.out) / protocol),
+        ]
         if args.cache:
             argv += ["--cache", args.cache]
         if args.jobs:

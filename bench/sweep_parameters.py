@@ -16,8 +16,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
-
 from sparsemocap.database import MotionDatabase
 from sparsemocap.evaluation import check_held_out, evaluate_take, prepare_test_take, summarize
 from sparsemocap.mocap_files import discover
@@ -42,18 +40,25 @@ def main() -> None:
     ap.add_argument("--values", required=True, help="comma-separated values")
     ap.add_argument("--sensors", default="lwrist,rwrist,lankle,rankle")
     ap.add_argument("--every", type=int, default=1, help="use every n-th take")
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="further fixed Reconstructor keywords")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="further fixed Reconstructor keywords",
+    )
     args = ap.parse_args()
     db = MotionDatabase.open(args.db, verify=False)
     sensors = args.sensors.split(",")
-    files = [f for f in discover([args.takes]) if f.performer == args.performer][::args.every]
+    files = [f for f in discover([args.takes]) if f.performer == args.performer][:: args.every]
     check_held_out(db, files)
     prepared = [prepare_test_take(f, db, sensors) for f in files]
     fixed = {k: _value(v) for k, v in (s.split("=", 1) for s in args.set)}
     frames = sum(t.n_frames for t, _ in prepared)
-    print(f"{len(files)} takes of {args.performer} ({frames} frames), sensors {args.sensors}, "
-          f"fixed {fixed or '{}'}")
+    print(
+        f"{len(files)} takes of {args.performer} ({frames} frames), sensors {args.sensors}, "
+        f"fixed {fixed or '{}'}"
+    )
     print(f"| {args.param} | mean RMS cm | reduced cm | reconstructed-frame ratio | ms/frame |")
     print("|---|---|---|---|---|")
     for value in (_value(v) for v in args.values.split(",")):
@@ -66,8 +71,11 @@ def main() -> None:
             metrics.append(evaluate_take(truth, out.motion.rotations))
         elapsed = time.perf_counter() - t0
         s = summarize(metrics)
-        print(f"| {value} | {s.rms_cm:.2f} | {s.rms_reduced_cm:.2f} | {ratio_num / frames:.3f} | "
-              f"{1e3 * elapsed / frames:.2f} |", flush=True)
+        print(
+            f"| {value} | {s.rms_cm:.2f} | {s.rms_reduced_cm:.2f} | {ratio_num / frames:.3f} | "
+            f"{1e3 * elapsed / frames:.2f} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -52,11 +52,12 @@ from __future__ import annotations
 import math
 import os
 import re
-from itertools import chain
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import chain
 from pathlib import Path
 from types import MappingProxyType
-from typing import Callable, Mapping, Sequence, Union
+from typing import Callable, Union
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -101,7 +102,6 @@ def _xyz_euler_matrix(angles: np.ndarray, order: str) -> np.ndarray:
     written in ASF) applied in ``order`` about the fixed axes."""
     seq = order.lower()
     return Rotation.from_euler(seq, [angles["xyz".index(a)] for a in seq]).as_matrix()
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,7 +287,7 @@ def _section_body(lines: Sequence[_Line], i: int) -> tuple[list[_Line], int]:
     j = i + 1
     while j < len(lines) and not lines[j][1][0].startswith(":"):
         j += 1
-    return list(lines[i + 1:j]), j
+    return list(lines[i + 1 : j]), j
 
 
 class _AsfParser:
@@ -392,8 +392,9 @@ class _AsfParser:
                     raise self.error(f"expected 'begin' of a bone block, got {' '.join(toks)!r}", n)
                 block, begin = [], n
             elif word == "begin":
-                raise self.error(f"'begin' inside the bone block that starts at line {begin} "
-                                 "(missing 'end')", n)
+                raise self.error(
+                    f"'begin' inside the bone block that starts at line {begin} (missing 'end')", n
+                )
             elif word == "end":
                 if len(toks) != 1:
                     raise self.error(f"unexpected {' '.join(toks[1:])!r} after 'end'", n)
@@ -418,8 +419,7 @@ class _AsfParser:
                 while k < len(block) and block[k][1][0].startswith("("):
                     toks += block[k][1]
                     k += 1
-            elif key not in ("id", "name", "direction", "length", "axis", "dof",
-                             "bodymass", "cofmass"):
+            elif key not in ("id", "name", "direction", "length", "axis", "dof", "bodymass", "cofmass"):
                 raise self.error(f"unknown bone entry {toks[0]!r}", n)
             if key in fields:
                 raise self.error(f"bone entry {key!r} given twice", n)
@@ -448,16 +448,17 @@ class _AsfParser:
         if args:
             raise self.error(f"unexpected {' '.join(args)!r} after :hierarchy", line)
         if not body or [t.lower() for t in body[0][1]] != ["begin"]:
-            raise self.error("':hierarchy' must start with 'begin'",
-                             body[0][0] if body else line)
+            raise self.error("':hierarchy' must start with 'begin'", body[0][0] if body else line)
         end = next((k for k, (_, t) in enumerate(body) if t[0].lower() == "end"), None)
         if end is None:
             raise self.error("':hierarchy' has no 'end'", body[-1][0])
         if len(body[end][1]) != 1:
             raise self.error("unexpected tokens after 'end'", body[end][0])
         if end != len(body) - 1:
-            raise self.error(f"unexpected line after the end of ':hierarchy': "
-                             f"{' '.join(body[end + 1][1])!r}", body[end + 1][0])
+            raise self.error(
+                f"unexpected line after the end of ':hierarchy': {' '.join(body[end + 1][1])!r}",
+                body[end + 1][0],
+            )
         for n, toks in body[1:end]:
             self._edges(n, toks)
 
@@ -496,7 +497,7 @@ def _check_tree(p: _AsfParser) -> None:
         while chain[-1] not in reaches_root:
             up = parent[chain[-1]]
             if up in on_chain:
-                cycle = chain[chain.index(up):]
+                cycle = chain[chain.index(up) :]
                 line = max(p.edge_line[b] for b in cycle)
                 raise p.error(f"hierarchy has a cycle: {' -> '.join(cycle + [up])}", line)
             chain.append(up)
@@ -536,7 +537,7 @@ def _limits(p: _AsfParser, args: list[str], n: int, n_dofs: int) -> tuple[tuple[
     pairs = []
     k = 0
     while k < len(toks):
-        group = toks[k:k + 4]
+        group = toks[k : k + 4]
         if len(group) < 4 or group[0] != "(" or group[3] != ")":
             raise p.error(f"limits must be '(low high)' pairs, got {' '.join(args)!r}", n)
         lo, hi = (_limit_value(p, t, n) for t in group[1:3])
@@ -584,8 +585,9 @@ def _make_bone(p: _AsfParser, raw: dict, scale: float, to_rad: float) -> AsfBone
         dofs = tuple(a.lower() for a in args)
         bad = [a for a in dofs if a not in _BONE_DOFS]
         if bad or not dofs or len(set(dofs)) != len(dofs):
-            raise p.error(f"bad dof list {' '.join(args)!r} (channels rx ry rz tx ty tz l, "
-                          "each at most once)", n)
+            raise p.error(
+                f"bad dof list {' '.join(args)!r} (channels rx ry rz tx ty tz l, each at most once)", n
+            )
     limits: tuple[tuple[float, float], ...] = ()
     if "limits" in raw:
         args, n = raw["limits"]
@@ -604,8 +606,17 @@ def _make_bone(p: _AsfParser, raw: dict, scale: float, to_rad: float) -> AsfBone
             if not args:
                 raise p.error(f"{key} needs a value", n)
             _vector(p, args, n, key, count=len(args))
-    return AsfBone(name=name, id=bone_id, direction=direction, length=length * scale,
-                   axis=axis, axis_order=order, dofs=dofs, limits=limits, line=raw["line"])
+    return AsfBone(
+        name=name,
+        id=bone_id,
+        direction=direction,
+        length=length * scale,
+        axis=axis,
+        axis_order=order,
+        dofs=dofs,
+        limits=limits,
+        line=raw["line"],
+    )
 
 
 def _make_root(p: _AsfParser, scale: float, to_rad: float) -> AsfRoot:
@@ -614,8 +625,7 @@ def _make_root(p: _AsfParser, scale: float, to_rad: float) -> AsfRoot:
     args, n = p.root["order"]
     order = tuple(a.lower() for a in args)
     if not order or any(a not in _ROOT_CHANNELS for a in order) or len(set(order)) != len(order):
-        raise p.error(f"bad root order {' '.join(args)!r} (channels TX TY TZ RX RY RZ, "
-                      "each at most once)", n)
+        raise p.error(f"bad root order {' '.join(args)!r} (channels TX TY TZ RX RY RZ, each at most once)", n)
     axis = "XYZ"
     if "axis" in p.root:
         args, n = p.root["axis"]
@@ -627,8 +637,7 @@ def _make_root(p: _AsfParser, scale: float, to_rad: float) -> AsfRoot:
         position = _vector(p, *p.root["position"], "root position")
     if "orientation" in p.root:
         orientation = _vector(p, *p.root["orientation"], "root orientation")
-    return AsfRoot(order=order, axis=axis, position=position * scale,
-                   orientation=orientation * to_rad)
+    return AsfRoot(order=order, axis=axis, position=position * scale, orientation=orientation * to_rad)
 
 
 def _dfs_order(hierarchy: Mapping[str, Sequence[str]]) -> list[tuple[str, str]]:
@@ -643,16 +652,21 @@ def _dfs_order(hierarchy: Mapping[str, Sequence[str]]) -> list[tuple[str, str]]:
 
 
 def _build_skeleton(p: _AsfParser, root: AsfRoot, bones: Mapping[str, AsfBone]) -> Skeleton:
-    names, parents, offsets, ends, axes, dofs = ["root"], [-1], [np.zeros(3)], [False], \
-        [Rotation.from_matrix(root.axis_matrix).as_quat()], [root.order]
+    names, parents, offsets, ends, axes, dofs = (
+        ["root"],
+        [-1],
+        [np.zeros(3)],
+        [False],
+        [Rotation.from_matrix(root.axis_matrix).as_quat()],
+        [root.order],
+    )
     index = {"root": 0}
     for bone, parent in _dfs_order(p.hierarchy):
         b = bones[bone]
         index[bone] = len(names)
         names.append(bone)
         parents.append(index[parent])
-        offsets.append(np.zeros(3) if parent == "root"
-                       else bones[parent].direction * bones[parent].length)
+        offsets.append(np.zeros(3) if parent == "root" else bones[parent].direction * bones[parent].length)
         ends.append(False)
         axes.append(Rotation.from_matrix(b.axis_matrix).as_quat())
         dofs.append(b.dofs)
@@ -667,9 +681,15 @@ def _build_skeleton(p: _AsfParser, root: AsfRoot, bones: Mapping[str, AsfBone]) 
             axes.append(_IDENTITY)
             dofs.append(())
     return Skeleton(
-        names=tuple(names), parents=np.array(parents), offsets=np.array(offsets),
-        rotation_orders=tuple("" if e else "ZXY" for e in ends), is_end=np.array(ends),
-        name=p.name, bone_axes=np.array(axes), dofs=tuple(dofs))
+        names=tuple(names),
+        parents=np.array(parents),
+        offsets=np.array(offsets),
+        rotation_orders=tuple("" if e else "ZXY" for e in ends),
+        is_end=np.array(ends),
+        name=p.name,
+        bone_axes=np.array(axes),
+        dofs=tuple(dofs),
+    )
 
 
 def read_asf(path: PathLike) -> AsfSkeleton:
@@ -697,11 +717,17 @@ def read_asf(path: PathLike) -> AsfSkeleton:
     if "mass" in parser.units:
         mass = _number(parser.units["mass"][0], path, parser.units["mass"][1], "units mass")
     return AsfSkeleton(
-        skeleton=_build_skeleton(parser, root, bones), root=root,
+        skeleton=_build_skeleton(parser, root, bones),
+        root=root,
         bones=MappingProxyType(bones),
         hierarchy=MappingProxyType({k: tuple(v) for k, v in parser.hierarchy.items()}),
-        length_scale=scale, angle_unit=angle_unit, mass=mass, version=parser.version,
-        name=parser.name, path=str(path))
+        length_scale=scale,
+        angle_unit=angle_unit,
+        mass=mass,
+        version=parser.version,
+        name=parser.name,
+        path=str(path),
+    )
 
 
 # --------------------------------------------------------------------------
@@ -726,16 +752,16 @@ class _AmcScan:
         self.angle_unit: str | None = None
         self.fully = False
         self.first = 0
-        self.number = -1           # number of the current frame as written
-        self.frame = -1            # index of the current frame
+        self.number = -1  # number of the current frame as written
+        self.frame = -1  # index of the current frame
         self.frame_line = 0
         self.seen: set[bytes] = set()
         # bones the fast path may take: none before the first frame, then
         # every ASF bone, or the bones of frame 1 in a :FULLY-SPECIFIED file
         self.allowed: Mapping[bytes, int] = {}
         self.union: set[bytes] = set()
-        self.frame_sets: list[set[bytes]] = []   # bones of each frame (not fully specified)
-        self.rows: dict[bytes, list[list[bytes]]] = {}   # per bone: tokens of its lines
+        self.frame_sets: list[set[bytes]] = []  # bones of each frame (not fully specified)
+        self.rows: dict[bytes, list[list[bytes]]] = {}  # per bone: tokens of its lines
 
     def error(self, message: str, line: int | None) -> MocapFormatError:
         return MocapFormatError(message, self.path, line)
@@ -778,8 +804,9 @@ class _AmcScan:
         if self.frame >= 0:
             self.close_frame(final=False)
             if number != self.number + 1:
-                raise self.error(f"frame number {number} follows {self.number} "
-                                 f"(expected {self.number + 1})", line)
+                raise self.error(
+                    f"frame number {number} follows {self.number} (expected {self.number + 1})", line
+                )
         else:
             self.first = number
             self.allowed = self.counts
@@ -820,8 +847,7 @@ class _AmcScan:
             raise self.error(f"bone {name!r} has {len(toks) - 1} values, expected {n}", line)
         if head in self.seen:
             raise self.error(f"bone {name!r} repeated in frame {self.number}", line)
-        raise self.error(f"bone {name!r} is not in the first frame (the file is :FULLY-SPECIFIED)",
-                         line)
+        raise self.error(f"bone {name!r} is not in the first frame (the file is :FULLY-SPECIFIED)", line)
 
     # --- values ------------------------------------------------------------
 
@@ -913,8 +939,9 @@ def _scan_lines(st: _AmcScan) -> int:
     return line
 
 
-def _scan_amc(path: PathLike, data: bytes, counts: Mapping[bytes, int]
-              ) -> tuple[_AmcScan, dict[bytes, np.ndarray]]:
+def _scan_amc(
+    path: PathLike, data: bytes, counts: Mapping[bytes, int]
+) -> tuple[_AmcScan, dict[bytes, np.ndarray]]:
     """Validate the whole file; errors are reported in file order."""
     st = _AmcScan(path, data.splitlines(), counts)
     try:
@@ -942,9 +969,12 @@ def _reject_unmodelled(st: _AmcScan, asf: AsfSkeleton) -> None:
             continue
         extra = [d for d in asf.bones[name].dofs if d not in _ROT_DOFS]
         if extra:
-            raise st.error(f"bone {name!r} animates channels {' '.join(extra)} (ASF line "
-                           f"{asf.bones[name].line}); only rotations are supported "
-                           "below the root", st.line_of(head, 0))
+            raise st.error(
+                f"bone {name!r} animates channels {' '.join(extra)} (ASF line "
+                f"{asf.bones[name].line}); only rotations are supported "
+                "below the root",
+                st.line_of(head, 0),
+            )
 
 
 def read_amc_frames(path: PathLike, asf: AsfSkeleton) -> AmcFrames:
@@ -973,9 +1003,14 @@ def read_amc_frames(path: PathLike, asf: AsfSkeleton) -> AmcFrames:
         values[_s(head)] = arr
         present[_s(head)] = mask
     return AmcFrames(
-        path=str(path), first_frame=st.first, n_frames=n_frames,
-        angle_unit=st.angle_unit or asf.angle_unit, fully_specified=st.fully,
-        values=MappingProxyType(values), present=MappingProxyType(present))
+        path=str(path),
+        first_frame=st.first,
+        n_frames=n_frames,
+        angle_unit=st.angle_unit or asf.angle_unit,
+        fully_specified=st.fully,
+        values=MappingProxyType(values),
+        present=MappingProxyType(present),
+    )
 
 
 def _euler_sequence(channels: Sequence[str]) -> tuple[str, list[int]]:
@@ -1023,7 +1058,7 @@ def _bone_quaternions(frames: AmcFrames, asf: AsfSkeleton) -> dict[str, np.ndarr
     for bone, values in frames.values.items():
         seq, cols = _euler_sequence(asf.channels(bone))
         angles = np.zeros((frames.n_frames, 3))
-        angles[:, :len(cols)] = values[:, cols]
+        angles[:, : len(cols)] = values[:, cols]
         groups.setdefault(seq, []).append((bone, angles))
     out: dict[str, np.ndarray] = {}
     for seq, members in groups.items():
@@ -1032,8 +1067,9 @@ def _bone_quaternions(frames: AmcFrames, asf: AsfSkeleton) -> dict[str, np.ndarr
             stacked = np.radians(stacked)
         quats = _euler_quaternions(seq, stacked)
         for k, (bone, _) in enumerate(members):
-            out[bone] = _conjugate(quats[k * frames.n_frames:(k + 1) * frames.n_frames],
-                                   _axis_matrix(asf, bone))
+            out[bone] = _conjugate(
+                quats[k * frames.n_frames : (k + 1) * frames.n_frames], _axis_matrix(asf, bone)
+            )
     return out
 
 
@@ -1063,8 +1099,9 @@ def _motion(frames: AmcFrames, asf: AsfSkeleton, fps: float, name: str, source: 
         if axis in asf.root.order:
             translation[:, k] = root[:, asf.root.order.index(axis)]
     translation = translation * asf.length_scale + asf.root.position
-    return Motion(skeleton=skel, fps=fps, root_translation=translation, rotations=rotations,
-                  name=name, source=source)
+    return Motion(
+        skeleton=skel, fps=fps, root_translation=translation, rotations=rotations, name=name, source=source
+    )
 
 
 _RATE_SUFFIX = re.compile(r"_([0-9]+)\Z")

@@ -63,8 +63,7 @@ _POSITION_TOLERANCE = 1e-6
 #: Channels of a static ROOT (degrees or file units) may vary by this much.
 _ANGLE_TOLERANCE = 1e-6
 
-_CHANNEL_NAMES = {f"{a.lower()}{kind}": f"{a}{kind}"
-                  for a in "XYZ" for kind in ("position", "rotation")}
+_CHANNEL_NAMES = {f"{a.lower()}{kind}": f"{a}{kind}" for a in "XYZ" for kind in ("position", "rotation")}
 _INT_RE = re.compile(r"[0-9]+\Z")
 
 
@@ -79,7 +78,8 @@ def units_to_metres(units: str | float) -> float:
         except ValueError:
             raise SparsemocapError(
                 f"unknown length unit {units!r}; use one of {sorted(UNITS)} "
-                "or a number of metres per file unit") from None
+                "or a number of metres per file unit"
+            ) from None
     else:
         scale = float(units)
     if not (math.isfinite(scale) and scale > 0):
@@ -90,6 +90,7 @@ def units_to_metres(units: str | float) -> float:
 # --------------------------------------------------------------------------
 # Reading
 # --------------------------------------------------------------------------
+
 
 @dataclass
 class _Node:
@@ -127,7 +128,7 @@ class _Lexer:
     def __init__(self, lines: list[str], path: str) -> None:
         self.lines = lines
         self.path = path
-        self.index = -1          # index of the current line
+        self.index = -1  # index of the current line
         self.tokens: list[str] = []
         self.pos = 0
 
@@ -143,8 +144,7 @@ class _Lexer:
         """The next token and its line; a truncation error names ``expected``."""
         while self.pos >= len(self.tokens):
             if self.index + 1 >= len(self.lines):
-                raise self.error(f"unexpected end of file (truncated?): expected {expected}",
-                                 len(self.lines))
+                raise self.error(f"unexpected end of file (truncated?): expected {expected}", len(self.lines))
             self.index += 1
             self.tokens = self.lines[self.index].split()
             self.pos = 0
@@ -153,7 +153,7 @@ class _Lexer:
 
     def rest_of_line(self) -> list[str]:
         """The remaining tokens of the current line (consumed)."""
-        rest = self.tokens[self.pos:]
+        rest = self.tokens[self.pos :]
         self.pos = len(self.tokens)
         return rest
 
@@ -177,11 +177,11 @@ def _parse_channels(tokens: list[str], lex: _Lexer, node: _Node) -> list[str]:
         raise lex.error(f"CHANNELS of {node.name!r} must start with a channel count")
     count, names = int(tokens[0]), tokens[1:]
     if count != len(names):
-        raise lex.error(f"CHANNELS of {node.name!r} says {count} channels "
-                        f"but lists {len(names)}")
+        raise lex.error(f"CHANNELS of {node.name!r} says {count} channels but lists {len(names)}")
     if count not in (3, 6):
-        raise lex.error(f"CHANNELS of {node.name!r}: {count} channels; "
-                        "only 3 (rotation or position) or 6 are supported")
+        raise lex.error(
+            f"CHANNELS of {node.name!r}: {count} channels; only 3 (rotation or position) or 6 are supported"
+        )
     channels = []
     for nm in names:
         ch = _CHANNEL_NAMES.get(nm.lower())
@@ -192,13 +192,15 @@ def _parse_channels(tokens: list[str], lex: _Lexer, node: _Node) -> list[str]:
         raise lex.error(f"CHANNELS of {node.name!r}: repeated channel in {' '.join(names)}")
     n_pos = sum(ch.endswith("position") for ch in channels)
     if n_pos not in (0, 3) or (count == 6 and n_pos != 3):
-        raise lex.error(f"CHANNELS of {node.name!r}: {' '.join(names)} is neither "
-                        "3 rotations, 3 positions nor 3 of each")
+        raise lex.error(
+            f"CHANNELS of {node.name!r}: {' '.join(names)} is neither 3 rotations, 3 positions nor 3 of each"
+        )
     return channels
 
 
-def _open_node(lex: _Lexer, nodes: list[_Node], stack: list[int], keyword: str,
-               line: int, names: set[str]) -> None:
+def _open_node(
+    lex: _Lexer, nodes: list[_Node], stack: list[int], keyword: str, line: int, names: set[str]
+) -> None:
     """Parse ``ROOT name {``, ``JOINT name {`` or ``End Site {`` and push the node."""
     rest = lex.rest_of_line()
     brace = bool(rest) and rest[-1] == "{"
@@ -327,8 +329,9 @@ def _bad_token_line(rows: list[list[str]], first_line: int) -> tuple[int | None,
     return None, "frame data"  # pragma: no cover - numpy and float() disagreed
 
 
-def _parse_frames(lines: list[str], first: int, n_frames: int, n_channels: int,
-                  frames_line: int, path: str) -> np.ndarray:
+def _parse_frames(
+    lines: list[str], first: int, n_frames: int, n_channels: int, frames_line: int, path: str
+) -> np.ndarray:
     """The frame rows ``lines[first:]`` as a ``[T, C]`` array (file units)."""
     rows = [ln.split() for ln in lines[first:]]
     counts = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
@@ -338,16 +341,19 @@ def _parse_frames(lines: list[str], first: int, n_frames: int, n_channels: int,
     k_wrong = int(wrong[0]) if len(wrong) else len(rows)
     k_extra = int(nonempty[n_frames]) if len(nonempty) > n_frames else len(rows)
     if k_extra < k_wrong:
-        raise MocapFormatError(f"more frame rows than 'Frames: {n_frames}'",
-                               path, first + 1 + k_extra)
+        raise MocapFormatError(f"more frame rows than 'Frames: {n_frames}'", path, first + 1 + k_extra)
     if k_wrong < len(rows):
         raise MocapFormatError(
-            f"frame row has {counts[k_wrong]} numbers, expected {n_channels} "
-            "(one per channel)", path, first + 1 + k_wrong)
+            f"frame row has {counts[k_wrong]} numbers, expected {n_channels} (one per channel)",
+            path,
+            first + 1 + k_wrong,
+        )
     if len(nonempty) < n_frames:
         raise MocapFormatError(
-            f"'Frames: {n_frames}' but the file has only {len(nonempty)} frame rows "
-            "(truncated?)", path, frames_line)
+            f"'Frames: {n_frames}' but the file has only {len(nonempty)} frame rows (truncated?)",
+            path,
+            frames_line,
+        )
     try:
         if any("_" in ln for ln in lines[first:]):
             raise ValueError  # float() accepts "1_0"; BVH does not
@@ -359,8 +365,7 @@ def _parse_frames(lines: list[str], first: int, n_frames: int, n_channels: int,
     finite = np.isfinite(data)
     if not finite.all():
         k = int(np.flatnonzero(~finite.all(axis=1))[0])
-        raise MocapFormatError("frame row contains NaN or infinity", path,
-                               first + 1 + int(nonempty[k]))
+        raise MocapFormatError("frame row contains NaN or infinity", path, first + 1 + int(nonempty[k]))
     return data
 
 
@@ -413,38 +418,46 @@ def _is_collapsible_root(nodes: list[_Node], data: np.ndarray, scale: float) -> 
     cols = child.position_columns()
     if child.is_end or cols is None:
         return False
-    block = data[:, root.first_column:root.first_column + len(root.channels or ())]
+    block = data[:, root.first_column : root.first_column + len(root.channels or ())]
     if np.all(np.ptp(block, axis=0) <= _ANGLE_TOLERANCE):
         return True
     return bool(np.max(np.ptp(data[:, cols] * scale, axis=0)) > _POSITION_TOLERANCE)
 
 
-def _build_motion(nodes: list[_Node], data: np.ndarray, scale: float, fps: float,
-                  path: str, collapse: bool) -> Motion:
+def _build_motion(
+    nodes: list[_Node], data: np.ndarray, scale: float, fps: float, path: str, collapse: bool
+) -> Motion:
     """Convert parsed nodes and frame data (file units) to a :class:`Motion`."""
     _end_names(nodes)
     rotations, orders = _local_rotations(nodes, data)
     collapse = collapse and _is_collapsible_root(nodes, data, scale)
     root = 1 if collapse else 0
     offsets = np.array([n.offset for n in nodes]) * scale
-    for j, node in enumerate(nodes[root + 1:], start=root + 1):
+    for j, node in enumerate(nodes[root + 1 :], start=root + 1):
         cols = node.position_columns()
         if cols is None:
             continue
         pos = data[:, cols] * scale
         spread = float(np.max(np.ptp(pos, axis=0)))
         if spread > _POSITION_TOLERANCE:
-            hint = (" (read with collapse_static_root=True to make it the root)"
-                    if j == 1 and len(nodes[0].children) == 1 else "")
+            hint = (
+                " (read with collapse_static_root=True to make it the root)"
+                if j == 1 and len(nodes[0].children) == 1
+                else ""
+            )
             raise MocapFormatError(
                 f"joint {node.name!r} has position channels that change over time "
                 f"(by up to {spread:.3g} m); per-frame joint translations are not "
-                f"supported{hint}", path, node.line)
+                f"supported{hint}",
+                path,
+                node.line,
+            )
         offsets[j] = pos[0]
 
     cols = nodes[root].position_columns()
-    translation = (np.broadcast_to(offsets[root], (data.shape[0], 3)).copy() if cols is None
-                   else data[:, cols] * scale)
+    translation = (
+        np.broadcast_to(offsets[root], (data.shape[0], 3)).copy() if cols is None else data[:, cols] * scale
+    )
     if collapse:
         # Fold the ROOT transform (per frame) into its child, the new root.
         r_root = Rotation.from_quat(rotations[:, 0])
@@ -463,12 +476,19 @@ def _build_motion(nodes: list[_Node], data: np.ndarray, scale: float, fps: float
         is_end=np.array([n.is_end for n in nodes], dtype=bool),
         name=stem,
     )
-    return Motion(skeleton=skeleton, fps=fps, root_translation=translation,
-                  rotations=np.ascontiguousarray(rotations), name=stem, source=path)
+    return Motion(
+        skeleton=skeleton,
+        fps=fps,
+        root_translation=translation,
+        rotations=np.ascontiguousarray(rotations),
+        name=stem,
+        source=path,
+    )
 
 
-def read_bvh(path: str | PathLike[str], units: str | float = "cm",
-             collapse_static_root: bool = True) -> Motion:
+def read_bvh(
+    path: str | PathLike[str], units: str | float = "cm", collapse_static_root: bool = True
+) -> Motion:
     """Read a BVH file into a :class:`Motion` (metres, x-first quaternions).
 
     Args:
@@ -511,12 +531,14 @@ def read_bvh(path: str | PathLike[str], units: str | float = "cm",
 # Writing
 # --------------------------------------------------------------------------
 
+
 def _check_name(name: str) -> None:
     """Names must survive the reader's whitespace splitting unchanged."""
     tokens = name.split()
     if not tokens or " ".join(tokens) != name or "{" in tokens or "}" in tokens:
-        raise SparsemocapError(f"node name {name!r} cannot be written to BVH "
-                               "(empty, braces, or non-single-space whitespace)")
+        raise SparsemocapError(
+            f"node name {name!r} cannot be written to BVH (empty, braces, or non-single-space whitespace)"
+        )
 
 
 def _euler_degrees(quats: np.ndarray, order: str) -> np.ndarray:
@@ -544,8 +566,7 @@ def _depth_first(skeleton: Skeleton) -> list[tuple[str, int]]:
     return events
 
 
-def _hierarchy_text(motion: Motion, scale: float, precision: int
-                    ) -> tuple[list[str], list[np.ndarray]]:
+def _hierarchy_text(motion: Motion, scale: float, precision: int) -> tuple[list[str], list[np.ndarray]]:
     """Header lines and the per-joint ``[T, k]`` channel blocks in file order."""
     sk = motion.skeleton
     n_children = np.bincount(sk.parents[1:], minlength=sk.n_nodes)
@@ -587,8 +608,9 @@ def _hierarchy_text(motion: Motion, scale: float, precision: int
     return lines, blocks
 
 
-def write_bvh(motion: Motion, path: str | PathLike[str], precision: int = 6,
-              units: str | float = "cm") -> None:
+def write_bvh(
+    motion: Motion, path: str | PathLike[str], precision: int = 6, units: str | float = "cm"
+) -> None:
     """Write ``motion`` as a BVH file (atomically: temp file + rename).
 
     Every joint gets three rotation channels in its ``rotation_orders``

@@ -14,11 +14,11 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -124,8 +124,9 @@ def clip_arrays(motion: Motion, fps: float = 30.0, step: int | None = None) -> C
     heading = heading_rotation(pose.positions[:, left], pose.positions[:, right])
     site_pos, site_ori = site_kinematics(clip, sites)
     inv_heading = heading.inv()
-    site_ori_h = np.stack([(inv_heading * Rotation.from_quat(site_ori[:, s])).as_quat()
-                           for s in range(len(sites))], axis=1)
+    site_ori_h = np.stack(
+        [(inv_heading * Rotation.from_quat(site_ori[:, s])).as_quat() for s in range(len(sites))], axis=1
+    )
     velocity = np.gradient(root, 1.0 / fps, axis=0) if n > 1 else np.zeros_like(root)
     yaw = _yaw_angle(heading)
     yaw_rate = np.gradient(yaw, 1.0 / fps) if n > 1 else np.zeros(n)
@@ -143,13 +144,13 @@ def clip_arrays(motion: Motion, fps: float = 30.0, step: int | None = None) -> C
         "frame_index": np.arange(n),
     }
     arrays = {k: np.ascontiguousarray(v, dtype=ARRAY_SPECS[k][0]) for k, v in arrays.items()}
-    info = ClipInfo(motion.name, motion.performer, motion.motion_class, motion.source,
-                    float(motion.fps), 0, n)
+    info = ClipInfo(
+        motion.name, motion.performer, motion.motion_class, motion.source, float(motion.fps), 0, n
+    )
     return ClipArrays(info, motion.skeleton, sites, arrays)
 
 
-def _load_and_compute(entry: MocapFile, fps: float, step: int | None,
-                      units: str | float) -> ClipArrays:
+def _load_and_compute(entry: MocapFile, fps: float, step: int | None, units: str | float) -> ClipArrays:
     return clip_arrays(load_motion(entry, units=units), fps=fps, step=step)
 
 
@@ -162,12 +163,24 @@ def _sha256(path: Path) -> str:
 
 
 def _sites_json(sites: Sequence[SensorSite]) -> list[dict]:
-    return [{"name": s.name, "joint": s.joint, "offset": np.asarray(s.offset).tolist(),
-             "mount": np.asarray(s.mount).tolist()} for s in sites]
+    return [
+        {
+            "name": s.name,
+            "joint": s.joint,
+            "offset": np.asarray(s.offset).tolist(),
+            "mount": np.asarray(s.mount).tolist(),
+        }
+        for s in sites
+    ]
 
 
-def write_database(out_dir: str | Path, clips: Sequence[ClipArrays], fps: float,
-                   sensor_step: int | None = None, overwrite: bool = False) -> Path:
+def write_database(
+    out_dir: str | Path,
+    clips: Sequence[ClipArrays],
+    fps: float,
+    sensor_step: int | None = None,
+    overwrite: bool = False,
+) -> Path:
     """Write clips (from :func:`clip_arrays`) as a database directory, atomically.
 
     The directory is assembled under a temporary name beside ``out_dir`` and
@@ -188,7 +201,8 @@ def write_database(out_dir: str | Path, clips: Sequence[ClipArrays], fps: float,
         if not c.skeleton.same_topology(reference):
             raise DatabaseError(
                 f"clip {c.info.name!r} ({c.info.source}) has skeleton {c.skeleton.name!r} whose "
-                f"joints differ from {reference.name!r}; one database holds one skeleton layout")
+                f"joints differ from {reference.name!r}; one database holds one skeleton layout"
+            )
     n_total = sum(c.info.length for c in clips)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
@@ -223,14 +237,18 @@ def _clip_table(clips: Sequence[ClipArrays]) -> list[ClipInfo]:
     table, start = [], 0
     for c in clips:
         info = c.info
-        table.append(ClipInfo(info.name, info.performer, info.motion_class, info.source,
-                              info.source_fps, start, info.length))
+        table.append(
+            ClipInfo(
+                info.name, info.performer, info.motion_class, info.source, info.source_fps, start, info.length
+            )
+        )
         start += info.length
     return table
 
 
-def _write_arrays(tmp: Path, clips: Sequence[ClipArrays], n_total: int,
-                  skeleton: Skeleton) -> dict[str, dict]:
+def _write_arrays(
+    tmp: Path, clips: Sequence[ClipArrays], n_total: int, skeleton: Skeleton
+) -> dict[str, dict]:
     """Write every array into ``tmp`` clip by clip (no concatenated copy in memory)."""
     n_sites, n_nodes = len(clips[0].sites), skeleton.n_nodes
     table: dict[str, dict] = {}
@@ -242,14 +260,13 @@ def _write_arrays(tmp: Path, clips: Sequence[ClipArrays], n_total: int,
         for index, c in enumerate(clips):
             n = c.info.length
             if name == "clip_index":
-                out[row:row + n] = index
+                out[row : row + n] = index
             else:
-                out[row:row + n] = c.arrays[name]
+                out[row : row + n] = c.arrays[name]
             row += n
         out.flush()
         del out
-        table[name] = {"file": path.name, "dtype": dtype, "shape": list(shape),
-                       "sha256": _sha256(path)}
+        table[name] = {"file": path.name, "dtype": dtype, "shape": list(shape), "sha256": _sha256(path)}
     return table
 
 
@@ -264,11 +281,19 @@ def _replace_dir(tmp: Path, out_dir: Path) -> None:
         os.replace(tmp, out_dir)
 
 
-def build_database(inputs: Sequence[str | Path], out_dir: str | Path, fps: float = 30.0,
-                   exclude_performers: Iterable[str] = (), asf: str | Path | None = None,
-                   labels: str | Path | None = None, step: int | None = None,
-                   units: str | float = "cm", jobs: int = 1, overwrite: bool = False,
-                   progress: ProgressCallback | None = None) -> "MotionDatabase":
+def build_database(
+    inputs: Sequence[str | Path],
+    out_dir: str | Path,
+    fps: float = 30.0,
+    exclude_performers: Iterable[str] = (),
+    asf: str | Path | None = None,
+    labels: str | Path | None = None,
+    step: int | None = None,
+    units: str | float = "cm",
+    jobs: int = 1,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+) -> MotionDatabase:
     """Build a database from mocap files and folders and open it.
 
     Args:
@@ -288,16 +313,23 @@ def build_database(inputs: Sequence[str | Path], out_dir: str | Path, fps: float
     excluded = set(exclude_performers)
     entries = [e for e in discover(inputs, asf=asf, labels=labels) if e.performer not in excluded]
     if not entries:
-        raise DatabaseError("no mocap files found in the inputs"
-                            + (" after excluding " + ", ".join(sorted(excluded)) if excluded else ""))
+        raise DatabaseError(
+            "no mocap files found in the inputs"
+            + (" after excluding " + ", ".join(sorted(excluded)) if excluded else "")
+        )
     clips = _compute_clips(entries, fps, step, units, jobs, progress)
     write_database(out_dir, clips, fps, sensor_step=step, overwrite=overwrite)
     return MotionDatabase.open(out_dir, verify=False)
 
 
-def _compute_clips(entries: Sequence[MocapFile], fps: float, step: int | None,
-                   units: str | float, jobs: int,
-                   progress: ProgressCallback | None) -> list[ClipArrays]:
+def _compute_clips(
+    entries: Sequence[MocapFile],
+    fps: float,
+    step: int | None,
+    units: str | float,
+    jobs: int,
+    progress: ProgressCallback | None,
+) -> list[ClipArrays]:
     total = len(entries)
     if jobs <= 1:
         clips = []
@@ -329,15 +361,18 @@ class MotionDatabase:
         self._arrays = arrays
         self.fps = float(manifest["fps"])
         self.skeleton = Skeleton.from_dict(manifest["skeleton"])
-        self.sites = [SensorSite(d["name"], d["joint"], np.asarray(d["offset"], float),
-                                 np.asarray(d["mount"], float)) for d in manifest["sites"]]
+        self.sites = [
+            SensorSite(d["name"], d["joint"], np.asarray(d["offset"], float), np.asarray(d["mount"], float))
+            for d in manifest["sites"]
+        ]
         self.site_names = tuple(s.name for s in self.sites)
         self.clips = [ClipInfo(**c) for c in manifest["clips"]]
 
     # -- opening -----------------------------------------------------------
     @classmethod
-    def open(cls, path: str | Path, verify: bool = True,
-             expect_skeleton: Skeleton | None = None) -> "MotionDatabase":
+    def open(
+        cls, path: str | Path, verify: bool = True, expect_skeleton: Skeleton | None = None
+    ) -> MotionDatabase:
         """Open a database; refuse a missing, damaged or mismatched one.
 
         Args:
@@ -354,13 +389,20 @@ class MotionDatabase:
         arrays = {}
         n_sites, n_nodes = len(manifest["sites"]), len(manifest["skeleton"]["names"])
         for name, (dtype, code) in ARRAY_SPECS.items():
-            arrays[name] = _open_array(path, manifest, name, dtype,
-                                       (manifest["n_frames"], *_trailing(code, n_sites, n_nodes)),
-                                       verify)
+            arrays[name] = _open_array(
+                path,
+                manifest,
+                name,
+                dtype,
+                (manifest["n_frames"], *_trailing(code, n_sites, n_nodes)),
+                verify,
+            )
         db = cls(path, manifest, arrays)
         if expect_skeleton is not None and not db.skeleton.same_topology(expect_skeleton):
-            raise DatabaseError(f"{path}: database skeleton {db.skeleton.name!r} does not match "
-                                f"skeleton {expect_skeleton.name!r} (different joints)")
+            raise DatabaseError(
+                f"{path}: database skeleton {db.skeleton.name!r} does not match "
+                f"skeleton {expect_skeleton.name!r} (different joints)"
+            )
         db._check_clip_table()
         return db
 
@@ -368,12 +410,15 @@ class MotionDatabase:
         start = 0
         for i, c in enumerate(self.clips):
             if c.start != start or c.length < 0:
-                raise DatabaseError(f"{self.path / 'manifest.json'}: clip {i} ({c.name}) "
-                                    f"starts at {c.start}, expected {start}")
+                raise DatabaseError(
+                    f"{self.path / 'manifest.json'}: clip {i} ({c.name}) "
+                    f"starts at {c.start}, expected {start}"
+                )
             start += c.length
         if start != self.n_frames:
-            raise DatabaseError(f"{self.path / 'manifest.json'}: clips cover {start} frames, "
-                                f"n_frames is {self.n_frames}")
+            raise DatabaseError(
+                f"{self.path / 'manifest.json'}: clips cover {start} frames, n_frames is {self.n_frames}"
+            )
 
     # -- contents ----------------------------------------------------------
     @property
@@ -410,8 +455,9 @@ class MotionDatabase:
             return [self.site_names.index(s) for s in sensors]
         except ValueError:
             missing = [s for s in sensors if s not in self.site_names]
-            raise DatabaseError(f"{self.path}: database has no sensor site(s) {missing}; "
-                                f"it has {list(self.site_names)}") from None
+            raise DatabaseError(
+                f"{self.path}: database has no sensor site(s) {missing}; it has {list(self.site_names)}"
+            ) from None
 
     def features(self, sensors: Sequence[str]) -> np.ndarray:
         """Search features ``[N, 3·len(sensors)]`` float32, C-contiguous (a copy)."""
@@ -450,26 +496,32 @@ def _read_manifest(path: Path) -> dict:
     if not path.is_dir():
         raise DatabaseError(f"{path}: not a database directory (does not exist)")
     if not mpath.is_file():
-        raise DatabaseError(f"{mpath}: missing; {path} is not a sparsemocap database "
-                            "(or its build was interrupted)")
+        raise DatabaseError(
+            f"{mpath}: missing; {path} is not a sparsemocap database (or its build was interrupted)"
+        )
     try:
         manifest = json.loads(mpath.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DatabaseError(f"{mpath}: unreadable manifest: {exc}") from exc
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
-        raise DatabaseError(f"{mpath}: not a sparsemocap database manifest "
-                            f"(format is {manifest.get('format') if isinstance(manifest, dict) else None!r})")
+        raise DatabaseError(
+            f"{mpath}: not a sparsemocap database manifest "
+            f"(format is {manifest.get('format') if isinstance(manifest, dict) else None!r})"
+        )
     if manifest.get("schema_version") != SCHEMA_VERSION:
-        raise DatabaseError(f"{mpath}: schema version {manifest.get('schema_version')!r}, this "
-                            f"sparsemocap {__version__} reads version {SCHEMA_VERSION}; rebuild the database")
+        raise DatabaseError(
+            f"{mpath}: schema version {manifest.get('schema_version')!r}, this "
+            f"sparsemocap {__version__} reads version {SCHEMA_VERSION}; rebuild the database"
+        )
     for key in ("fps", "n_frames", "skeleton", "sites", "clips", "arrays"):
         if key not in manifest:
             raise DatabaseError(f"{mpath}: field {key!r} missing")
     return manifest
 
 
-def _open_array(path: Path, manifest: dict, name: str, dtype: str, shape: tuple[int, ...],
-                verify: bool) -> np.ndarray:
+def _open_array(
+    path: Path, manifest: dict, name: str, dtype: str, shape: tuple[int, ...], verify: bool
+) -> np.ndarray:
     entry = manifest["arrays"].get(name)
     mpath = path / "manifest.json"
     if entry is None:
@@ -480,15 +532,18 @@ def _open_array(path: Path, manifest: dict, name: str, dtype: str, shape: tuple[
     if not apath.is_file():
         raise DatabaseError(f"{apath}: missing")
     if entry["dtype"] != dtype or tuple(entry["shape"]) != shape:
-        raise DatabaseError(f"{mpath}: array {name!r} is listed as {entry['dtype']} {entry['shape']}, "
-                            f"expected {dtype} {list(shape)}")
+        raise DatabaseError(
+            f"{mpath}: array {name!r} is listed as {entry['dtype']} {entry['shape']}, "
+            f"expected {dtype} {list(shape)}"
+        )
     try:
         arr = np.load(apath, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
         raise DatabaseError(f"{apath}: damaged or truncated .npy file ({exc})") from exc
     if arr.dtype != np.dtype(dtype) or arr.shape != shape or not arr.flags.c_contiguous:
-        raise DatabaseError(f"{apath}: holds {arr.dtype.str} {list(arr.shape)}, manifest says "
-                            f"{dtype} {list(shape)}")
+        raise DatabaseError(
+            f"{apath}: holds {arr.dtype.str} {list(arr.shape)}, manifest says {dtype} {list(shape)}"
+        )
     if verify and _sha256(apath) != entry["sha256"]:
         raise DatabaseError(f"{apath}: SHA-256 checksum mismatch (the file was altered or damaged)")
     return arr
@@ -509,8 +564,14 @@ def verify_database(path: str | Path) -> list[str]:
     n_sites, n_nodes = len(manifest["sites"]), len(manifest["skeleton"]["names"])
     for name, (dtype, code) in ARRAY_SPECS.items():
         try:
-            _open_array(path, manifest, name, dtype,
-                        (manifest["n_frames"], *_trailing(code, n_sites, n_nodes)), verify=True)
+            _open_array(
+                path,
+                manifest,
+                name,
+                dtype,
+                (manifest["n_frames"], *_trailing(code, n_sites, n_nodes)),
+                verify=True,
+            )
         except DatabaseError as exc:
             problems.append(str(exc))
     if not problems:
@@ -519,4 +580,3 @@ def verify_database(path: str | Path) -> list[str]:
         except (DatabaseError, KeyError, TypeError, SparsemocapError) as exc:
             problems.append(str(exc))
     return problems
-

@@ -17,17 +17,22 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from .bvh import write_bvh
 from .database import MotionDatabase, build_database
 from .errors import SparsemocapError
-from .evaluation import (evaluate_take, heading_frame_positions, mean_pose, nearest_neighbour,
-                         prepare_test_take)
+from .evaluation import (
+    evaluate_take,
+    heading_frame_positions,
+    mean_pose,
+    nearest_neighbour,
+    prepare_test_take,
+)
 from .evaluation.report import plot_per_frame
 from .mocap_files import MocapFile, discover
 from .progress import ProgressCallback
@@ -45,8 +50,9 @@ class DemoResult:
     summary: dict
 
 
-def choose_take(files: Sequence[MocapFile], performer: str | None = None,
-                take: str | None = None) -> MocapFile:
+def choose_take(
+    files: Sequence[MocapFile], performer: str | None = None, take: str | None = None
+) -> MocapFile:
     """The test take: ``take`` (a file stem or path) if given, else the
     longest take of ``performer`` (default: the first performer by name)."""
     if take is not None:
@@ -56,8 +62,9 @@ def choose_take(files: Sequence[MocapFile], performer: str | None = None,
         raise SparsemocapError(f"take {take!r} is not among the {len(files)} mocap files found")
     performers = sorted({f.performer for f in files if f.performer})
     if len(performers) < 2:
-        raise SparsemocapError("the demo needs takes of at least two performers (one is held out); "
-                               f"found {performers or 'none'}")
+        raise SparsemocapError(
+            f"the demo needs takes of at least two performers (one is held out); found {performers or 'none'}"
+        )
     performer = performer or performers[0]
     own = [f for f in files if f.performer == performer]
     if not own:
@@ -73,10 +80,16 @@ def _standing(positions: np.ndarray, root_height: np.ndarray) -> np.ndarray:
     return out
 
 
-def run_demo(data_dir: str | Path, out_dir: str | Path, performer: str | None = None,
-             take: str | None = None, sensors: Sequence[str] = DEFAULT_SENSORS,
-             db_dir: str | Path | None = None, jobs: int = 2,
-             progress: ProgressCallback | None = None) -> DemoResult:
+def run_demo(
+    data_dir: str | Path,
+    out_dir: str | Path,
+    performer: str | None = None,
+    take: str | None = None,
+    sensors: Sequence[str] = DEFAULT_SENSORS,
+    db_dir: str | Path | None = None,
+    jobs: int = 2,
+    progress: ProgressCallback | None = None,
+) -> DemoResult:
     """Run the demo on the mocap files under ``data_dir`` (see the module docstring).
 
     Args:
@@ -110,38 +123,55 @@ def run_demo(data_dir: str | Path, out_dir: str | Path, performer: str | None = 
     nn_metrics = evaluate_take(truth, nearest_neighbour(db, signals, sensors))
     nn = nn_metrics.rms_cm
 
-    files_out = {"bvh": out / "reconstruction.bvh", "gif": out / "comparison.gif",
-                 "html": out / "comparison.html", "plot": out / "per_frame_error.png",
-                 "summary": out / "summary.txt", "json": out / "summary.json"}
+    files_out = {
+        "bvh": out / "reconstruction.bvh",
+        "gif": out / "comparison.gif",
+        "html": out / "comparison.html",
+        "plot": out / "per_frame_error.png",
+        "summary": out / "summary.txt",
+        "json": out / "summary.json",
+    }
     write_bvh(result.motion, files_out["bvh"])
     _render(files_out, truth, result, test.path.stem)
-    plot_per_frame(files_out["plot"], test.path.stem,
-                   {"with_reconstruction": metrics.per_frame_rms_cm,
-                    "nearest_neighbour": nn_metrics.per_frame_rms_cm}, db.fps,
-                   f"{test.path.stem}: performer {held_out} held out, {len(sensors)} sensors")
+    plot_per_frame(
+        files_out["plot"],
+        test.path.stem,
+        {"with_reconstruction": metrics.per_frame_rms_cm, "nearest_neighbour": nn_metrics.per_frame_rms_cm},
+        db.fps,
+        f"{test.path.stem}: performer {held_out} held out, {len(sensors)} sensors",
+    )
     summary = {
-        "take": test.path.stem, "performer_held_out": held_out, "sensors": list(sensors),
-        "frames": truth.n_frames, "fps": db.fps, "database_frames": db.n_frames,
-        "database_clips": len(db.clips), "database_performers": db.performers,
-        "mean_rms_cm": metrics.rms_cm, "mean_rms_reduced_cm": metrics.rms_reduced_cm,
+        "take": test.path.stem,
+        "performer_held_out": held_out,
+        "sensors": list(sensors),
+        "frames": truth.n_frames,
+        "fps": db.fps,
+        "database_frames": db.n_frames,
+        "database_clips": len(db.clips),
+        "database_performers": db.performers,
+        "mean_rms_cm": metrics.rms_cm,
+        "mean_rms_reduced_cm": metrics.rms_reduced_cm,
         "angle_error_deg": metrics.angle_error_deg,
         "baselines_cm": {"mean_pose": baseline, "nearest_neighbour": nn},
         "reconstructed_frame_ratio": result.stats.get("ratio", 0.0),
-        "seconds_per_frame": per_frame_s, "database_build_seconds": build_s,
+        "seconds_per_frame": per_frame_s,
+        "database_build_seconds": build_s,
     }
     files_out["json"].write_text(json.dumps(summary, indent=2), encoding="utf-8")
     files_out["summary"].write_text(_summary_text(summary, files_out), encoding="utf-8")
     return DemoResult(out, files_out, summary)
 
 
-def _database(db_path: Path, data_dir: str | Path, held_out: str, jobs: int,
-              progress: ProgressCallback | None) -> MotionDatabase:
+def _database(
+    db_path: Path, data_dir: str | Path, held_out: str, jobs: int, progress: ProgressCallback | None
+) -> MotionDatabase:
     if (db_path / "manifest.json").is_file():
         db = MotionDatabase.open(db_path)
         if held_out not in db.performers:
             return db
-    return build_database([data_dir], db_path, exclude_performers=[held_out], jobs=jobs,
-                          overwrite=True, progress=progress)
+    return build_database(
+        [data_dir], db_path, exclude_performers=[held_out], jobs=jobs, overwrite=True, progress=progress
+    )
 
 
 def _render(files: dict[str, Path], truth, result, name: str) -> None:  # noqa: ANN001
@@ -149,12 +179,20 @@ def _render(files: dict[str, Path], truth, result, name: str) -> None:  # noqa: 
 
     skel = truth.skeleton
     true_pos = _standing(heading_frame_positions(skel, truth.rotations), truth.root_translation[:, 1])
-    rec_pos = _standing(heading_frame_positions(skel, result.motion.rotations),
-                        result.motion.root_translation[:, 1])
+    rec_pos = _standing(
+        heading_frame_positions(skel, result.motion.rotations), result.motion.root_translation[:, 1]
+    )
     for key in ("gif", "html"):
-        render_positions(files[key], [true_pos, rec_pos], skel.parents, truth.fps,
-                         labels=["ground truth", "reconstruction"], layout="side",
-                         title=f"{name} (root-relative, heading frame)", names=list(skel.names))
+        render_positions(
+            files[key],
+            [true_pos, rec_pos],
+            skel.parents,
+            truth.fps,
+            labels=["ground truth", "reconstruction"],
+            layout="side",
+            title=f"{name} (root-relative, heading frame)",
+            names=list(skel.names),
+        )
 
 
 def _summary_text(s: dict, files: dict[str, Path]) -> str:

@@ -77,10 +77,10 @@ import urllib.parse
 import urllib.request
 import zipfile
 import zlib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 from .errors import MocapFormatError, SparsemocapError
 from .progress import ProgressCallback
@@ -134,9 +134,9 @@ SOURCES: dict[str, Source] = {
         title="CMU Graphics Lab Motion Capture Database",
         base_url="http://mocap.cs.cmu.edu/",
         licence="Free for research; may be included in commercially sold products, "
-                "but not resold directly, even in converted form (mocap.cs.cmu.edu FAQ).",
+        "but not resold directly, even in converted form (mocap.cs.cmu.edu FAQ).",
         credit="The data used in this project was obtained from mocap.cs.cmu.edu. "
-               "The database was created with funding from NSF EIA-0196217.",
+        "The database was created with funding from NSF EIA-0196217.",
     ),
     "hdm05": Source(
         name="hdm05",
@@ -144,10 +144,10 @@ SOURCES: dict[str, Source] = {
         base_url="http://resources.mpi-inf.mpg.de/HDM05/",
         licence="Creative Commons Attribution-ShareAlike 3.0 Unported (CC BY-SA 3.0).",
         credit="M. Müller, T. Röder, M. Clausen, B. Eberhardt, B. Krüger, A. Weber: "
-               "Documentation Mocap Database HDM05. Tech. report CG-2007-2, Universität Bonn, 2007.",
+        "Documentation Mocap Database HDM05. Tech. report CG-2007-2, Universität Bonn, 2007.",
         note="The official site asks for a short form before downloading and may refuse "
-             "scripted requests; if so, download by hand and pass the folder to sparsemocap, "
-             f"or give the granted address with --url / {ENV_URL}.",
+        "scripted requests; if so, download by hand and pass the folder to sparsemocap, "
+        f"or give the granted address with --url / {ENV_URL}.",
     ),
 }
 
@@ -257,15 +257,30 @@ def _known(relpath: str) -> tuple[str | None, int | None]:
 def _cmu_asf(subject: str) -> RemoteFile:
     rel = f"cmu/{subject}/{subject}.asf"
     sha, size = _known(rel)
-    return RemoteFile(rel, f"subjects/{subject}/{subject}.asf", "asf", "cmu", sha, size,
-                      description=f"CMU subject {subject} skeleton")
+    return RemoteFile(
+        rel,
+        f"subjects/{subject}/{subject}.asf",
+        "asf",
+        "cmu",
+        sha,
+        size,
+        description=f"CMU subject {subject} skeleton",
+    )
 
 
 def _cmu_amc(subject: str, take: str, description: str = "") -> RemoteFile:
     rel = f"cmu/{subject}/{subject}_{take}.amc"
     sha, size = _known(rel)
-    return RemoteFile(rel, f"subjects/{subject}/{subject}_{take}.amc", "amc", "cmu", sha, size,
-                      skeleton=f"cmu/{subject}/{subject}.asf", description=description)
+    return RemoteFile(
+        rel,
+        f"subjects/{subject}/{subject}_{take}.amc",
+        "amc",
+        "cmu",
+        sha,
+        size,
+        skeleton=f"cmu/{subject}/{subject}.asf",
+        description=description,
+    )
 
 
 def cmu_files(takes: Sequence[str] | None = None) -> list[RemoteFile]:
@@ -300,15 +315,34 @@ def hdm05_files(performers: Sequence[str] | None = None, scenes: Sequence[str] =
     for p in perf:
         rel = f"hdm05/asf/HDM_{p}.asf"
         sha, size = _known(rel)
-        out.append(RemoteFile(rel, f"asf/HDM_{p}.asf", "asf", "hdm05", sha, size,
-                              description=f"HDM05 performer {p} skeleton"))
+        out.append(
+            RemoteFile(
+                rel,
+                f"asf/HDM_{p}.asf",
+                "asf",
+                "hdm05",
+                sha,
+                size,
+                description=f"HDM05 performer {p} skeleton",
+            )
+        )
     for s in scenes:
         if not re.fullmatch(r"\d\d-\d\d", s):
             raise SparsemocapError(f"HDM05 scene must look like 01-01, not {s!r}")
         rel = f"hdm05/zip/HDM_{s}_amc.zip"
         sha, size = _known(rel)
-        out.append(RemoteFile(rel, f"{s}/HDM_{s}_amc.zip", "zip", "hdm05", sha, size,
-                              extract_to=f"hdm05/amc/{s}", description=f"HDM05 scene {s} takes"))
+        out.append(
+            RemoteFile(
+                rel,
+                f"{s}/HDM_{s}_amc.zip",
+                "zip",
+                "hdm05",
+                sha,
+                size,
+                extract_to=f"hdm05/amc/{s}",
+                description=f"HDM05 scene {s} takes",
+            )
+        )
     return out
 
 
@@ -507,8 +541,17 @@ def _cached_ok(f: RemoteFile, dest: Path, registry: dict) -> FetchResult | None:
     return FetchResult(f, "cached", record.get("verified", ""), paths, record["sha256"], record["size"])
 
 
-def _fetch_one(f: RemoteFile, dest: Path, base: str, registry: dict, *, retries: int, timeout: float,
-               backoff: float, update_registry: bool) -> FetchResult:
+def _fetch_one(
+    f: RemoteFile,
+    dest: Path,
+    base: str,
+    registry: dict,
+    *,
+    retries: int,
+    timeout: float,
+    backoff: float,
+    update_registry: bool,
+) -> FetchResult:
     cached = _cached_ok(f, dest, registry)
     if cached is not None:
         if update_registry and not registry["files"][f.relpath].get("pinned"):
@@ -538,8 +581,9 @@ def _fetch_one(f: RemoteFile, dest: Path, base: str, registry: dict, *, retries:
                 if size < _MIN_SIZE.get(f.kind, 1):
                     raise _Transient(f"only {size} bytes: too small for a .{f.kind} file")
                 if _looks_like_html(tmp):
-                    raise DownloadError("the server sent a web page instead of the file "
-                                        "(a download form or an error page?)")
+                    raise DownloadError(
+                        "the server sent a web page instead of the file (a download form or an error page?)"
+                    )
                 try:
                     _parse_check(f, tmp, dest)
                 except MocapFormatError as exc:
@@ -558,7 +602,10 @@ def _fetch_one(f: RemoteFile, dest: Path, base: str, registry: dict, *, retries:
                 _publish(tmp, target)
                 paths, extracted = [target], []
             registry["files"][f.relpath] = {
-                "sha256": sha, "size": size, "url": url, "verified": verified,
+                "sha256": sha,
+                "size": size,
+                "url": url,
+                "verified": verified,
                 "pinned": bool(want_sha is not None or update_registry),
                 "fetched": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                 **({"extracted": extracted} if extracted else {}),
@@ -573,14 +620,23 @@ def _fetch_one(f: RemoteFile, dest: Path, base: str, registry: dict, *, retries:
             return FetchResult(f, "failed", attempts=attempt, error=f"{url}: {error}")
         finally:
             tmp.unlink(missing_ok=True)
-    return FetchResult(f, "failed", attempts=retries + 1,
-                       error=f"{url}: {error} (after {retries + 1} attempts)")
+    return FetchResult(
+        f, "failed", attempts=retries + 1, error=f"{url}: {error} (after {retries + 1} attempts)"
+    )
 
 
-def fetch_files(files: Sequence[RemoteFile], dest: str | os.PathLike[str] | None = None, *,
-                base_url: str | None = None, retries: int = 2, timeout: float = 60.0,
-                backoff: float = 1.0, update_registry: bool = False,
-                progress: ProgressCallback | None = None, raise_on_error: bool = True) -> list[FetchResult]:
+def fetch_files(
+    files: Sequence[RemoteFile],
+    dest: str | os.PathLike[str] | None = None,
+    *,
+    base_url: str | None = None,
+    retries: int = 2,
+    timeout: float = 60.0,
+    backoff: float = 1.0,
+    update_registry: bool = False,
+    progress: ProgressCallback | None = None,
+    raise_on_error: bool = True,
+) -> list[FetchResult]:
     """Fetch ``files`` into the cache ``dest``, verifying each (see the module doc).
 
     Args:
@@ -610,11 +666,20 @@ def fetch_files(files: Sequence[RemoteFile], dest: str | os.PathLike[str] | None
         for i, f in enumerate(files):
             base = base_url_for(f.source, base_url)
             if f.skeleton is not None and f.skeleton in failed_rel:
-                result = FetchResult(f, "failed", error=f"{f.relpath}: not fetched, its skeleton "
-                                                        f"{f.skeleton} failed")
+                result = FetchResult(
+                    f, "failed", error=f"{f.relpath}: not fetched, its skeleton {f.skeleton} failed"
+                )
             else:
-                result = _fetch_one(f, dest, base, registry, retries=retries, timeout=timeout,
-                                    backoff=backoff, update_registry=update_registry)
+                result = _fetch_one(
+                    f,
+                    dest,
+                    base,
+                    registry,
+                    retries=retries,
+                    timeout=timeout,
+                    backoff=backoff,
+                    update_registry=update_registry,
+                )
             if result.status == "failed":
                 failed_rel.add(f.relpath)
             results.append(result)
@@ -625,12 +690,15 @@ def fetch_files(files: Sequence[RemoteFile], dest: str | os.PathLike[str] | None
     failed = [r for r in results if r.status == "failed"]
     if failed and raise_on_error:
         lines = "\n  ".join(r.error for r in failed)
-        raise DownloadError(f"{len(failed)} of {len(files)} file(s) failed, nothing of them was kept:\n  {lines}")
+        raise DownloadError(
+            f"{len(failed)} of {len(files)} file(s) failed, nothing of them was kept:\n  {lines}"
+        )
     return results
 
 
-def fetch_cmu_subjects(subjects: Iterable[str], dest: str | os.PathLike[str] | None = None, *,
-                       max_takes: int = 99, **options) -> list[FetchResult]:  # type: ignore[no-untyped-def]
+def fetch_cmu_subjects(
+    subjects: Iterable[str], dest: str | os.PathLike[str] | None = None, *, max_takes: int = 99, **options
+) -> list[FetchResult]:  # type: ignore[no-untyped-def]
     """Fetch every take of each CMU subject: takes 01, 02, … until the first one the
     server does not have (HTTP 404), at most ``max_takes``.  Options as :func:`fetch_files`."""
     raise_on_error = options.pop("raise_on_error", True)

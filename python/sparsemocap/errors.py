@@ -29,8 +29,9 @@ class MocapFormatError(SparsemocapError, ValueError):
     ``file:`` otherwise, so that editors and terminals can jump to it.
     """
 
-    def __init__(self, message: str, path: str | PathLike[str] | None = None,
-                 line: int | None = None) -> None:
+    def __init__(
+        self, message: str, path: str | PathLike[str] | None = None, line: int | None = None
+    ) -> None:
         self.path = None if path is None else str(path)
         self.line = line
         self.reason = message

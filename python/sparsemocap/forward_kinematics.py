@@ -31,8 +31,9 @@ class Pose:
     orientations: np.ndarray
 
 
-def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray,
-                       root_translation: np.ndarray | None = None) -> Pose:
+def forward_kinematics(
+    skeleton: Skeleton, rotations: np.ndarray, root_translation: np.ndarray | None = None
+) -> Pose:
     """Global positions and orientations of every node in every frame.
 
     Args:
@@ -92,8 +93,11 @@ def heading_rotation(left: np.ndarray, right: np.ndarray) -> Rotation:
 def to_heading_frame(positions: np.ndarray, origin: np.ndarray, heading: Rotation) -> np.ndarray:
     """Express ``positions`` (``[T, ..., 3]``) relative to ``origin`` (``[T, 3]``)
     in the heading frame given by ``heading`` (heading-to-world, per frame)."""
-    rel = np.asarray(positions, dtype=np.float64) - np.asarray(origin)[:, None, :] \
-        if np.asarray(positions).ndim == 3 else np.asarray(positions) - np.asarray(origin)
+    rel = (
+        np.asarray(positions, dtype=np.float64) - np.asarray(origin)[:, None, :]
+        if np.asarray(positions).ndim == 3
+        else np.asarray(positions) - np.asarray(origin)
+    )
     inv = heading.inv()
     if rel.ndim == 2:
         return inv.apply(rel)

@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import csv
 import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Iterable, Sequence
 
 from .errors import MocapFormatError, SparsemocapError
 from .skeleton import Motion
@@ -91,7 +91,9 @@ def find_asf(amc: str | Path) -> Path:
     if not names:
         raise MocapFormatError(
             "cannot tell which ASF belongs to this AMC (name is neither HDM_<performer>_… "
-            "nor <subject>_<take>); give it with --asf", amc)
+            "nor <subject>_<take>); give it with --asf",
+            amc,
+        )
     folders = [amc.parent]
     for ancestor in [amc.parent, *amc.parent.parents][:_ASF_SEARCH_DEPTH]:
         folders.append(ancestor / "asf")
@@ -102,7 +104,9 @@ def find_asf(amc: str | Path) -> Path:
                 return candidate
     raise MocapFormatError(
         f"skeleton {names[0]} not found in {amc.parent} or an asf/ folder beside it or "
-        "its parents; give it with --asf", amc)
+        "its parents; give it with --asf",
+        amc,
+    )
 
 
 def read_labels(path: str | Path) -> dict[str, tuple[str, str]]:
@@ -134,8 +138,9 @@ def _iter_mocap_paths(inputs: Iterable[str | Path]) -> Iterable[Path]:
     for item in inputs:
         item = Path(item)
         if item.is_dir():
-            yield from sorted(p for p in item.rglob("*")
-                              if p.suffix.lower() in MOCAP_SUFFIXES and p.is_file())
+            yield from sorted(
+                p for p in item.rglob("*") if p.suffix.lower() in MOCAP_SUFFIXES and p.is_file()
+            )
         elif item.is_file():
             if item.suffix.lower() not in MOCAP_SUFFIXES:
                 raise SparsemocapError(f"{item}: not a mocap file (expected .amc or .bvh)")
@@ -144,8 +149,9 @@ def _iter_mocap_paths(inputs: Iterable[str | Path]) -> Iterable[Path]:
             raise SparsemocapError(f"{item}: no such file or folder")
 
 
-def discover(inputs: Sequence[str | Path], asf: str | Path | None = None,
-             labels: str | Path | None = None) -> list[MocapFile]:
+def discover(
+    inputs: Sequence[str | Path], asf: str | Path | None = None, labels: str | Path | None = None
+) -> list[MocapFile]:
     """Find every ``.amc`` and ``.bvh`` under ``inputs`` (files or folders, recursive).
 
     Args:
@@ -172,8 +178,12 @@ def discover(inputs: Sequence[str | Path], asf: str | Path | None = None,
     return found
 
 
-def load_motion(path: str | Path | MocapFile, asf: str | Path | None = None,
-                units: str | float = "cm", fps: float | None = None) -> Motion:
+def load_motion(
+    path: str | Path | MocapFile,
+    asf: str | Path | None = None,
+    units: str | float = "cm",
+    fps: float | None = None,
+) -> Motion:
     """Read any supported mocap file into a :class:`Motion` with its labels.
 
     Args:
@@ -205,8 +215,11 @@ def load_motion(path: str | Path | MocapFile, asf: str | Path | None = None,
         from .bvh import read_bvh
 
         motion = read_bvh(entry.path, units=units)
-    return replace(motion, performer=entry.performer or motion.performer,
-                   motion_class=entry.motion_class or motion.motion_class)
+    return replace(
+        motion,
+        performer=entry.performer or motion.performer,
+        motion_class=entry.motion_class or motion.motion_class,
+    )
 
 
 _ASF_CACHE: dict[tuple[Path, float], object] = {}

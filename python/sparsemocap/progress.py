@@ -8,14 +8,14 @@ and call it as ``progress(done, total, what)``.  The CLI passes
 from __future__ import annotations
 
 import sys
-from typing import Callable, Optional
+from typing import Callable
 
 ProgressCallback = Callable[[int, int, str], None]
 
 __all__ = ["ProgressCallback", "tqdm_progress"]
 
 
-def tqdm_progress(desc: str, quiet: bool = False) -> tuple[Optional[ProgressCallback], Callable[[], None]]:
+def tqdm_progress(desc: str, quiet: bool = False) -> tuple[ProgressCallback | None, Callable[[], None]]:
     """A ``(callback, close)`` pair drawing a tqdm bar on stderr.
 
     The bar is off when ``quiet`` is true or stderr is not a terminal; the

@@ -28,9 +28,10 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -129,9 +130,9 @@ class _Search:
     """A k-d tree and a graph for one subset of sensors."""
 
     sensors: tuple[str, ...]
-    tree: "_core.KdTree"
-    graph: "_core.NeighbourhoodGraph"
-    solver: "_core.PoseSolver | None"
+    tree: _core.KdTree
+    graph: _core.NeighbourhoodGraph
+    solver: _core.PoseSolver | None
 
 
 class Reconstructor:
@@ -168,12 +169,24 @@ class Reconstructor:
             the search; within the gap its last good sample is held.
     """
 
-    def __init__(self, database: MotionDatabase | str | Path,
-                 sensors: Sequence[str] = DEFAULT_SENSORS, weights: Sequence[float] | None = None,
-                 k: int = 256, window: int = 8, min_path: int | None = None, max_step: int = 2,
-                 n_paths: int = 16, blend: int = 16, mode: str = "select",
-                 reconstruct_accelerations: bool = True, threshold: float = math.inf,
-                 smoothing: str = "causal", smoothing_alpha: float = 0.4, max_gap: int = 5) -> None:
+    def __init__(
+        self,
+        database: MotionDatabase | str | Path,
+        sensors: Sequence[str] = DEFAULT_SENSORS,
+        weights: Sequence[float] | None = None,
+        k: int = 256,
+        window: int = 8,
+        min_path: int | None = None,
+        max_step: int = 2,
+        n_paths: int = 16,
+        blend: int = 16,
+        mode: str = "select",
+        reconstruct_accelerations: bool = True,
+        threshold: float = math.inf,
+        smoothing: str = "causal",
+        smoothing_alpha: float = 0.4,
+        max_gap: int = 5,
+    ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
         if mode not in MODES:
             raise ReconstructionError(f"mode {mode!r} is not one of {list(MODES)}")
@@ -198,15 +211,29 @@ class Reconstructor:
             raise ReconstructionError(f"weights must be {len(self.sensors)} finite values >= 0")
         self._weights = dict(zip(self.sensors, w.tolist()))
         self.k, self.blend, self.mode, self.max_gap = k, blend, mode, max_gap
-        self._graph_args = dict(window=window, min_path=min_path, max_step=max_step,
-                                n_paths=n_paths, reconstruct=reconstruct_accelerations,
-                                threshold=threshold)
+        self._graph_args = dict(
+            window=window,
+            min_path=min_path,
+            max_step=max_step,
+            n_paths=n_paths,
+            reconstruct=reconstruct_accelerations,
+            threshold=threshold,
+        )
         self.smoothing, self.smoothing_alpha = smoothing, smoothing_alpha
         self._pelvis_mount_inv = self._pelvis_mount()
         # plain ndarray views: indexing a np.memmap per frame is slow
-        self._arrays = {name: np.asarray(self.db.array(name)) for name in
-                        ("rotations", "site_orientations", "joint_positions", "root_velocity",
-                         "root_yaw_rate", "root_height", "free_accelerations")}
+        self._arrays = {
+            name: np.asarray(self.db.array(name))
+            for name in (
+                "rotations",
+                "site_orientations",
+                "joint_positions",
+                "root_velocity",
+                "root_yaw_rate",
+                "root_height",
+                "free_accelerations",
+            )
+        }
         self._searches: dict[tuple[str, ...], _Search] = {}
         self._totals: dict[str, float] = {}
         self.reset()
@@ -220,8 +247,10 @@ class Reconstructor:
             if site.joint == root_name and not np.any(site.offset):
                 self._root_site = self.db.site_names.index(site.name)
                 return Rotation.from_quat(np.array(site.mount)).inv().as_quat()
-        raise ReconstructionError(f"{self.db.path}: no sensor site on the root node {root_name!r}; "
-                                  "cannot express the root rotation in the heading frame")
+        raise ReconstructionError(
+            f"{self.db.path}: no sensor site on the root node {root_name!r}; "
+            "cannot express the root rotation in the heading frame"
+        )
 
     def _search(self, sensors: tuple[str, ...]) -> _Search:
         """The tree and graph of a sensor subset (built once, then cached)."""
@@ -232,20 +261,34 @@ class Reconstructor:
             tree = _core.KdTree(features, weights)
             db = self.db
             graph = _core.NeighbourhoodGraph(
-                db.clip_index, db.site_positions, db.site_orientations, db.root_velocity,
-                db.root_height, db.root_yaw_rate, db.fps,
-                [self._site_index[s] for s in sensors], weights.tolist(), **self._graph_args)
+                db.clip_index,
+                db.site_positions,
+                db.site_orientations,
+                db.root_velocity,
+                db.root_height,
+                db.root_yaw_rate,
+                db.fps,
+                [self._site_index[s] for s in sensors],
+                weights.tolist(),
+                **self._graph_args,
+            )
             solver = self._make_solver(sensors) if self.mode == "optimise" else None
             found = self._searches[sensors] = _Search(sensors, tree, graph, solver)
         return found
 
-    def _make_solver(self, sensors: tuple[str, ...]) -> "_core.PoseSolver":
+    def _make_solver(self, sensors: tuple[str, ...]) -> _core.PoseSolver:
         """The pose solver of a sensor subset, with its measured default weights."""
         skel = self.db.skeleton
         sites = [self.db.sites[i] for i in self.db.site_indices(sensors)]
-        return _core.PoseSolver(skel.parents, skel.offsets, [skel.index(s.joint) for s in sites],
-                                np.array([s.offset for s in sites]), np.array([s.mount for s in sites]),
-                                [self._weights[s] for s in sensors], self.db.fps)
+        return _core.PoseSolver(
+            skel.parents,
+            skel.offsets,
+            [skel.index(s.joint) for s in sites],
+            np.array([s.offset for s in sites]),
+            np.array([s.mount for s in sites]),
+            [self._weights[s] for s in sensors],
+            self.db.fps,
+        )
 
     def reset(self) -> None:
         """Forget the stream: empty windows, filters, gap state and counters."""
@@ -308,11 +351,16 @@ class Reconstructor:
             st.missing += 1
             if st.last is None or (st.missing > self.max_gap and not st.dropped):
                 if not st.dropped and st.last is not None:
-                    warnings.warn(f"sensor {s!r} missing for {st.missing} frames: dropped from the "
-                                  "search until it delivers again", SensorDroppedWarning, stacklevel=3)
+                    warnings.warn(
+                        f"sensor {s!r} missing for {st.missing} frames: dropped from the "
+                        "search until it delivers again",
+                        SensorDroppedWarning,
+                        stacklevel=3,
+                    )
                 st.dropped = True
-        return tuple(s for s in self.sensors
-                     if self._state[s].last is not None and not self._state[s].dropped)
+        return tuple(
+            s for s in self.sensors if self._state[s].last is not None and not self._state[s].dropped
+        )
 
     def _switch(self, active: tuple[str, ...]) -> None:
         """Start a fresh window on another sensor subset (paths do not carry over)."""
@@ -326,16 +374,17 @@ class Reconstructor:
     def _synthesise(self, paths: list, active: tuple[str, ...], search: _Search) -> FramePose:
         if not paths:
             raise ReconstructionError("the neighbourhood graph returned no path")
-        chosen = paths[:self.blend]
+        chosen = paths[: self.blend]
         frames = np.array([p.nodes[-1] for p in chosen], dtype=np.int64)
         costs = np.array([p.cost for p in chosen])
         weights = 1.0 / (costs + 1e-6)
         weights /= weights.sum()
         a = self._arrays
-        rotations = a["rotations"][frames].astype(np.float64)                 # [P, J, 4]
+        rotations = a["rotations"][frames].astype(np.float64)  # [P, J, 4]
         # the root's own rotation in the heading frame (heading removed)
-        rotations[:, 0] = quat_multiply(a["site_orientations"][frames, self._root_site],
-                                        self._pelvis_mount_inv)
+        rotations[:, 0] = quat_multiply(
+            a["site_orientations"][frames, self._root_site], self._pelvis_mount_inv
+        )
         velocity = weights @ a["root_velocity"][frames]
         yaw_rate = float(weights @ a["root_yaw_rate"][frames])
         height = float(weights @ a["root_height"][frames])
@@ -343,31 +392,50 @@ class Reconstructor:
             local = _blend_quaternions(rotations, weights)
             positions = np.einsum("p,pjk->jk", weights, a["joint_positions"][frames])
         else:
-            local, positions = self._optimise(search, active, rotations, frames, weights,
-                                              velocity, yaw_rate, height)
+            local, positions = self._optimise(
+                search, active, rotations, frames, weights, velocity, yaw_rate, height
+            )
         if self._filter is not None:
             local = self._filter(local)
         local = local.copy()
         local[0], root_pos = self._integrate_root(local[0], velocity, yaw_rate, height)
         best = paths[0]
-        return FramePose(local, root_pos, positions, frames, float(best.cost), int(best.length),
-                         bool(best.n_reconstructed > 0), active)
+        return FramePose(
+            local,
+            root_pos,
+            positions,
+            frames,
+            float(best.cost),
+            int(best.length),
+            bool(best.n_reconstructed > 0),
+            active,
+        )
 
-    def _optimise(self, search: _Search, active: tuple[str, ...], rotations: np.ndarray,
-                  frames: np.ndarray, weights: np.ndarray, velocity: np.ndarray, yaw_rate: float,
-                  height: float) -> tuple[np.ndarray, np.ndarray]:
+    def _optimise(
+        self,
+        search: _Search,
+        active: tuple[str, ...],
+        rotations: np.ndarray,
+        frames: np.ndarray,
+        weights: np.ndarray,
+        velocity: np.ndarray,
+        yaw_rate: float,
+        height: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The solver's pose and its root-relative heading-frame positions."""
-        free = self._arrays["free_accelerations"][frames]                       # [P, 7, 3]
+        free = self._arrays["free_accelerations"][frames]  # [P, 7, 3]
         root_acc = weights @ free[:, self._root_site]
         site_acc = np.einsum("p,psc->sc", weights, free[:, [self._site_index[s] for s in active]])
         measured = np.stack([self._state[s].last for s in active])
-        pose, _info = search.solver.solve(rotations, weights, None, velocity, yaw_rate, height,
-                                          measured, root_acc, site_acc)
+        pose, _info = search.solver.solve(
+            rotations, weights, None, velocity, yaw_rate, height, measured, root_acc, site_acc
+        )
         positions = search.solver.forward_kinematics(pose)["positions"]
         return pose, positions
 
-    def _integrate_root(self, root_heading_frame: np.ndarray, velocity: np.ndarray,
-                        yaw_rate: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    def _integrate_root(
+        self, root_heading_frame: np.ndarray, velocity: np.ndarray, yaw_rate: float, height: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Dead-reckon the root: heading from yaw rates, position from velocities."""
         if self._root is None:
             self._root = np.array([0.0, height, 0.0])
@@ -379,8 +447,12 @@ class Reconstructor:
         return quat_multiply(_yaw_quat(self._yaw), root_heading_frame), self._root.copy()
 
     # -- whole recordings --------------------------------------------------------
-    def run(self, recording: SensorSignals, smoothing: str | None = None,
-            on_frame: Callable[[int, FramePose, np.ndarray], None] | None = None) -> Reconstruction:
+    def run(
+        self,
+        recording: SensorSignals,
+        smoothing: str | None = None,
+        on_frame: Callable[[int, FramePose, np.ndarray], None] | None = None,
+    ) -> Reconstruction:
         """Reconstruct a whole recording (resampled to the database rate if needed).
 
         Args:
@@ -398,8 +470,7 @@ class Reconstructor:
         elif smoothing == "causal":
             self._filter = CausalRotationFilter(self.smoothing_alpha)
         elif smoothing is not None:
-            raise ReconstructionError(f"smoothing {smoothing!r} is not one of "
-                                      "'causal', 'zero-phase', 'none'")
+            raise ReconstructionError(f"smoothing {smoothing!r} is not one of 'causal', 'zero-phase', 'none'")
         try:
             poses = []
             for t, frame in enumerate(signals):
@@ -411,31 +482,44 @@ class Reconstructor:
         rotations = np.stack([p.rotations for p in poses])
         if smoothing == "zero-phase":
             rotations = zero_phase_smooth(rotations, self.smoothing_alpha)
-        motion = Motion(self.db.skeleton, self.db.fps, np.stack([p.root_translation for p in poses]),
-                        rotations, name=Path(recording.source).stem if recording.source else "reconstruction",
-                        source=recording.source)
+        motion = Motion(
+            self.db.skeleton,
+            self.db.fps,
+            np.stack([p.root_translation for p in poses]),
+            rotations,
+            name=Path(recording.source).stem if recording.source else "reconstruction",
+            source=recording.source,
+        )
         return Reconstruction(
             motion=motion,
             joint_positions=np.stack([p.joint_positions for p in poses]),
             database_frames=np.array([p.database_frames[0] for p in poses]),
             costs=np.array([p.cost for p in poses]),
             reconstructed=np.array([p.reconstructed for p in poses]),
-            stats=self.stats, sensors=self._active)
+            stats=self.stats,
+            sensors=self._active,
+        )
 
     def _prepare(self, recording: SensorSignals) -> np.ndarray:
         """``[T, S, 3]`` readings of our sensors at the database rate."""
         if recording.kind != "specific_force":
-            raise SensorError(f"recording {recording.source or ''} holds {recording.kind!r} signals; "
-                              "the database is searched with specific force (sensor frame, gravity "
-                              "included)")
+            raise SensorError(
+                f"recording {recording.source or ''} holds {recording.kind!r} signals; "
+                "the database is searched with specific force (sensor frame, gravity "
+                "included)"
+            )
         missing = [s for s in self.sensors if s not in recording.sites]
         if missing:
-            raise SensorError(f"recording {recording.source or ''} lacks sensor(s) {missing}; it has "
-                              f"{list(recording.sites)}")
+            raise SensorError(
+                f"recording {recording.source or ''} lacks sensor(s) {missing}; it has "
+                f"{list(recording.sites)}"
+            )
         values = recording.select(self.sensors).values
         if abs(recording.fps - self.db.fps) > 1e-6 * self.db.fps:
-            warnings.warn(f"recording at {recording.fps:g} Hz resampled to the database rate "
-                          f"{self.db.fps:g} Hz", stacklevel=3)
+            warnings.warn(
+                f"recording at {recording.fps:g} Hz resampled to the database rate {self.db.fps:g} Hz",
+                stacklevel=3,
+            )
             values = resample_vectors(values, recording.fps, self.db.fps)
         return values
 
@@ -477,10 +561,15 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=np.float64)
     ax, ay, az, aw = np.moveaxis(a, -1, 0)
     bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
 
 
 def _yaw_quat(angle: float) -> np.ndarray:

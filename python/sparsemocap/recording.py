@@ -35,9 +35,9 @@ import json
 import math
 import re
 import zipfile
+from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -106,11 +106,18 @@ def _csv_text(signals: SensorSignals) -> str:
 
 def _write_npz(path: Path, signals: SensorSignals) -> None:
     with path.open("wb") as fh:
-        np.savez(fh, times=signals.times, values=signals.values,
-                 sites=np.array(signals.sites, dtype=str), fps=np.float64(signals.fps),
-                 kind=np.array(signals.kind), units=np.array(UNITS),
-                 source=np.array(signals.source), format_version=np.int64(FORMAT_VERSION),
-                 metadata=np.array(json.dumps(signals.metadata)))
+        np.savez(
+            fh,
+            times=signals.times,
+            values=signals.values,
+            sites=np.array(signals.sites, dtype=str),
+            fps=np.float64(signals.fps),
+            kind=np.array(signals.kind),
+            units=np.array(UNITS),
+            source=np.array(signals.source),
+            format_version=np.int64(FORMAT_VERSION),
+            metadata=np.array(json.dumps(signals.metadata)),
+        )
 
 
 def read_recording(path: str | PathLike[str]) -> SensorSignals:
@@ -137,11 +144,13 @@ def _parse_header(path: Path, lines: list[str]) -> tuple[dict[str, str], int]:
     first = lines[0].strip() if lines else ""
     m = re.fullmatch(r"#\s*" + re.escape(FORMAT_NAME) + r"\s+(\S+)", first)
     if not m:
-        raise MocapFormatError(f"not a sensor recording: the first line must be "
-                               f"'# {FORMAT_NAME} {FORMAT_VERSION}'", path, 1)
+        raise MocapFormatError(
+            f"not a sensor recording: the first line must be '# {FORMAT_NAME} {FORMAT_VERSION}'", path, 1
+        )
     if m.group(1) != str(FORMAT_VERSION):
-        raise MocapFormatError(f"unknown recording format version {m.group(1)!r} "
-                               f"(this reader knows {FORMAT_VERSION})", path, 1)
+        raise MocapFormatError(
+            f"unknown recording format version {m.group(1)!r} (this reader knows {FORMAT_VERSION})", path, 1
+        )
     fields: dict[str, str] = {}
     i = 1
     while i < len(lines) and lines[i].startswith("#"):
@@ -177,15 +186,21 @@ def _check_fields(path: Path, fields: dict[str, str]) -> tuple[float, str]:
 def _parse_columns(path: Path, line: str, lineno: int) -> list[str]:
     cols = [c.strip() for c in line.split(",")]
     if not cols or cols[0] != "time" or (len(cols) - 1) % 3 or len(cols) < 4:
-        raise MocapFormatError("column row must be 'time' followed by <site>_x,<site>_y,<site>_z "
-                               "for at least one site", path, lineno)
+        raise MocapFormatError(
+            "column row must be 'time' followed by <site>_x,<site>_y,<site>_z for at least one site",
+            path,
+            lineno,
+        )
     sites = []
     for k in range(1, len(cols), 3):
         site = cols[k][:-2]
         expected = [f"{site}_{a}" for a in _AXES]
-        if cols[k:k + 3] != expected or not _SITE.match(site):
-            raise MocapFormatError(f"columns {k + 1}–{k + 3} must be {','.join(expected)}, "
-                                   f"got {','.join(cols[k:k + 3])}", path, lineno)
+        if cols[k : k + 3] != expected or not _SITE.match(site):
+            raise MocapFormatError(
+                f"columns {k + 1}–{k + 3} must be {','.join(expected)}, got {','.join(cols[k : k + 3])}",
+                path,
+                lineno,
+            )
         if site in sites:
             raise MocapFormatError(f"site {site!r} appears twice in the column row", path, lineno)
         sites.append(site)
@@ -201,8 +216,9 @@ def _value(token: str, path: Path, lineno: int, col: int) -> float:
     except ValueError:
         raise MocapFormatError(f"column {col}: not a number: {token!r}", path, lineno) from None
     if not math.isfinite(value):
-        raise MocapFormatError(f"column {col}: value must be finite (or empty for missing), "
-                               f"got {token!r}", path, lineno)
+        raise MocapFormatError(
+            f"column {col}: value must be finite (or empty for missing), got {token!r}", path, lineno
+        )
     return value
 
 
@@ -237,16 +253,24 @@ def _read_csv(path: Path, raw: bytes) -> SensorSignals:
         if math.isnan(row[0]):
             raise MocapFormatError("the time may not be missing", path, lineno)
         if row[0] <= last_time:
-            raise MocapFormatError(f"time {row[0]!r} does not increase (previous {last_time!r})",
-                                   path, lineno)
+            raise MocapFormatError(
+                f"time {row[0]!r} does not increase (previous {last_time!r})", path, lineno
+            )
         last_time = row[0]
         rows.append(row)
     if not rows:
         raise MocapFormatError("the recording has no samples", path, i + 2)
     data = np.asarray(rows, dtype=np.float64)
     meta = {k: v for k, v in fields.items() if k not in (*_REQUIRED, "source")}
-    return SensorSignals(data[:, 0], data[:, 1:].reshape(len(rows), len(sites), 3), tuple(sites),
-                         fps, kind, source=fields.get("source", ""), metadata=meta)
+    return SensorSignals(
+        data[:, 0],
+        data[:, 1:].reshape(len(rows), len(sites), 3),
+        tuple(sites),
+        fps,
+        kind,
+        source=fields.get("source", ""),
+        metadata=meta,
+    )
 
 
 # ------------------------------------------------------------------ NPZ reader
@@ -255,8 +279,9 @@ def _read_csv(path: Path, raw: bytes) -> SensorSignals:
 def _scalar(path: Path, arrays: dict[str, np.ndarray], key: str, kind: str) -> object:
     arr = arrays[key]
     if arr.shape != () or arr.dtype.kind not in kind:
-        raise MocapFormatError(f"array {key!r} must be a scalar of kind {kind!r}, "
-                               f"got shape {arr.shape} dtype {arr.dtype}", path)
+        raise MocapFormatError(
+            f"array {key!r} must be a scalar of kind {kind!r}, got shape {arr.shape} dtype {arr.dtype}", path
+        )
     return arr.item()
 
 
@@ -274,8 +299,9 @@ def _read_npz(path: Path, raw: bytes) -> SensorSignals:
         raise MocapFormatError(f"not a readable NPZ recording ({exc})", path) from None
     version = _scalar(path, arrays, "format_version", "iu")
     if version != FORMAT_VERSION:
-        raise MocapFormatError(f"unknown recording format version {version!r} "
-                               f"(this reader knows {FORMAT_VERSION})", path)
+        raise MocapFormatError(
+            f"unknown recording format version {version!r} (this reader knows {FORMAT_VERSION})", path
+        )
     fps = float(_scalar(path, arrays, "fps", "fiu"))  # type: ignore[arg-type]
     kind = str(_scalar(path, arrays, "kind", "U"))
     units = str(_scalar(path, arrays, "units", "U"))
@@ -292,12 +318,14 @@ def _read_npz(path: Path, raw: bytes) -> SensorSignals:
     if times.dtype.kind != "f" or values.dtype.kind != "f" or sites.dtype.kind != "U":
         raise MocapFormatError("times and values must be float arrays and sites a str array", path)
     if sites.ndim != 1 or times.ndim != 1 or values.shape != (times.shape[0], sites.shape[0], 3):
-        raise MocapFormatError(f"shapes do not agree: times {times.shape}, values {values.shape}, "
-                               f"sites {sites.shape}", path)
+        raise MocapFormatError(
+            f"shapes do not agree: times {times.shape}, values {values.shape}, sites {sites.shape}", path
+        )
     _check_times(path, times)
     try:
-        return SensorSignals(times, values, tuple(str(s) for s in sites), fps, kind,
-                             source=source, metadata=meta)
+        return SensorSignals(
+            times, values, tuple(str(s) for s in sites), fps, kind, source=source, metadata=meta
+        )
     except SensorError as exc:
         raise MocapFormatError(str(exc), path) from None
 

@@ -52,9 +52,10 @@ import math
 import os
 import re
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence, Union
+from typing import Any, Union
 
 import numpy as np
 
@@ -118,11 +119,13 @@ class Track:
         self.parents = np.asarray(self.parents, dtype=np.int64)
         if self.positions.ndim != 3 or self.positions.shape[2] != 3 or self.positions.shape[0] < 1:
             raise SparsemocapError(
-                f"positions of {self.label!r} must have shape [T>=1, J, 3], got {self.positions.shape}")
+                f"positions of {self.label!r} must have shape [T>=1, J, 3], got {self.positions.shape}"
+            )
         j = self.positions.shape[1]
         if self.parents.shape != (j,):
             raise SparsemocapError(
-                f"parents of {self.label!r} must have {j} entries (one per node), got {self.parents.shape}")
+                f"parents of {self.label!r} must have {j} entries (one per node), got {self.parents.shape}"
+            )
         if np.any(self.parents >= np.arange(j)) or np.any(self.parents < -1):
             raise SparsemocapError(f"parents of {self.label!r} must point to earlier nodes or be -1")
         if not np.all(np.isfinite(self.positions)):
@@ -151,14 +154,22 @@ class Track:
 
 
 # ASF (lfemur, lhumerus_end, …), CMU BVH (LeftArm, LHipJoint), Bandai (UpperArm_L), mixamo (mixamorig:LeftArm)
-_LEFT = re.compile(r"^(l(hip|femur|tibia|foot|toes|clavicle|humerus|radius|wrist|hand|fingers|thumb|shoulder)"
-                   r"|left|l_)|[_.:]l$|[_.:]left|^left|(?<=:)left|_l_", re.IGNORECASE)
+_LEFT = re.compile(
+    r"^(l(hip|femur|tibia|foot|toes|clavicle|humerus|radius|wrist|hand|fingers|thumb|shoulder)"
+    r"|left|l_)|[_.:]l$|[_.:]left|^left|(?<=:)left|_l_",
+    re.IGNORECASE,
+)
 
 
-def make_tracks(motions: Sequence[MotionLike], *, labels: Sequence[str] | None = None,
-                parents: Sequence[Any] | np.ndarray | None = None,
-                source_fps: float | Sequence[float] | None = None,
-                colors: Sequence[str] | None = None, names: Sequence[Any] | None = None) -> list[Track]:
+def make_tracks(
+    motions: Sequence[MotionLike],
+    *,
+    labels: Sequence[str] | None = None,
+    parents: Sequence[Any] | np.ndarray | None = None,
+    source_fps: float | Sequence[float] | None = None,
+    colors: Sequence[str] | None = None,
+    names: Sequence[Any] | None = None,
+) -> list[Track]:
     """Turn motions or position arrays into :class:`Track` objects.
 
     Args:
@@ -184,12 +195,22 @@ def make_tracks(motions: Sequence[MotionLike], *, labels: Sequence[str] | None =
     for i, m in enumerate(motions):
         label = labels[i] if labels is not None else None
         if isinstance(m, Track):
-            tracks.append(m if label is None else Track(m.positions, m.parents, m.fps, label, m.color, m.names))
+            tracks.append(
+                m if label is None else Track(m.positions, m.parents, m.fps, label, m.color, m.names)
+            )
             continue
         if isinstance(m, Motion):
             pos = motion_positions(m).positions
-            tracks.append(Track(pos, m.skeleton.parents, m.fps, label or m.name or f"motion {i + 1}",
-                                colors[i], m.skeleton.names))
+            tracks.append(
+                Track(
+                    pos,
+                    m.skeleton.parents,
+                    m.fps,
+                    label or m.name or f"motion {i + 1}",
+                    colors[i],
+                    m.skeleton.names,
+                )
+            )
             continue
         arr = np.asarray(m, dtype=np.float64)
         if parents is None:
@@ -249,8 +270,16 @@ class Scene:
         return (self.lo + self.hi) / 2
 
 
-def make_scene(tracks: Sequence[Track], *, fps: float, max_frames: int, layout: str = "overlay",
-               title: str = "", grid_step: float = GRID_STEP, gif_timing: bool = False) -> Scene:
+def make_scene(
+    tracks: Sequence[Track],
+    *,
+    fps: float,
+    max_frames: int,
+    layout: str = "overlay",
+    title: str = "",
+    grid_step: float = GRID_STEP,
+    gif_timing: bool = False,
+) -> Scene:
     """Sample ``tracks`` at ``fps`` (lowered to fit ``max_frames``), lay them out, frame the camera.
 
     With ``gif_timing`` the rate is adjusted so that one frame lasts a whole
@@ -304,16 +333,20 @@ def make_scene(tracks: Sequence[Track], *, fps: float, max_frames: int, layout: 
     floor = float(lo[1])
     yaw = (0.0 if across_x else math.pi / 2) + _YAW_OFFSET
     pad = max(grid_step, 0.25)
-    g = (math.floor((lo[0] - pad) / grid_step) * grid_step, math.ceil((hi[0] + pad) / grid_step) * grid_step,
-         math.floor((lo[2] - pad) / grid_step) * grid_step, math.ceil((hi[2] + pad) / grid_step) * grid_step,
-         float(grid_step))
+    g = (
+        math.floor((lo[0] - pad) / grid_step) * grid_step,
+        math.ceil((hi[0] + pad) / grid_step) * grid_step,
+        math.floor((lo[2] - pad) / grid_step) * grid_step,
+        math.ceil((hi[2] + pad) / grid_step) * grid_step,
+        float(grid_step),
+    )
     return Scene(tracks, float(fps), times, indices, lo, hi, floor, g, yaw, _PITCH, title)
 
 
 def lighter(color: str, amount: float = 0.45) -> str:
     """``color`` mixed with white (the shade of left-side bones)."""
     c = color.lstrip("#")
-    rgb = [int(c[k:k + 2], 16) for k in (0, 2, 4)]
+    rgb = [int(c[k : k + 2], 16) for k in (0, 2, 4)]
     return "#" + "".join(f"{round(v + (255 - v) * amount):02x}" for v in rgb)
 
 
@@ -354,12 +387,22 @@ def _plot_coords(p: np.ndarray) -> np.ndarray:
     return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
 
 
-def render_gif(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
-               labels: Sequence[str] | None = None, fps: float = GIF_FPS,
-               max_frames: int = GIF_MAX_FRAMES, title: str | None = None, layout: str = "overlay",
-               parents: Any = None, source_fps: float | Sequence[float] | None = None,
-               colors: Sequence[str] | None = None, size: tuple[int, int] = (640, 480),
-               names: Sequence[Any] | None = None, progress: ProgressCallback | None = None) -> Path:
+def render_gif(
+    motions: Sequence[MotionLike],
+    path: str | os.PathLike[str],
+    *,
+    labels: Sequence[str] | None = None,
+    fps: float = GIF_FPS,
+    max_frames: int = GIF_MAX_FRAMES,
+    title: str | None = None,
+    layout: str = "overlay",
+    parents: Any = None,
+    source_fps: float | Sequence[float] | None = None,
+    colors: Sequence[str] | None = None,
+    size: tuple[int, int] = (640, 480),
+    names: Sequence[Any] | None = None,
+    progress: ProgressCallback | None = None,
+) -> Path:
     """Write an animated GIF of one or more motions.
 
     Args:
@@ -380,29 +423,45 @@ def render_gif(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
     """
     path = Path(path)
     _check_suffix(path, (".gif",), "GIF")
-    tracks = make_tracks(motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors,
-                         names=names)
-    scene = make_scene(tracks, fps=fps, max_frames=max_frames, layout=layout, gif_timing=True,
-                       title=_default_title(tracks, motions) if title is None else title)
+    tracks = make_tracks(
+        motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors, names=names
+    )
+    scene = make_scene(
+        tracks,
+        fps=fps,
+        max_frames=max_frames,
+        layout=layout,
+        gif_timing=True,
+        title=_default_title(tracks, motions) if title is None else title,
+    )
     frames = _gif_frames(scene, size, progress)
     duration_ms = int(round(1000.0 / scene.fps))
 
     def write(tmp: Path) -> None:
-        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],
-                       duration=duration_ms, loop=0, disposal=1)
+        frames[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=frames[1:],
+            duration=duration_ms,
+            loop=0,
+            disposal=1,
+        )
 
     _atomic_write(path, write)
     return path
 
 
-def _fit_box(fig: Any, ax: Any, aspect: tuple, lo: np.ndarray, hi: np.ndarray,
-             area: tuple[float, float, float, float]) -> None:
+def _fit_box(
+    fig: Any, ax: Any, aspect: tuple, lo: np.ndarray, hi: np.ndarray, area: tuple[float, float, float, float]
+) -> None:
     """Zoom and move the 3D axes so that the projected box fills ``area``
     (figure fractions ``x0, y0, x1, y1``)."""
     from mpl_toolkits.mplot3d import proj3d
 
-    corners = np.array([[(hi if c & 1 else lo)[0], (hi if c & 2 else lo)[1], (hi if c & 4 else lo)[2]]
-                        for c in range(8)])
+    corners = np.array(
+        [[(hi if c & 1 else lo)[0], (hi if c & 2 else lo)[1], (hi if c & 4 else lo)[2]] for c in range(8)]
+    )
     size = fig.get_size_inches() * fig.dpi
     zoom = 1.0
     for _ in range(5):
@@ -433,8 +492,8 @@ def _gif_frames(scene: Scene, size: tuple[int, int], progress: ProgressCallback 
         from PIL import Image
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise SparsemocapError(
-            f"GIF output needs matplotlib and Pillow ({exc.name} is missing): "
-            "pip install 'sparsemocap[plot]'") from exc
+            f"GIF output needs matplotlib and Pillow ({exc.name} is missing): pip install 'sparsemocap[plot]'"
+        ) from exc
 
     width, height = size
     dpi = 100
@@ -455,8 +514,10 @@ def _gif_frames(scene: Scene, size: tuple[int, int], progress: ProgressCallback 
     ax.set_zlim(box_lo[2], box_hi[2])
     aspect = tuple(np.maximum(box_hi - box_lo, 1e-3))
     ax.set_box_aspect(aspect)
-    ax.view_init(elev=math.degrees(scene.pitch),
-                 azim=math.degrees(math.atan2(-math.cos(scene.yaw), math.sin(scene.yaw))))
+    ax.view_init(
+        elev=math.degrees(scene.pitch),
+        azim=math.degrees(math.atan2(-math.cos(scene.yaw), math.sin(scene.yaw))),
+    )
     ax.set_axis_off()
     legend_rows = (len(scene.tracks) + 2) // 3
     top = 1.0 - (30 + 22 * legend_rows) / height
@@ -476,8 +537,9 @@ def _gif_frames(scene: Scene, size: tuple[int, int], progress: ProgressCallback 
         empty = np.zeros((len(b), 2, 3))
         left = t.left_nodes()[b[:, 0]]
         shadow = Line3DCollection(empty, colors="#000000", linewidths=2.0, alpha=0.10)
-        lines = Line3DCollection(empty, colors=[lighter(t.color) if lf else t.color for lf in left],
-                                 linewidths=2.4)
+        lines = Line3DCollection(
+            empty, colors=[lighter(t.color) if lf else t.color for lf in left], linewidths=2.4
+        )
         ax.add_collection3d(shadow, autolim=False)
         ax.add_collection3d(lines, autolim=False)
         bone_art.append(lines)
@@ -486,8 +548,15 @@ def _gif_frames(scene: Scene, size: tuple[int, int], progress: ProgressCallback 
     title_h = 28 / height  # figure fraction of the title line
     if scene.title:
         fig.text(0.02, 1.0 - title_h / 2, scene.title, fontsize=10, va="center", ha="left")
-    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.01, 1.0 - title_h + 0.01),
-               fontsize=8, frameon=False, ncols=min(len(handles), 3), handlelength=1.6)
+    fig.legend(
+        handles=handles,
+        loc="upper left",
+        bbox_to_anchor=(0.01, 1.0 - title_h + 0.01),
+        fontsize=8,
+        frameon=False,
+        ncols=min(len(handles), 3),
+        handlelength=1.6,
+    )
     label = fig.text(0.02, 0.02, "", fontsize=8, color="#333333", family="monospace")
     fig.text(0.98, 0.02, f"grid {step:g} m", fontsize=8, color="#777777", ha="right")
 
@@ -502,8 +571,10 @@ def _gif_frames(scene: Scene, size: tuple[int, int], progress: ProgressCallback 
             sh = seg.copy()
             sh[..., 2] = scene.floor
             shadow.set_segments(sh)
-        label.set_text(f"t = {scene.frames[k]:6.2f} s   frame {scene.indices[0][k] + 1}/{first.n_frames}"
-                       f" @ {first.fps:g} fps")
+        label.set_text(
+            f"t = {scene.frames[k]:6.2f} s   frame {scene.indices[0][k] + 1}/{first.n_frames}"
+            f" @ {first.fps:g} fps"
+        )
         fig.canvas.draw()
         rgba = np.asarray(fig.canvas.buffer_rgba())
         img = Image.fromarray(rgba[..., :3].copy())
@@ -533,21 +604,24 @@ def frames_json(scene: Scene) -> dict:
     nodes), ``source_frames`` ``[N]`` and ``positions`` ``[N][J][3]``
     integer mm.
     """
+
     def mm(a: np.ndarray) -> Any:
         return np.rint(np.asarray(a) * 1000.0).astype(np.int64).tolist()
 
     tracks = []
     for t, idx in zip(scene.tracks, scene.indices):
-        tracks.append({
-            "label": t.label,
-            "color": t.color,
-            "fps": t.fps,
-            "color_left": lighter(t.color),
-            "parents": t.parents.tolist(),
-            "left": np.flatnonzero(t.left_nodes()).tolist(),
-            "source_frames": idx.tolist(),
-            "positions": mm(t.positions[idx]),
-        })
+        tracks.append(
+            {
+                "label": t.label,
+                "color": t.color,
+                "fps": t.fps,
+                "color_left": lighter(t.color),
+                "parents": t.parents.tolist(),
+                "left": np.flatnonzero(t.left_nodes()).tolist(),
+                "source_frames": idx.tolist(),
+                "positions": mm(t.positions[idx]),
+            }
+        )
     xmin, xmax, zmin, zmax, step = scene.grid
     return {
         "title": scene.title,
@@ -563,11 +637,20 @@ def frames_json(scene: Scene) -> dict:
     }
 
 
-def render_html(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
-                labels: Sequence[str] | None = None, fps: float = HTML_FPS,
-                max_frames: int = HTML_MAX_FRAMES, title: str | None = None, layout: str = "overlay",
-                parents: Any = None, source_fps: float | Sequence[float] | None = None,
-                colors: Sequence[str] | None = None, names: Sequence[Any] | None = None) -> Path:
+def render_html(
+    motions: Sequence[MotionLike],
+    path: str | os.PathLike[str],
+    *,
+    labels: Sequence[str] | None = None,
+    fps: float = HTML_FPS,
+    max_frames: int = HTML_MAX_FRAMES,
+    title: str | None = None,
+    layout: str = "overlay",
+    parents: Any = None,
+    source_fps: float | Sequence[float] | None = None,
+    colors: Sequence[str] | None = None,
+    names: Sequence[Any] | None = None,
+) -> Path:
     """Write a self-contained HTML page with an interactive 3D view of the motions.
 
     The page needs no network: the script and the frames (JSON, integer mm)
@@ -579,10 +662,16 @@ def render_html(motions: Sequence[MotionLike], path: str | os.PathLike[str], *,
     """
     path = Path(path)
     _check_suffix(path, (".html", ".htm"), "HTML")
-    tracks = make_tracks(motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors,
-                         names=names)
-    scene = make_scene(tracks, fps=fps, max_frames=max_frames, layout=layout,
-                       title=_default_title(tracks, motions) if title is None else title)
+    tracks = make_tracks(
+        motions, labels=labels, parents=parents, source_fps=source_fps, colors=colors, names=names
+    )
+    scene = make_scene(
+        tracks,
+        fps=fps,
+        max_frames=max_frames,
+        layout=layout,
+        title=_default_title(tracks, motions) if title is None else title,
+    )
     page = _html_page(scene)
     _atomic_write(path, lambda tmp: tmp.write_text(page, encoding="utf-8"))
     return path
@@ -594,10 +683,15 @@ def _html_page(scene: Scene) -> str:
     data = data.replace("<", "\\u003c")
     legend = "".join(
         f'<span class="key"><i style="background:{html.escape(t.color)}"></i>{html.escape(t.label)}</span>'
-        for t in scene.tracks)
+        for t in scene.tracks
+    )
     title = html.escape(scene.title or "sparsemocap")
-    return (_HTML_TEMPLATE.replace("%TITLE%", title).replace("%LEGEND%", legend)
-            .replace("%DATA%", data).replace("%SCRIPT%", _VIEWER_JS))
+    return (
+        _HTML_TEMPLATE.replace("%TITLE%", title)
+        .replace("%LEGEND%", legend)
+        .replace("%DATA%", data)
+        .replace("%SCRIPT%", _VIEWER_JS)
+    )
 
 
 _HTML_TEMPLATE = """<!DOCTYPE html>
@@ -809,9 +903,15 @@ _VIEWER_JS = r"""
 # --------------------------------------------------------------------------- dispatch
 
 
-def render_positions(path: str | os.PathLike[str], positions: Sequence[np.ndarray] | np.ndarray,
-                     parents: Any, fps: float | Sequence[float], *,
-                     labels: Sequence[str] | None = None, **options: Any) -> Path:
+def render_positions(
+    path: str | os.PathLike[str],
+    positions: Sequence[np.ndarray] | np.ndarray,
+    parents: Any,
+    fps: float | Sequence[float],
+    *,
+    labels: Sequence[str] | None = None,
+    **options: Any,
+) -> Path:
     """Render raw positions (e.g. a reconstruction) to ``.gif`` or ``.html`` by suffix.
 
     Args:

@@ -44,8 +44,7 @@ def _step(src_fps: float, dst_fps: float, rate_tolerance: float) -> float:
     return 1.0 if abs(ratio - 1.0) <= rate_tolerance else ratio
 
 
-def resampled_length(n_frames: int, src_fps: float, dst_fps: float,
-                     rate_tolerance: float = 1e-5) -> int:
+def resampled_length(n_frames: int, src_fps: float, dst_fps: float, rate_tolerance: float = 1e-5) -> int:
     """Number of output frames of :func:`resample`: ``floor(duration·fps + 1e-9) + 1``.
 
     Args:
@@ -59,8 +58,7 @@ def resampled_length(n_frames: int, src_fps: float, dst_fps: float,
     return int(math.floor((n_frames - 1) / step + 1e-9)) + 1
 
 
-def _sample_points(n_src: int, n_out: int, step: float
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _sample_points(n_src: int, n_out: int, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each output frame: left source frame ``i``, fraction ``f`` towards
     ``i + 1``, and whether it falls on a source frame (``exact``).
 
@@ -74,8 +72,7 @@ def _sample_points(n_src: int, n_out: int, step: float
     return left, u - left, exact
 
 
-def _lerp(values: np.ndarray, left: np.ndarray, frac: np.ndarray,
-          exact: np.ndarray) -> np.ndarray:
+def _lerp(values: np.ndarray, left: np.ndarray, frac: np.ndarray, exact: np.ndarray) -> np.ndarray:
     """Linear interpolation of ``values[T, ...]`` at ``left + frac``."""
     out = np.empty((len(left),) + values.shape[1:])
     nearest = np.rint(left + frac).astype(np.int64)
@@ -88,8 +85,7 @@ def _lerp(values: np.ndarray, left: np.ndarray, frac: np.ndarray,
     return out
 
 
-def _slerp(quats: np.ndarray, left: np.ndarray, frac: np.ndarray,
-           exact: np.ndarray) -> np.ndarray:
+def _slerp(quats: np.ndarray, left: np.ndarray, frac: np.ndarray, exact: np.ndarray) -> np.ndarray:
     """Spherical interpolation of ``quats[T, J, 4]`` (x-first) at ``left + frac``."""
     n_src, n_nodes, _ = quats.shape
     out = np.empty((len(left), n_nodes, 4))
@@ -129,17 +125,29 @@ def resample(motion: Motion, fps: float = 30.0, *, rate_tolerance: float = 1e-5)
     step = _step(motion.fps, fps, rate_tolerance)
     n_out = resampled_length(motion.n_frames, motion.fps, fps, rate_tolerance)
     if step == 1.0 or motion.n_frames == 1:
-        return replace(motion, fps=float(fps),
-                       root_translation=motion.root_translation[:n_out].copy(),
-                       rotations=motion.rotations[:n_out].copy())
+        return replace(
+            motion,
+            fps=float(fps),
+            root_translation=motion.root_translation[:n_out].copy(),
+            rotations=motion.rotations[:n_out].copy(),
+        )
     left, frac, exact = _sample_points(motion.n_frames, n_out, step)
-    return replace(motion, fps=float(fps),
-                   root_translation=_lerp(motion.root_translation, left, frac, exact),
-                   rotations=_slerp(motion.rotations, left, frac, exact))
+    return replace(
+        motion,
+        fps=float(fps),
+        root_translation=_lerp(motion.root_translation, left, frac, exact),
+        rotations=_slerp(motion.rotations, left, frac, exact),
+    )
 
 
-def resample_vectors(values: np.ndarray, src_fps: float, dst_fps: float,
-                     n_out: int | None = None, *, rate_tolerance: float = 1e-5) -> np.ndarray:
+def resample_vectors(
+    values: np.ndarray,
+    src_fps: float,
+    dst_fps: float,
+    n_out: int | None = None,
+    *,
+    rate_tolerance: float = 1e-5,
+) -> np.ndarray:
     """Linearly resample a time series ``values[T, ...]`` from ``src_fps`` to ``dst_fps``.
 
     Uses the same output times as :func:`resample` (``k / dst_fps``), so a

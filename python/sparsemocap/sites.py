@@ -39,10 +39,11 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -96,8 +97,10 @@ class SensorSite:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _SITE_NAME.match(self.name):
-            raise SensorError(f"invalid sensor site name {self.name!r} "
-                              "(use letters, digits and '_', starting with a letter)")
+            raise SensorError(
+                f"invalid sensor site name {self.name!r} "
+                "(use letters, digits and '_', starting with a letter)"
+            )
         if not isinstance(self.joint, str) or not self.joint:
             raise SensorError(f"sensor site {self.name!r}: joint must be a node name")
         offset = np.array(self.offset, dtype=np.float64)
@@ -116,23 +119,34 @@ class SensorSite:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SensorSite):
             return NotImplemented
-        return (self.name == other.name and self.joint == other.joint
-                and bool(np.array_equal(self.offset, other.offset))
-                and bool(np.array_equal(self.mount, other.mount)))
+        return (
+            self.name == other.name
+            and self.joint == other.joint
+            and bool(np.array_equal(self.offset, other.offset))
+            and bool(np.array_equal(self.mount, other.mount))
+        )
 
     __hash__ = None  # type: ignore[assignment]  # mutable-looking arrays: not hashable
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable form, as stored in database manifests."""
-        return {"name": self.name, "joint": self.joint,
-                "offset": self.offset.tolist(), "mount": self.mount.tolist()}
+        return {
+            "name": self.name,
+            "joint": self.joint,
+            "offset": self.offset.tolist(),
+            "mount": self.mount.tolist(),
+        }
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "SensorSite":
+    def from_dict(cls, d: Mapping[str, Any]) -> SensorSite:
         """Inverse of :meth:`to_dict`."""
         try:
-            return cls(name=d["name"], joint=d["joint"], offset=d.get("offset", (0.0, 0.0, 0.0)),
-                       mount=d.get("mount", _IDENTITY_QUAT))
+            return cls(
+                name=d["name"],
+                joint=d["joint"],
+                offset=d.get("offset", (0.0, 0.0, 0.0)),
+                mount=d.get("mount", _IDENTITY_QUAT),
+            )
         except KeyError as exc:
             raise SensorError(f"sensor site description lacks {exc.args[0]!r}") from None
 
@@ -191,13 +205,15 @@ class SkeletonProfile:
 ASF_PROFILE = SkeletonProfile(
     name="asf",
     description="ASF/AMC skeletons with HDM05/CMU bone names",
-    rules={"lwrist": SiteRule("lradius", 0.9, "lwrist"),
-           "rwrist": SiteRule("rradius", 0.9, "rwrist"),
-           "lankle": SiteRule("ltibia", 0.9, "lfoot"),
-           "rankle": SiteRule("rtibia", 0.9, "rfoot"),
-           "head": SiteRule("head", 0.5, None),  # None: the bone's end node (head_end)
-           "chest": SiteRule("thorax", 1.0, "lowerneck"),
-           "pelvis": SiteRule("root")},
+    rules={
+        "lwrist": SiteRule("lradius", 0.9, "lwrist"),
+        "rwrist": SiteRule("rradius", 0.9, "rwrist"),
+        "lankle": SiteRule("ltibia", 0.9, "lfoot"),
+        "rankle": SiteRule("rtibia", 0.9, "rfoot"),
+        "head": SiteRule("head", 0.5, None),  # None: the bone's end node (head_end)
+        "chest": SiteRule("thorax", 1.0, "lowerneck"),
+        "pelvis": SiteRule("root"),
+    },
     left_hip="lfemur",
     right_hip="rfemur",
     extremities=("lhand", "lfingers", "lthumb", "ltoes", "rhand", "rfingers", "rthumb", "rtoes"),
@@ -206,13 +222,15 @@ ASF_PROFILE = SkeletonProfile(
 BANDAI_PROFILE = SkeletonProfile(
     name="bandai",
     description="Bandai-Namco research motion BVH (joint_Root collapsed)",
-    rules={"lwrist": SiteRule("LowerArm_L", 0.9, "Hand_L"),
-           "rwrist": SiteRule("LowerArm_R", 0.9, "Hand_R"),
-           "lankle": SiteRule("LowerLeg_L", 0.9, "Foot_L"),
-           "rankle": SiteRule("LowerLeg_R", 0.9, "Foot_R"),
-           "head": SiteRule("Head"),
-           "chest": SiteRule("Chest", 0.5, "Neck"),
-           "pelvis": SiteRule("Hips")},
+    rules={
+        "lwrist": SiteRule("LowerArm_L", 0.9, "Hand_L"),
+        "rwrist": SiteRule("LowerArm_R", 0.9, "Hand_R"),
+        "lankle": SiteRule("LowerLeg_L", 0.9, "Foot_L"),
+        "rankle": SiteRule("LowerLeg_R", 0.9, "Foot_R"),
+        "head": SiteRule("Head"),
+        "chest": SiteRule("Chest", 0.5, "Neck"),
+        "pelvis": SiteRule("Hips"),
+    },
     left_hip="UpperLeg_L",
     right_hip="UpperLeg_R",
     extremities=("Hand_L", "Hand_R", "Toes_L", "Toes_R"),
@@ -235,14 +253,19 @@ def detect_profile(skeleton: Skeleton) -> SkeletonProfile:
             return profile
         shown = ", ".join(missing[:6]) + (", …" if len(missing) > 6 else "")
         total = len(profile.required_nodes())
-        reasons.append(f"{profile.name} ({profile.description}) lacks {len(missing)} of its "
-                       f"{total} nodes: {shown}")
-    raise SensorError(f"skeleton {skeleton.name!r} is of no supported family: " + "; ".join(reasons)
-                      + ". Define its sensor sites in a site file (--sites).")
+        reasons.append(
+            f"{profile.name} ({profile.description}) lacks {len(missing)} of its {total} nodes: {shown}"
+        )
+    raise SensorError(
+        f"skeleton {skeleton.name!r} is of no supported family: "
+        + "; ".join(reasons)
+        + ". Define its sensor sites in a site file (--sites)."
+    )
 
 
-def default_sites(skeleton: Skeleton, names: Sequence[str] = CANONICAL_SITES,
-                  profile: SkeletonProfile | None = None) -> list[SensorSite]:
+def default_sites(
+    skeleton: Skeleton, names: Sequence[str] = CANONICAL_SITES, profile: SkeletonProfile | None = None
+) -> list[SensorSite]:
     """Canonical sites placed on ``skeleton`` by its profile's rules.
 
     Offsets are computed from this skeleton's own bone offsets, so a site
@@ -253,8 +276,10 @@ def default_sites(skeleton: Skeleton, names: Sequence[str] = CANONICAL_SITES,
     for name in names:
         rule = profile.rules.get(name)
         if rule is None:
-            raise SensorError(f"profile {profile.name!r} has no rule for site {name!r}; "
-                              f"known sites: {', '.join(profile.rules)}")
+            raise SensorError(
+                f"profile {profile.name!r} has no rule for site {name!r}; "
+                f"known sites: {', '.join(profile.rules)}"
+            )
         j = skeleton.index(rule.joint)
         end = skeleton.bone_end(j) if rule.toward is None else skeleton.index(rule.toward)
         offset = rule.fraction * skeleton.offsets[end] if end != j else np.zeros(3)
@@ -270,12 +295,14 @@ def validate_sites(skeleton: Skeleton, sites: Iterable[SensorSite]) -> None:
             raise SensorError(f"sensor site {site.name!r} is defined twice")
         seen.add(site.name)
         if site.joint not in skeleton:
-            raise SensorError(f"sensor site {site.name!r}: skeleton {skeleton.name!r} "
-                              f"has no node {site.joint!r}")
+            raise SensorError(
+                f"sensor site {site.name!r}: skeleton {skeleton.name!r} has no node {site.joint!r}"
+            )
 
 
-def resolve_sites(skeleton: Skeleton, names: Sequence[str] = CANONICAL_SITES,
-                  extra: Sequence[SensorSite] = ()) -> list[SensorSite]:
+def resolve_sites(
+    skeleton: Skeleton, names: Sequence[str] = CANONICAL_SITES, extra: Sequence[SensorSite] = ()
+) -> list[SensorSite]:
     """The sites ``names`` for ``skeleton``: ``extra`` sites (e.g. from
     :func:`load_site_file`) override or add to the profile's defaults.
 
@@ -354,8 +381,10 @@ def load_site_file(path: str | PathLike[str]) -> list[SensorSite]:
     data = _read_structured(path)
     if not isinstance(data, dict) or set(data) - {"site"}:
         extra = sorted(set(data) - {"site"}) if isinstance(data, dict) else []
-        raise SensorError(f"{path}: the top level must hold only a 'site' table"
-                          + (f" (unknown: {', '.join(extra)})" if extra else ""))
+        raise SensorError(
+            f"{path}: the top level must hold only a 'site' table"
+            + (f" (unknown: {', '.join(extra)})" if extra else "")
+        )
     table = data.get("site")
     if not isinstance(table, dict) or not table:
         raise SensorError(f"{path}: no [site.NAME] tables found")
@@ -382,8 +411,11 @@ def _read_structured(path: Path) -> Any:
 
 
 def _numbers(path: Path, where: str, value: Any, n: int) -> np.ndarray:
-    ok = isinstance(value, list) and len(value) == n and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ok = (
+        isinstance(value, list)
+        and len(value) == n
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    )
     arr = np.asarray(value, dtype=np.float64) if ok else None
     if arr is None or not np.all(np.isfinite(arr)):
         raise SensorError(f"{path}: {where} must be a list of {n} finite numbers, got {value!r}")
@@ -398,8 +430,10 @@ def _parse_site(path: Path, name: Any, spec: Any) -> SensorSite:
         raise SensorError(f"{path}: {where} must be a table")
     unknown = sorted(set(spec) - _SITE_KEYS)
     if unknown:
-        raise SensorError(f"{path}: {where}: unknown field(s) {', '.join(unknown)}; "
-                          f"allowed: {', '.join(sorted(_SITE_KEYS))}")
+        raise SensorError(
+            f"{path}: {where}: unknown field(s) {', '.join(unknown)}; "
+            f"allowed: {', '.join(sorted(_SITE_KEYS))}"
+        )
     joint = spec.get("joint")
     if not isinstance(joint, str) or not joint:
         raise SensorError(f"{path}: {where}.joint is required and must be a node name")
@@ -421,8 +455,13 @@ def _parse_mount(path: Path, where: str, spec: Mapping[str, Any]) -> np.ndarray:
         return np.array(_IDENTITY_QUAT)
     angles = _numbers(path, f"{where}.mount_euler_deg", spec["mount_euler_deg"], 3)
     order = spec.get("mount_order", "XYZ")
-    if not (isinstance(order, str) and re.fullmatch(r"[XYZ]{3}|[xyz]{3}", order)
-            and all(a != b for a, b in zip(order, order[1:]))):
-        raise SensorError(f"{path}: {where}.mount_order must be three axes like 'XYZ' "
-                          f"(intrinsic) or 'xyz' (extrinsic), got {order!r}")
+    if not (
+        isinstance(order, str)
+        and re.fullmatch(r"[XYZ]{3}|[xyz]{3}", order)
+        and all(a != b for a, b in zip(order, order[1:]))
+    ):
+        raise SensorError(
+            f"{path}: {where}.mount_order must be three axes like 'XYZ' "
+            f"(intrinsic) or 'xyz' (extrinsic), got {order!r}"
+        )
     return Rotation.from_euler(order, angles, degrees=True).as_quat()

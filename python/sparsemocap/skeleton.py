@@ -21,8 +21,8 @@ Conventions used everywhere in the package:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Sequence
 
 import numpy as np
 
@@ -77,7 +77,8 @@ class Skeleton:
             if not 0 <= parents[j] < j:
                 raise SparsemocapError(
                     f"skeleton node {self.names[j]!r} has parent {parents[j]}; "
-                    "nodes must be topologically ordered")
+                    "nodes must be topologically ordered"
+                )
         index = {nm: j for j, nm in enumerate(self.names)}
         if len(index) != n:
             raise SparsemocapError("skeleton node names are not unique")
@@ -120,11 +121,11 @@ class Skeleton:
         """Length in metres of the offset of every node from its parent."""
         return np.linalg.norm(self.offsets, axis=1)
 
-    def with_offsets(self, offsets: np.ndarray) -> "Skeleton":
+    def with_offsets(self, offsets: np.ndarray) -> Skeleton:
         """A copy with other rest offsets (e.g. another performer's bones)."""
         return replace(self, offsets=np.asarray(offsets, dtype=np.float64))
 
-    def same_topology(self, other: "Skeleton") -> bool:
+    def same_topology(self, other: Skeleton) -> bool:
         """True when ``other`` has the same node names and parents."""
         return self.names == other.names and bool(np.array_equal(self.parents, other.parents))
 
@@ -145,7 +146,7 @@ class Skeleton:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Skeleton":
+    def from_dict(cls, d: dict) -> Skeleton:
         """Inverse of :meth:`to_dict`."""
         return cls(
             names=tuple(d["names"]),
@@ -192,8 +193,8 @@ class Motion:
             raise SparsemocapError("root_translation must have shape [T, 3]")
         if self.rotations.shape != (t, self.skeleton.n_nodes, 4):
             raise SparsemocapError(
-                f"rotations must have shape [T={t}, J={self.skeleton.n_nodes}, 4], "
-                f"got {self.rotations.shape}")
+                f"rotations must have shape [T={t}, J={self.skeleton.n_nodes}, 4], got {self.rotations.shape}"
+            )
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise SparsemocapError(f"frame rate must be positive, got {self.fps}")
 
@@ -207,16 +208,20 @@ class Motion:
         """Duration in seconds, ``(T - 1) / fps``."""
         return max(self.n_frames - 1, 0) / self.fps
 
-    def slice(self, start: int, stop: int) -> "Motion":
+    def slice(self, start: int, stop: int) -> Motion:
         """Frames ``start:stop`` as a new clip (arrays are copied)."""
-        return replace(self, root_translation=self.root_translation[start:stop].copy(),
-                       rotations=self.rotations[start:stop].copy())
+        return replace(
+            self,
+            root_translation=self.root_translation[start:stop].copy(),
+            rotations=self.rotations[start:stop].copy(),
+        )
 
-    def with_skeleton(self, skeleton: Skeleton) -> "Motion":
+    def with_skeleton(self, skeleton: Skeleton) -> Motion:
         """The same rotations on another skeleton of the same topology."""
         if not self.skeleton.same_topology(skeleton):
             raise SparsemocapError(
-                f"skeleton {skeleton.name!r} does not have the topology of {self.skeleton.name!r}")
+                f"skeleton {skeleton.name!r} does not have the topology of {self.skeleton.name!r}"
+            )
         return replace(self, skeleton=skeleton)
 
 

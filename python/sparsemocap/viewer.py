@@ -18,7 +18,8 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ def _rgb(color: str, decode: bool = False) -> tuple[int, int, int]:
     the lighter shade of the left side.
     """
     c = color.lstrip("#")
-    rgb = [int(c[k:k + 2], 16) / 255.0 for k in (0, 2, 4)]
+    rgb = [int(c[k : k + 2], 16) / 255.0 for k in (0, 2, 4)]
     if decode:
         rgb = [v / 12.92 if v <= 0.04045 else ((v + 0.055) / 1.055) ** 2.4 for v in rgb]
     return tuple(int(round(v * 255)) for v in rgb)  # type: ignore[return-value]
@@ -74,11 +75,21 @@ class LiveView:
     Use as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, parents: Any, *, labels: Sequence[str] = ("motion",),
-                 colors: Sequence[str] | None = None, host: str = "127.0.0.1", port: int = 8080,
-                 title: str = "sparsemocap", bounds: tuple[np.ndarray, np.ndarray] | None = None,
-                 floor: float | None = None, history: float = 5.0, names: Any = None,
-                 verbose: bool = False) -> None:
+    def __init__(
+        self,
+        parents: Any,
+        *,
+        labels: Sequence[str] = ("motion",),
+        colors: Sequence[str] | None = None,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        title: str = "sparsemocap",
+        bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        floor: float | None = None,
+        history: float = 5.0,
+        names: Any = None,
+        verbose: bool = False,
+    ) -> None:
         try:
             import viser
         except ImportError as exc:  # pragma: no cover - depends on the install
@@ -103,7 +114,9 @@ class LiveView:
         try:
             self.server = viser.ViserServer(host=host, port=port, label=title, verbose=verbose)
         except OSError as exc:
-            raise SparsemocapError(f"cannot serve the live view on {host}:{port}: {exc.strerror or exc}") from exc
+            raise SparsemocapError(
+                f"cannot serve the live view on {host}:{port}: {exc.strerror or exc}"
+            ) from exc
         self.host, self.port = host, int(self.server.get_port())
         scene = self.server.scene
         scene.set_up_direction("+y")
@@ -114,13 +127,23 @@ class LiveView:
         floor = float(lo[1] if floor is None else floor)
         centre = (lo + hi) / 2
         size = float(max(hi[0] - lo[0], hi[2] - lo[2], 1.0)) + 1.0
-        scene.add_grid("/floor", width=size, height=size, plane="xz", cell_size=0.5, section_size=1.0,
-                       position=(float(centre[0]), floor, float(centre[2])))
+        scene.add_grid(
+            "/floor",
+            width=size,
+            height=size,
+            plane="xz",
+            cell_size=0.5,
+            section_size=1.0,
+            position=(float(centre[0]), floor, float(centre[2])),
+        )
         radius = float(np.linalg.norm(hi - lo)) / 2 + 0.5
         cam = self.server.initial_camera
         cam.look_at = tuple(float(v) for v in centre)
-        cam.position = (float(centre[0] + 1.2 * radius), float(centre[1] + 0.6 * radius),
-                        float(centre[2] + 2.0 * radius))
+        cam.position = (
+            float(centre[0] + 1.2 * radius),
+            float(centre[1] + 0.6 * radius),
+            float(centre[2] + 2.0 * radius),
+        )
         cam.up = (0.0, 1.0, 0.0)
         # Per track two line sets of one colour each (right/centre, and the
         # left side lighter): viser shades per-vertex colours differently.
@@ -131,8 +154,9 @@ class LiveView:
             left = np.zeros(len(self._parents[i]), dtype=bool)
             if names is not None:
                 nm = names[i] if isinstance(names[0], (list, tuple)) else names
-                left = Track(np.zeros((1, len(nm), 3)), self._parents[i], 1.0, "", "#000000",
-                             tuple(nm)).left_nodes()
+                left = Track(
+                    np.zeros((1, len(nm), 3)), self._parents[i], 1.0, "", "#000000", tuple(nm)
+                ).left_nodes()
             is_left = left[b[:, 0]]
             sides = [b[~is_left], b[is_left]]
             handles = []
@@ -141,14 +165,24 @@ class LiveView:
                 if len(bones) == 0:
                     handles.append(None)
                     continue
-                handles.append(scene.add_line_segments(
-                    f"/track{i}_{'left' if k else 'main'}", points=np.zeros((len(bones), 2, 3), np.float32),
-                    colors=color, thickness=4.0, thickness_units="screen"))
+                handles.append(
+                    scene.add_line_segments(
+                        f"/track{i}_{'left' if k else 'main'}",
+                        points=np.zeros((len(bones), 2, 3), np.float32),
+                        colors=color,
+                        thickness=4.0,
+                        thickness_units="screen",
+                    )
+                )
             self._lines.append(handles)
             self._sides.append(sides)
         gui = self.server.gui
-        gui.add_markdown(f"**{title}**\n\n" + "  \n".join(
-            f"<span style='color:{c}'>&#9632;</span> {lab}" for lab, c in zip(self.labels, self.colors)))
+        gui.add_markdown(
+            f"**{title}**\n\n"
+            + "  \n".join(
+                f"<span style='color:{c}'>&#9632;</span> {lab}" for lab, c in zip(self.labels, self.colors)
+            )
+        )
         self._status = gui.add_markdown("waiting for frames…")
         self._frames = 0
 
@@ -160,8 +194,9 @@ class LiveView:
         host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
         return f"http://{host}:{self.port}/"
 
-    def update(self, positions: Any, sensors: Mapping[str, Any] | None = None,
-               status: str | None = None) -> None:
+    def update(
+        self, positions: Any, sensors: Mapping[str, Any] | None = None, status: str | None = None
+    ) -> None:
         """Show a new frame.
 
         Args:
@@ -184,7 +219,8 @@ class LiveView:
                 if p.shape != (len(self._parents[i]), 3):
                     raise SparsemocapError(
                         f"update: track {self.labels[i]!r} needs [{len(self._parents[i])}, 3] positions, "
-                        f"got {p.shape}")
+                        f"got {p.shape}"
+                    )
                 for handle, bones in zip(self._lines[i], self._sides[i]):
                     if handle is not None:
                         handle.points = np.stack([p[bones[:, 0]], p[bones[:, 1]]], axis=1)
@@ -214,7 +250,8 @@ class LiveView:
                 if self._arrows is not None:
                     self._arrows.remove()
                 self._arrows = self.server.scene.add_line_segments(
-                    "/sensors", points=pts, colors=(40, 160, 40), thickness=3.0, thickness_units="screen")
+                    "/sensors", points=pts, colors=(40, 160, 40), thickness=3.0, thickness_units="screen"
+                )
             else:
                 self._arrows.points = pts
         if now - self._last_plot < 0.1:  # redraw the plot at most 10 times a second
@@ -225,16 +262,24 @@ class LiveView:
         data = [t - t[-1]]
         for nm in names:
             vals = np.array([v for _, v in self._signals[nm]])
-            data.append(np.interp(t, [x for x, _ in self._signals[nm]], vals) if len(vals) != len(t) else vals)
+            data.append(
+                np.interp(t, [x for x, _ in self._signals[nm]], vals) if len(vals) != len(t) else vals
+            )
         if self._plot is None or len(self._plot.data) != len(data):
             if self._plot is not None:
                 self._plot.remove()
             series = [uplot.Series(label="t (s)")] + [
-                uplot.Series(label=nm, stroke=COLORS[k % len(COLORS)], width=1.5) for k, nm in enumerate(names)]
+                uplot.Series(label=nm, stroke=COLORS[k % len(COLORS)], width=1.5)
+                for k, nm in enumerate(names)
+            ]
             self._plot = self.server.gui.add_uplot(
-                data=tuple(data), series=tuple(series), title="|acceleration| (m/s²)", aspect=1.6,
+                data=tuple(data),
+                series=tuple(series),
+                title="|acceleration| (m/s²)",
+                aspect=1.6,
                 scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
-                legend=uplot.Legend(show=True))
+                legend=uplot.Legend(show=True),
+            )
         else:
             self._plot.data = tuple(data)
 
@@ -242,15 +287,21 @@ class LiveView:
         """Stop the server (bounded: viser's stop joins its thread)."""
         self.server.stop()
 
-    def __enter__(self) -> "LiveView":
+    def __enter__(self) -> LiveView:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-def play(view: LiveView, tracks: Sequence[Track], *, speed: float = 1.0, loop: bool = True,
-         stop_after: float | None = None) -> int:
+def play(
+    view: LiveView,
+    tracks: Sequence[Track],
+    *,
+    speed: float = 1.0,
+    loop: bool = True,
+    stop_after: float | None = None,
+) -> int:
     """Play ``tracks`` in ``view`` in real time on the clock of the first track.
 
     The side panel gets play/pause, a frame slider and a speed control.

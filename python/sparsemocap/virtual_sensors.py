@@ -19,8 +19,8 @@ Movella DOT.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -85,8 +85,9 @@ class SensorSignals:
         if self.times.ndim != 1:
             raise SensorError(f"sensor times must have shape [T], got {self.times.shape}")
         if self.values.shape != (n, len(self.sites), 3):
-            raise SensorError(f"sensor values must have shape [T={n}, S={len(self.sites)}, 3], "
-                              f"got {self.values.shape}")
+            raise SensorError(
+                f"sensor values must have shape [T={n}, S={len(self.sites)}, 3], got {self.values.shape}"
+            )
         if len(set(self.sites)) != len(self.sites):
             raise SensorError(f"sensor site names repeat: {self.sites}")
         if not (np.isfinite(self.fps) and self.fps > 0):
@@ -100,15 +101,17 @@ class SensorSignals:
         """Number of samples ``T``."""
         return int(self.times.shape[0])
 
-    def select(self, names: Sequence[str]) -> "SensorSignals":
+    def select(self, names: Sequence[str]) -> SensorSignals:
         """The signals of the sites ``names`` only, in that order."""
         missing = [n for n in names if n not in self.sites]
         if missing:
-            raise SensorError(f"no sensor site {', '.join(missing)} in these signals "
-                              f"(have {', '.join(self.sites)})")
+            raise SensorError(
+                f"no sensor site {', '.join(missing)} in these signals (have {', '.join(self.sites)})"
+            )
         idx = [self.sites.index(n) for n in names]
-        return replace(self, values=self.values[:, idx].copy(), sites=tuple(names),
-                       metadata=dict(self.metadata))
+        return replace(
+            self, values=self.values[:, idx].copy(), sites=tuple(names), metadata=dict(self.metadata)
+        )
 
     def features(self) -> np.ndarray:
         """``[T, 3·S]`` feature rows (site-major, x y z per site)."""
@@ -118,8 +121,9 @@ class SensorSignals:
 # ------------------------------------------------------------------ kinematics
 
 
-def site_kinematics(motion: Motion, sites: Sequence[SensorSite],
-                    pose: Pose | None = None) -> tuple[np.ndarray, np.ndarray]:
+def site_kinematics(
+    motion: Motion, sites: Sequence[SensorSite], pose: Pose | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """World trajectory of every site.
 
     Args:
@@ -205,11 +209,11 @@ def second_derivative(x: np.ndarray, fps: float, step: int = 1) -> np.ndarray:
     if t < 3:
         return np.zeros_like(x)
     h = min(step, (t - 1) // 2)
-    inner = (x[2 * h:] - 2.0 * x[h:t - h] + x[:t - 2 * h]) * (fps / h) ** 2
+    inner = (x[2 * h :] - 2.0 * x[h : t - h] + x[: t - 2 * h]) * (fps / h) ** 2
     out = np.empty_like(x)
-    out[h:t - h] = inner
+    out[h : t - h] = inner
     out[:h] = inner[0]
-    out[t - h:] = inner[-1]
+    out[t - h :] = inner[-1]
     return out
 
 
@@ -220,8 +224,7 @@ def _rotate_inverse(quats: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     return rot.inv().apply(vectors.reshape(-1, 3)).reshape(shape)
 
 
-def specific_force(positions: np.ndarray, orientations: np.ndarray, fps: float,
-                   step: int = 1) -> np.ndarray:
+def specific_force(positions: np.ndarray, orientations: np.ndarray, fps: float, step: int = 1) -> np.ndarray:
     """Accelerometer reading ``f = R_sᵀ (p̈ − g)`` of each site, sensor frame.
 
     Args:
@@ -236,16 +239,17 @@ def specific_force(positions: np.ndarray, orientations: np.ndarray, fps: float,
     positions = np.asarray(positions, dtype=np.float64)
     orientations = np.asarray(orientations, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[2] != 3 or orientations.shape != (*positions.shape[:2], 4):
-        raise SensorError(f"positions [T,S,3] and orientations [T,S,4] do not match: "
-                          f"{positions.shape} vs {orientations.shape}")
+        raise SensorError(
+            f"positions [T,S,3] and orientations [T,S,4] do not match: "
+            f"{positions.shape} vs {orientations.shape}"
+        )
     world = second_derivative(positions, fps, step) - GRAVITY
     if world.size == 0:
         return world
     return _rotate_inverse(orientations, world)
 
 
-def free_acceleration(positions: np.ndarray, heading: Rotation, fps: float,
-                      step: int = 1) -> np.ndarray:
+def free_acceleration(positions: np.ndarray, heading: Rotation, fps: float, step: int = 1) -> np.ndarray:
     """Gravity-free acceleration ``p̈`` of each site in the body heading frame.
 
     Args:
@@ -273,8 +277,13 @@ def free_acceleration(positions: np.ndarray, heading: Rotation, fps: float,
 # ------------------------------------------------------------------ one call
 
 
-def simulate(motion: Motion, sites: Sequence[SensorSite], fps_out: float | None = None,
-             step: int | None = None, kind: str = "specific_force") -> SensorSignals:
+def simulate(
+    motion: Motion,
+    sites: Sequence[SensorSite],
+    fps_out: float | None = None,
+    step: int | None = None,
+    kind: str = "specific_force",
+) -> SensorSignals:
     """Virtual sensor signals of ``sites`` on ``motion``.
 
     Accelerations are computed at the clip's own rate (where the central
@@ -305,5 +314,12 @@ def simulate(motion: Motion, sites: Sequence[SensorSite], fps_out: float | None 
     if fps_out != motion.fps:
         values = resample_vectors(values, motion.fps, fps_out)
     times = np.arange(values.shape[0]) / fps_out
-    return SensorSignals(times, values, tuple(s.name for s in sites), fps_out, kind,
-                         source=motion.source, metadata={"step": str(step), "source_fps": f"{motion.fps:g}"})
+    return SensorSignals(
+        times,
+        values,
+        tuple(s.name for s in sites),
+        fps_out,
+        kind,
+        source=motion.source,
+        metadata={"step": str(step), "source_fps": f"{motion.fps:g}"},
+    )

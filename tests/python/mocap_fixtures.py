@@ -49,16 +49,33 @@ BONES = [
 
 def write_asf(path: Path, scale: float = 1.0) -> Path:
     """Write the skeleton; ``scale`` multiplies every bone length."""
-    lines = [":version 1.10", ":name TEST", ":units", "  mass 1.0", "  length 0.45",
-             "  angle deg", ":documentation", "  synthetic test skeleton", ":root",
-             "   order TX TY TZ RX RY RZ", "   axis XYZ", "   position 0 0 0",
-             "   orientation 0 0 0", ":bonedata"]
+    lines = [
+        ":version 1.10",
+        ":name TEST",
+        ":units",
+        "  mass 1.0",
+        "  length 0.45",
+        "  angle deg",
+        ":documentation",
+        "  synthetic test skeleton",
+        ":root",
+        "   order TX TY TZ RX RY RZ",
+        "   axis XYZ",
+        "   position 0 0 0",
+        "   orientation 0 0 0",
+        ":bonedata",
+    ]
     for i, (name, _parent, direction, length, dof) in enumerate(BONES, 1):
         d = np.asarray(direction, float)
         d /= np.linalg.norm(d)
-        lines += ["  begin", f"     id {i}", f"     name {name}",
-                  f"     direction {d[0]:.6f} {d[1]:.6f} {d[2]:.6f}",
-                  f"     length {length * scale:.6f}", "     axis 0 0 0  XYZ"]
+        lines += [
+            "  begin",
+            f"     id {i}",
+            f"     name {name}",
+            f"     direction {d[0]:.6f} {d[1]:.6f} {d[2]:.6f}",
+            f"     length {length * scale:.6f}",
+            "     axis 0 0 0  XYZ",
+        ]
         if dof:
             lines.append(f"    dof {dof}")
             lines.append("    limits " + "\n           ".join("(-180.0 180.0)" for _ in dof.split()))
@@ -74,16 +91,16 @@ def write_asf(path: Path, scale: float = 1.0) -> Path:
     return path
 
 
-def amc_values(n_frames: int, fps: float = 120.0, walk_speed: float = 0.0,
-               freq: float = 0.8) -> list[dict[str, list[float]]]:
+def amc_values(
+    n_frames: int, fps: float = 120.0, walk_speed: float = 0.0, freq: float = 0.8
+) -> list[dict[str, list[float]]]:
     """Per-frame dof values (degrees, ASF length units for the root); ``freq`` in Hz."""
     frames = []
     for f in range(n_frames):
         t = f / fps
         s = np.sin(2 * np.pi * freq * t)
         c = np.cos(2 * np.pi * freq * t)
-        values = {"root": [0.0, 17.0 + 0.3 * s, walk_speed * t / 0.056444,
-                           2 * s, 10 * t, 1.5 * c]}
+        values = {"root": [0.0, 17.0 + 0.3 * s, walk_speed * t / 0.056444, 2 * s, 10 * t, 1.5 * c]}
         for name, _parent, _d, _l, dof in BONES:
             if not dof:
                 continue
@@ -95,8 +112,14 @@ def amc_values(n_frames: int, fps: float = 120.0, walk_speed: float = 0.0,
     return frames
 
 
-def write_amc(path: Path, n_frames: int = 240, fps: float = 120.0, walk_speed: float = 0.0,
-              first_frame: int = 1, freq: float = 0.8) -> Path:
+def write_amc(
+    path: Path,
+    n_frames: int = 240,
+    fps: float = 120.0,
+    walk_speed: float = 0.0,
+    first_frame: int = 1,
+    freq: float = 0.8,
+) -> Path:
     """Write a motion on the skeleton of :func:`write_asf`."""
     lines = ["#!OML:ASF synthetic", ":FULLY-SPECIFIED", ":DEGREES"]
     for k, values in enumerate(amc_values(n_frames, fps, walk_speed, freq)):
@@ -108,8 +131,9 @@ def write_amc(path: Path, n_frames: int = 240, fps: float = 120.0, walk_speed: f
     return path
 
 
-def write_performer(folder: Path, performer: str, motion_class: str, takes: int = 1,
-                    n_frames: int = 240, scale: float = 1.0) -> list[Path]:
+def write_performer(
+    folder: Path, performer: str, motion_class: str, takes: int = 1, n_frames: int = 240, scale: float = 1.0
+) -> list[Path]:
     """Write ``HDM_<performer>.asf`` and ``takes`` AMC files in HDM05 naming."""
     (folder / "asf").mkdir(parents=True, exist_ok=True)
     (folder / "amc" / motion_class).mkdir(parents=True, exist_ok=True)

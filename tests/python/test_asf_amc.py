@@ -146,8 +146,9 @@ def test_tiny_skeleton(tiny: tuple[Path, Path]) -> None:
     assert sk.rotation_orders == ("ZXY", "ZXY", "ZXY", "")
     assert sk.dofs == (("tx", "ty", "tz", "rx", "ry", "rz"), ("rx", "ry", "rz"), ("rx",), ())
     assert sk.name == "tiny"
-    np.testing.assert_allclose(sk.bone_axes[2], Rotation.from_euler("z", 90, degrees=True).as_quat(),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        sk.bone_axes[2], Rotation.from_euler("z", 90, degrees=True).as_quat(), atol=1e-12
+    )
     np.testing.assert_allclose(sk.bone_axes[[0, 1, 3]], [[0, 0, 0, 1]] * 3, atol=1e-12)
     assert asf.length_scale == pytest.approx(1.0)
     assert asf.angle_unit == "deg"
@@ -175,13 +176,16 @@ def test_tiny_motion_positions_by_hand(tiny: tuple[Path, Path]) -> None:
     # node rotation of b is C·M·C⁻¹ = Ry(90)
     np.testing.assert_allclose(
         Rotation.from_quat(m.rotations[0, 2]).as_matrix(),
-        Rotation.from_euler("y", 90, degrees=True).as_matrix(), atol=1e-12)
+        Rotation.from_euler("y", 90, degrees=True).as_matrix(),
+        atol=1e-12,
+    )
 
 
 def test_dof_order_is_order_of_application(tmp_path: Path) -> None:
     asf_text = TINY_ASF.replace("dof rx ry rz", "dof rz rx").replace(
         "    limits (-180.0 180.0)\n           (-180.0 180.0)\n           (-180.0 180.0)\n",
-        "    limits (-180.0 180.0) (-180.0 180.0)\n")
+        "    limits (-180.0 180.0) (-180.0 180.0)\n",
+    )
     asf = read_asf(write(tmp_path / "o.asf", asf_text))
     assert asf.bones["a"].dofs == ("rz", "rx")
     amc = write(tmp_path / "o.amc", ["1", "root 0 0 0 0 0 0", "a 90 90", "b 0"])
@@ -192,8 +196,9 @@ def test_dof_order_is_order_of_application(tmp_path: Path) -> None:
 
 def test_axis_values_are_xyz_whatever_the_order(tmp_path: Path) -> None:
     asf = read_asf(write(tmp_path / "x.asf", TINY_ASF.replace("axis 0 0 90 XYZ", "axis 0 0 90 ZYX")))
-    np.testing.assert_allclose(asf.bones["b"].axis_matrix,
-                               Rotation.from_euler("z", 90, degrees=True).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        asf.bones["b"].axis_matrix, Rotation.from_euler("z", 90, degrees=True).as_matrix(), atol=1e-12
+    )
     asf = read_asf(write(tmp_path / "y.asf", TINY_ASF.replace("axis 0 0 90 XYZ", "axis 90 0 90 ZYX")))
     # Z first, then X (fixed axes): Rx(90)·Rz(90)
     expect = Rotation.from_euler("zyx", [90, 0, 90], degrees=True).as_matrix()
@@ -201,8 +206,11 @@ def test_axis_values_are_xyz_whatever_the_order(tmp_path: Path) -> None:
 
 
 def test_root_order_and_orientation(tmp_path: Path) -> None:
-    text = TINY_ASF.replace("order TX TY TZ RX RY RZ", "order RZ TX RY TY RX TZ").replace(
-        "orientation 0 0 0", "orientation 0 90 0").replace("position 0 0 0", "position 10 0 0")
+    text = (
+        TINY_ASF.replace("order TX TY TZ RX RY RZ", "order RZ TX RY TY RX TZ")
+        .replace("orientation 0 0 0", "orientation 0 90 0")
+        .replace("position 0 0 0", "position 10 0 0")
+    )
     asf = read_asf(write(tmp_path / "r.asf", text))
     assert asf.root.order == ("rz", "tx", "ry", "ty", "rx", "tz")
     amc = write(tmp_path / "r.amc", ["1", "root 90 1 0 2 0 3", "a 0 0 0", "b 0"])
@@ -211,13 +219,19 @@ def test_root_order_and_orientation(tmp_path: Path) -> None:
     np.testing.assert_allclose(m.root_translation[0], [11, 2, 3])
     # M = Rz(90) (no other rotation), C = Ry(90): C·M·C⁻¹ = rotation by 90
     # about Ry(90)·z = +x
-    np.testing.assert_allclose(Rotation.from_quat(m.rotations[0, 0]).as_matrix(),
-                               Rotation.from_euler("x", 90, degrees=True).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        Rotation.from_quat(m.rotations[0, 0]).as_matrix(),
+        Rotation.from_euler("x", 90, degrees=True).as_matrix(),
+        atol=1e-12,
+    )
 
 
 def test_radians_and_length_units(tmp_path: Path) -> None:
-    text = (TINY_ASF.replace("length 0.0254", "length 0.45").replace("angle deg", "angle rad")
-            .replace("axis 0 0 90 XYZ", f"axis 0 0 {math.pi / 2!r} XYZ"))
+    text = (
+        TINY_ASF.replace("length 0.0254", "length 0.45")
+        .replace("angle deg", "angle rad")
+        .replace("axis 0 0 90 XYZ", f"axis 0 0 {math.pi / 2!r} XYZ")
+    )
     asf = read_asf(write(tmp_path / "u.asf", text))
     assert asf.length_scale == pytest.approx(0.056444, abs=1e-6)
     assert asf.bones["b"].length == pytest.approx(2 * INCH / 0.45)
@@ -225,8 +239,9 @@ def test_radians_and_length_units(tmp_path: Path) -> None:
     m = read_amc(write(tmp_path / "u.amc", lines), asf)  # no :DEGREES: the ASF's rad applies
     expect = read_asf_amc(write(tmp_path / "d.amc", TINY_AMC_LINES), write(tmp_path / "d.asf", TINY_ASF))
     np.testing.assert_allclose(positions(m), positions(expect) * INCH / 0.45, atol=1e-12)
-    explicit = [":RADIANS" if ln == ":DEGREES" else ln.replace("90", repr(math.pi / 2))
-                for ln in TINY_AMC_LINES]
+    explicit = [
+        ":RADIANS" if ln == ":DEGREES" else ln.replace("90", repr(math.pi / 2)) for ln in TINY_AMC_LINES
+    ]
     m2 = read_amc(write(tmp_path / "r.amc", explicit), read_asf(write(tmp_path / "r.asf", TINY_ASF)))
     np.testing.assert_allclose(positions(m2), positions(expect), atol=1e-12)
 
@@ -244,13 +259,28 @@ def test_euler_quaternions_match_scipy() -> None:
 def test_missing_bones_identity_and_partial_frames(tmp_path: Path) -> None:
     asf = read_asf(write(tmp_path / "m.asf", TINY_ASF))
     # b never appears: identity everywhere
-    m = read_amc(write(tmp_path / "m1.amc", ["1", "root 0 0 0 0 0 0", "a 0 0 90",
-                                             "2", "root 0 0 0 0 0 0", "a 0 0 0"]), asf)
+    m = read_amc(
+        write(tmp_path / "m1.amc", ["1", "root 0 0 0 0 0 0", "a 0 0 90", "2", "root 0 0 0 0 0 0", "a 0 0 0"]),
+        asf,
+    )
     np.testing.assert_allclose(m.rotations[:, 2], [[0, 0, 0, 1]] * 2)
     # not fully specified: b missing from a middle frame -> identity there
-    path = write(tmp_path / "m2.amc", ["1", "root 0 0 0 0 0 0", "a 0 0 0", "b 90",
-                                       "2", "root 0 0 0 0 0 0", "a 0 0 0",
-                                       "3", "root 0 0 0 0 0 0", "a 0 0 0", "b 90"])
+    path = write(
+        tmp_path / "m2.amc",
+        [
+            "1",
+            "root 0 0 0 0 0 0",
+            "a 0 0 0",
+            "b 90",
+            "2",
+            "root 0 0 0 0 0 0",
+            "a 0 0 0",
+            "3",
+            "root 0 0 0 0 0 0",
+            "a 0 0 0",
+            "b 90",
+        ],
+    )
     frames = read_amc_frames(path, asf)
     assert frames.present["b"].tolist() == [True, False, True]
     assert not frames.fully_specified
@@ -267,7 +297,7 @@ def test_fps_and_name(tmp_path: Path) -> None:
     assert read_asf_amc(amc, asf_path).name == "HDM_xx_walk_001_60"
     assert fps_from_name("HDM_bd_squat1Reps_001_120") == 120.0
     assert fps_from_name("HDM_dg_06-03_03_120") == 120.0
-    assert fps_from_name("02_01") is None    # CMU subject_trial
+    assert fps_from_name("02_01") is None  # CMU subject_trial
     assert fps_from_name("35_30") is None
     assert fps_from_name("lambada") is None
     assert fps_from_name("x_0") is None
@@ -282,8 +312,9 @@ def test_first_frame_number_kept(tmp_path: Path) -> None:
 @pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"])
 def test_line_endings(tmp_path: Path, newline: str) -> None:
     ref = read_asf_amc(write(tmp_path / "a.amc", TINY_AMC_LINES), write(tmp_path / "a.asf", TINY_ASF))
-    m = read_asf_amc(write(tmp_path / "b.amc", TINY_AMC_LINES, newline),
-                     write(tmp_path / "b.asf", TINY_ASF, newline))
+    m = read_asf_amc(
+        write(tmp_path / "b.amc", TINY_AMC_LINES, newline), write(tmp_path / "b.asf", TINY_ASF, newline)
+    )
     np.testing.assert_array_equal(m.rotations, ref.rotations)
     np.testing.assert_array_equal(m.root_translation, ref.root_translation)
 
@@ -291,11 +322,14 @@ def test_line_endings(tmp_path: Path, newline: str) -> None:
 def test_asf_spec_liberties(tmp_path: Path) -> None:
     """Units on one line, trailing comments, commas as blanks, no dof,
     bodymass, translation and length dofs declared."""
-    text = (TINY_ASF.replace(":units\n  mass 1.0\n  length 0.0254\n  angle deg\n",
-                             ":units mass 1.0 length 0.0254 angle deg\n")
-            .replace("length 2\n", "length 2   # metres here\n     bodymass 3.5\n")
-            .replace("limits (-180.0 180.0)\n  end", "limits (-180.0, 180.0) (-inf inf)\n  end")
-            .replace("    dof rx\n", "    dof rx l\n"))
+    text = (
+        TINY_ASF.replace(
+            ":units\n  mass 1.0\n  length 0.0254\n  angle deg\n", ":units mass 1.0 length 0.0254 angle deg\n"
+        )
+        .replace("length 2\n", "length 2   # metres here\n     bodymass 3.5\n")
+        .replace("limits (-180.0 180.0)\n  end", "limits (-180.0, 180.0) (-inf inf)\n  end")
+        .replace("    dof rx\n", "    dof rx l\n")
+    )
     asf = read_asf(write(tmp_path / "l.asf", text))
     assert asf.bones["b"].dofs == ("rx", "l")
     assert asf.bones["b"].limits == ((-180.0, 180.0), (-math.inf, math.inf))
@@ -356,8 +390,9 @@ AMC_CASES = [
 ]
 
 
-@pytest.mark.parametrize("lines, line, match", AMC_CASES,
-                         ids=[f"{k}-{c[2][:30]}" for k, c in enumerate(AMC_CASES)])
+@pytest.mark.parametrize(
+    "lines, line, match", AMC_CASES, ids=[f"{k}-{c[2][:30]}" for k, c in enumerate(AMC_CASES)]
+)
 def test_amc_errors(tmp_path: Path, lines: list[str], line: int, match: str) -> None:
     err = amc_error(tmp_path, lines)
     assert err.line == line, str(err)
@@ -413,12 +448,21 @@ ASF_CASES = [
     (_sub(TINY_ASF, "    root a\n", "    root root\n"), ("root root", 0), "cannot be a child"),
     (_sub(TINY_ASF, "dof rx\n", "dof rw\n"), ("dof rw", 0), "bad dof list"),
     (_sub(TINY_ASF, "dof rx\n", "dof rx rx\n"), ("dof rx rx", 0), "bad dof list"),
-    (_sub(TINY_ASF, "    limits (-180.0 180.0)\n  end", "    limits (-180.0 180.0) (0 1)\n  end"),
-     ("limits (-180.0 180.0) (0 1)", 0), "2 limits for 1 dofs"),
-    (_sub(TINY_ASF, "    limits (-180.0 180.0)\n  end", "    limits (-180.0 180.0\n  end"),
-     ("limits (-180.0 180.0", 0), r"'\(low high\)' pairs"),
-    (_sub(TINY_ASF, "    limits (-180.0 180.0)\n  end", "    limits (10 -10)\n  end"),
-     ("limits (10 -10)", 0), "low > high"),
+    (
+        _sub(TINY_ASF, "    limits (-180.0 180.0)\n  end", "    limits (-180.0 180.0) (0 1)\n  end"),
+        ("limits (-180.0 180.0) (0 1)", 0),
+        "2 limits for 1 dofs",
+    ),
+    (
+        _sub(TINY_ASF, "    limits (-180.0 180.0)\n  end", "    limits (-180.0 180.0\n  end"),
+        ("limits (-180.0 180.0", 0),
+        r"'\(low high\)' pairs",
+    ),
+    (
+        _sub(TINY_ASF, "    limits (-180.0 180.0)\n  end", "    limits (10 -10)\n  end"),
+        ("limits (10 -10)", 0),
+        "low > high",
+    ),
     (_sub(TINY_ASF, "direction 1 0 0", "direction 1 0"), ("direction 1 0", 0), "needs 3 numbers"),
     (_sub(TINY_ASF, "direction 1 0 0", "direction nan 0 0"), ("direction nan 0 0", 0), "not a finite"),
     (_sub(TINY_ASF, "direction 1 0 0", "direction 0 0 0"), ("direction 0 0 0", 0), "zero vector"),
@@ -429,16 +473,22 @@ ASF_CASES = [
     (_sub(TINY_ASF, "angle deg", "angle grad"), ("angle grad", 0), "deg or rad"),
     (_sub(TINY_ASF, "length 0.0254", "length 0"), ("length 0", 0), "must be positive"),
     (_sub(TINY_ASF, "  mass 1.0\n", "  mass 1.0\n  time 1\n"), ("time 1", 0), "unknown unit"),
-    (_sub(TINY_ASF, "order TX TY TZ RX RY RZ", "order TX TY TZ RX RY RW"),
-     ("order TX TY TZ RX RY RW", 0), "bad root order"),
+    (
+        _sub(TINY_ASF, "order TX TY TZ RX RY RZ", "order TX TY TZ RX RY RW"),
+        ("order TX TY TZ RX RY RW", 0),
+        "bad root order",
+    ),
     (_sub(TINY_ASF, "position 0 0 0", "position 0 0 0 0"), ("position 0 0 0 0", 0), "needs 3 numbers"),
     (_sub(TINY_ASF, "position 0 0 0", "scale 1"), ("scale 1", 0), "unknown :root entry"),
     (_sub(TINY_ASF, "name b\n", "name a\n"), ("name a", 1), "defined twice"),
     (_sub(TINY_ASF, "name b\n", "name end\n"), ("name end", 0), "invalid bone name"),
     (_sub(TINY_ASF, "     id 2\n", ""), ("begin", 2), None),  # no id is fine: checked below
     (_sub(TINY_ASF, "     name b\n", ""), ("begin", 1), "has no 'name'"),
-    (_sub(TINY_ASF, "    dof rx\n    limits", "    limits"), ("limits (-180.0 180.0)", 1),
-     "without a preceding 'dof'"),
+    (
+        _sub(TINY_ASF, "    dof rx\n    limits", "    limits"),
+        ("limits (-180.0 180.0)", 1),
+        "without a preceding 'dof'",
+    ),
     (_sub(TINY_ASF, ":hierarchy\n  begin\n", ":hierarchy\n"), ("root a", 0), "must start with 'begin'"),
     (TINY_ASF.rsplit("  end", 1)[0], ("a b", 0), "has no 'end'"),
     (TINY_ASF + "    root b\n", ("root b", 0), "after the end of ':hierarchy'"),
@@ -447,8 +497,9 @@ ASF_CASES = [
 ]
 
 
-@pytest.mark.parametrize("text, where, match", ASF_CASES,
-                         ids=[f"{k}-{c[2] or 'ok'}" for k, c in enumerate(ASF_CASES)])
+@pytest.mark.parametrize(
+    "text, where, match", ASF_CASES, ids=[f"{k}-{c[2] or 'ok'}" for k, c in enumerate(ASF_CASES)]
+)
 def test_asf_errors(tmp_path: Path, text: str, where: tuple[str | None, int], match: str | None) -> None:
     if match is None:
         assert read_asf(write(tmp_path / "ok.asf", text)).bones["b"].id is None
@@ -470,8 +521,9 @@ def test_asf_empty_and_comment_only(tmp_path: Path) -> None:
 
 def test_asf_end_node_name_clash(tmp_path: Path) -> None:
     text = _sub(TINY_ASF, "    a b\n", "    a b b_end\n")
-    text = _sub(text, ":hierarchy", "  begin\n     name b_end\n     direction 1 0 0\n     length 1\n"
-                "  end\n:hierarchy")
+    text = _sub(
+        text, ":hierarchy", "  begin\n     name b_end\n     direction 1 0 0\n     length 1\n  end\n:hierarchy"
+    )
     err = asf_error(tmp_path, text)
     assert "clashes" in err.reason
 
@@ -479,8 +531,9 @@ def test_asf_end_node_name_clash(tmp_path: Path) -> None:
 def test_long_chain_is_linear(tmp_path: Path) -> None:
     """A deep hierarchy parses quickly (no recursion, no quadratic walk)."""
     n = 3000
-    bones = "".join(f"  begin\n    name b{k}\n    direction 0 1 0\n    length 1\n    dof rx\n  end\n"
-                    for k in range(n))
+    bones = "".join(
+        f"  begin\n    name b{k}\n    direction 0 1 0\n    length 1\n    dof rx\n  end\n" for k in range(n)
+    )
     links = "    root b0\n" + "".join(f"    b{k} b{k + 1}\n" for k in range(n - 1))
     text = f":root\n  order TX TY TZ RX RY RZ\n:bonedata\n{bones}:hierarchy\n  begin\n{links}  end\n"
     sk = read_asf(write(tmp_path / "chain.asf", text)).skeleton
@@ -499,8 +552,7 @@ def _long_amc(frames: int = 12) -> bytes:
     return ("\r\n".join(lines) + "\r\n").encode("latin-1")
 
 
-FUZZ = settings(max_examples=300, deadline=None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
 def _try_amc(path: Path, data: bytes, asf) -> None:  # type: ignore[no-untyped-def]
@@ -579,4 +631,4 @@ def test_fuzz_mutated_amc_and_asf(tmp_path_factory: pytest.TempPathFactory, data
         asf_bytes[data.draw(st.integers(0, len(asf_bytes) - 1))] = data.draw(_BYTES)
     _try_amc(d / "m.amc", bytes(amc), asf)
     _try_asf(d / "m.asf", bytes(asf_bytes))
-    _try_asf(d / "c.asf", bytes(asf_bytes[:data.draw(st.integers(0, len(asf_bytes)))]))
+    _try_asf(d / "c.asf", bytes(asf_bytes[: data.draw(st.integers(0, len(asf_bytes)))]))

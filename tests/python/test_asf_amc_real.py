@@ -19,9 +19,19 @@ from sparsemocap.asf_amc import INCH, read_amc, read_amc_frames, read_asf
 from sparsemocap.errors import MocapFormatError
 from sparsemocap.forward_kinematics import motion_positions
 
-CLASSES = ["depositFloorR", "elbowToKnee1RepsLelbowStart", "grabHighR", "hopBothLegs1hops",
-           "jogLeftCircle4StepsRstart", "kickLFront1Reps", "lieDownFloor",
-           "rotateArmsBothBackward1Reps", "sneak2StepsLStart", "squat1Reps", "throwBasketball"]
+CLASSES = [
+    "depositFloorR",
+    "elbowToKnee1RepsLelbowStart",
+    "grabHighR",
+    "hopBothLegs1hops",
+    "jogLeftCircle4StepsRstart",
+    "kickLFront1Reps",
+    "lieDownFloor",
+    "rotateArmsBothBackward1Reps",
+    "sneak2StepsLStart",
+    "squat1Reps",
+    "throwBasketball",
+]
 FEET = ("ltoes_end", "rtoes_end", "ltoes", "rtoes", "lfoot", "rfoot")
 
 
@@ -58,8 +68,14 @@ def test_every_hdm05_asf(asfs: dict) -> None:
             assert femur[who][0] < length < femur[who][1], (who, side, length)
             assert length == pytest.approx(asf.bones[f"{side}femur"].length)
         assert {n for n, e in zip(sk.names, sk.is_end) if e} == {
-            "ltoes_end", "rtoes_end", "head_end", "lfingers_end", "lthumb_end",
-            "rfingers_end", "rthumb_end"}
+            "ltoes_end",
+            "rtoes_end",
+            "head_end",
+            "lfingers_end",
+            "lthumb_end",
+            "rfingers_end",
+            "rthumb_end",
+        }
         assert sk.dofs[sk.index("lhipjoint")] == ()
         assert sk.dofs[sk.index("lfoot")] == ("rx", "rz")
     # HDM_bd's lfemur is 7.34031 ASF units
@@ -101,6 +117,7 @@ def test_arms_hang_or_reach_forward(hdm05_dir: Path, asfs: dict) -> None:
     """The bone-axis convention decides where arms point: hanging at rest,
     stretched forward at the start of a squat (the other reading puts them
     behind the back)."""
+
     def arms(cls: str) -> np.ndarray:
         out = []
         for path in takes(hdm05_dir, cls):

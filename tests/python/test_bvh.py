@@ -106,11 +106,9 @@ def test_three_joints_fk(tmp_path: Path) -> None:
     assert m.name == "clip" and m.source == str(tmp_path / "clip.bvh")
     pos = fk(m)
     # frame 0: rest pose, hips at 1 m
-    np.testing.assert_allclose(pos[0], [[0, 1, 0], [0, 0.6, 0], [0, 0.2, 0], [0, 0.2, 0.1]],
-                               atol=1e-12)
+    np.testing.assert_allclose(pos[0], [[0, 1, 0], [0, 0.6, 0], [0, 0.2, 0], [0, 0.2, 0.1]], atol=1e-12)
     # frame 1: hips at x=0.1, Rz(90) at the hips, Rx(90) at the knee (worked by hand)
-    np.testing.assert_allclose(pos[1], [[0.1, 1, 0], [0.5, 1, 0], [0.5, 1, -0.4],
-                                        [0.6, 1, -0.4]], atol=1e-12)
+    np.testing.assert_allclose(pos[1], [[0.1, 1, 0], [0.5, 1, 0], [0.5, 1, -0.4], [0.6, 1, -0.4]], atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(m.rotations, axis=-1), 1.0)
 
 
@@ -118,9 +116,11 @@ def test_euler_channels_are_intrinsic_in_file_order(tmp_path: Path) -> None:
     text = edited(THREE_JOINTS, {24: "0 0 0 30 40 50 0 0 0 0 0 0"})
     m = read_bvh(write(tmp_path, text))
     # Zrotation Xrotation Yrotation means R = Rz(30) · Rx(40) · Ry(50)
-    expected = (Rotation.from_euler("z", 30, degrees=True)
-                * Rotation.from_euler("x", 40, degrees=True)
-                * Rotation.from_euler("y", 50, degrees=True))
+    expected = (
+        Rotation.from_euler("z", 30, degrees=True)
+        * Rotation.from_euler("x", 40, degrees=True)
+        * Rotation.from_euler("y", 50, degrees=True)
+    )
     got = Rotation.from_quat(m.rotations[0, 0])
     assert got.approx_equal(expected, atol=1e-12)
 
@@ -160,10 +160,14 @@ Frame Time: 0.01
 
 
 def test_position_only_joint(tmp_path: Path) -> None:
-    text = edited(THREE_JOINTS, {
-        13: "      CHANNELS 3 Xposition Yposition Zposition",
-        24: "0 100 0 0 0 0 0 0 0 0 -30 0",
-        25: "0 100 0 0 0 0 0 0 0 0 -30 0"})
+    text = edited(
+        THREE_JOINTS,
+        {
+            13: "      CHANNELS 3 Xposition Yposition Zposition",
+            24: "0 100 0 0 0 0 0 0 0 0 -30 0",
+            25: "0 100 0 0 0 0 0 0 0 0 -30 0",
+        },
+    )
     m = read_bvh(write(tmp_path, text))
     assert m.skeleton.rotation_orders == ("ZXY", "XYZ", "", "")
     np.testing.assert_allclose(m.skeleton.offsets[2], [0, -0.3, 0])
@@ -173,8 +177,9 @@ def test_position_only_joint(tmp_path: Path) -> None:
     assert m.skeleton.names[0] == "Hips"
 
 
-@pytest.mark.parametrize("units, scale", [("m", 1.0), ("cm", 0.01), ("mm", 0.001),
-                                          ("inch", 0.0254), (0.5, 0.5)])
+@pytest.mark.parametrize(
+    "units, scale", [("m", 1.0), ("cm", 0.01), ("mm", 0.001), ("inch", 0.0254), (0.5, 0.5)]
+)
 def test_units(tmp_path: Path, units: str | float, scale: float) -> None:
     m = read_bvh(write(tmp_path, THREE_JOINTS), units=units)
     np.testing.assert_allclose(fk(m)[0, 3], np.array([0, 20, 10]) * scale, atol=1e-12)
@@ -188,9 +193,10 @@ def test_bad_units(tmp_path: Path, units: str | float) -> None:
 
 
 def test_end_site_names_are_deduplicated(tmp_path: Path) -> None:
-    text = edited(THREE_JOINTS, {
-        10: "    JOINT Knee_end",
-        17: "      }\n      End Site\n      {\n        OFFSET 0 0 -10\n      }"})
+    text = edited(
+        THREE_JOINTS,
+        {10: "    JOINT Knee_end", 17: "      }\n      End Site\n      {\n        OFFSET 0 0 -10\n      }"},
+    )
     m = read_bvh(write(tmp_path, text))
     assert m.skeleton.names == ("Hips", "Knee", "Knee_end", "Knee_end_end", "Knee_end_end_2")
     assert m.skeleton.is_end.tolist() == [False, False, False, True, True]
@@ -201,7 +207,8 @@ def test_end_site_names_are_deduplicated(tmp_path: Path) -> None:
 
 def test_latin1_crlf_bom_and_names_with_spaces(tmp_path: Path) -> None:
     text = THREE_JOINTS.replace("JOINT Knee", "JOINT Gen\xe9 Knee {").replace(
-        "JOINT Gen\xe9 Knee {\n  {", "JOINT Gen\xe9 Knee {")
+        "JOINT Gen\xe9 Knee {\n  {", "JOINT Gen\xe9 Knee {"
+    )
     raw = b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode("latin-1")
     m = read_bvh(write(tmp_path, raw))
     assert m.skeleton.names[1] == "Gen\xe9 Knee"
@@ -210,8 +217,13 @@ def test_latin1_crlf_bom_and_names_with_spaces(tmp_path: Path) -> None:
 
 def test_deep_hierarchy_is_iterative(tmp_path: Path) -> None:
     def chain(depth: int) -> str:
-        head = ["HIERARCHY", "ROOT j0", "{", "OFFSET 0 0 0",
-                "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
+        head = [
+            "HIERARCHY",
+            "ROOT j0",
+            "{",
+            "OFFSET 0 0 0",
+            "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+        ]
         for k in range(1, depth):
             head += [f"JOINT j{k}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
         head += ["}"] * depth
@@ -274,8 +286,7 @@ def test_static_root_is_collapsed(tmp_path: Path) -> None:
     assert m.skeleton.parents.tolist() == [-1, 0, 1]
     np.testing.assert_allclose(m.root_translation, [[0, 0.9, 0], [0, 0.92, 0.1], [0, 0.94, 0.2]])
     np.testing.assert_allclose(m.skeleton.offsets[1], [0.15, 0, 0])
-    np.testing.assert_allclose(fk(m)[:, 1], [[0, 1.05, 0], [0, 1.07, 0.1], [0, 1.09, 0.2]],
-                               atol=1e-9)
+    np.testing.assert_allclose(fk(m)[:, 1], [[0, 1.05, 0], [0, 1.07, 0.1], [0, 1.09, 0.2]], atol=1e-9)
 
 
 def test_constant_root_transform_is_composed(tmp_path: Path) -> None:
@@ -283,8 +294,7 @@ def test_constant_root_transform_is_composed(tmp_path: Path) -> None:
     m = read_bvh(write(tmp_path, bandai_like(["100 0 0 0 0 90"] * 3)))
     assert m.skeleton.names[0] == "Hips"
     # Ry(90) maps z -> x: Hips (0, 0.9, 0) .. (0, 0.94, 0.2) -> x = 1 + z
-    np.testing.assert_allclose(m.root_translation, [[1, 0.9, 0], [1.1, 0.92, 0], [1.2, 0.94, 0]],
-                               atol=1e-12)
+    np.testing.assert_allclose(m.root_translation, [[1, 0.9, 0], [1.1, 0.92, 0], [1.2, 0.94, 0]], atol=1e-12)
     pos = fk(m)
     np.testing.assert_allclose(pos[0, 1], [1, 1.05, 0], atol=1e-9)
 
@@ -292,8 +302,9 @@ def test_constant_root_transform_is_composed(tmp_path: Path) -> None:
 def test_moving_root_with_translating_child_is_collapsed(tmp_path: Path) -> None:
     # Four Bandai takes move joint_Root as well as Hips: compose per frame.
     m = read_bvh(write(tmp_path, bandai_like(["0 0 0 0 0 0", "0 0 50 0 0 0", "0 0 100 0 0 90"])))
-    np.testing.assert_allclose(m.root_translation, [[0, 0.9, 0], [0, 0.92, 0.6],
-                                                     [0.2, 0.94, 1.0]], atol=1e-12)
+    np.testing.assert_allclose(
+        m.root_translation, [[0, 0.9, 0], [0, 0.92, 0.6], [0.2, 0.94, 1.0]], atol=1e-12
+    )
     rot_y = Rotation.from_euler("y", 90, degrees=True)
     hips = Rotation.from_euler("ZXY", [90, 0, 0], degrees=True)
     assert Rotation.from_quat(m.rotations[2, 0]).approx_equal(rot_y * hips, atol=1e-12)
@@ -307,11 +318,15 @@ def test_no_collapse_keeps_root_and_rejects_translating_joint(tmp_path: Path) ->
 
 
 def test_root_with_two_children_is_not_collapsed(tmp_path: Path) -> None:
-    text = edited(THREE_JOINTS, {
-        19: "  }\n  JOINT Other\n  {\n    OFFSET 1 0 0\n"
+    text = edited(
+        THREE_JOINTS,
+        {
+            19: "  }\n  JOINT Other\n  {\n    OFFSET 1 0 0\n"
             "    CHANNELS 3 Zrotation Xrotation Yrotation\n  }",
-        24: "0 100 0 0 0 0 0 0 0 0 0 0 0 0 0",
-        25: "0 100 0 0 0 0 0 0 0 0 0 0 0 0 0"})
+            24: "0 100 0 0 0 0 0 0 0 0 0 0 0 0 0",
+            25: "0 100 0 0 0 0 0 0 0 0 0 0 0 0 0",
+        },
+    )
     m = read_bvh(write(tmp_path, text))
     assert m.skeleton.names[0] == "Hips" and "Other" in m.skeleton
 
@@ -343,17 +358,25 @@ ERROR_CASES = {
     "OFFSET repeated": ({9: "    OFFSET 0 0 0"}, 9, "repeated OFFSET"),
     "no OFFSET": ({8: None}, 9, "no OFFSET"),
     "no CHANNELS": ({9: None}, 9, "no CHANNELS"),
-    "CHANNELS count mismatch": ({9: "    CHANNELS 6 Xrotation Yrotation Zrotation"}, 9,
-                                "says 6 channels but lists 3"),
+    "CHANNELS count mismatch": (
+        {9: "    CHANNELS 6 Xrotation Yrotation Zrotation"},
+        9,
+        "says 6 channels but lists 3",
+    ),
     "CHANNELS count 2": ({9: "    CHANNELS 2 Xrotation Yrotation"}, 9, "2 channels"),
-    "CHANNELS no count": ({9: "    CHANNELS Xrotation Yrotation Zrotation"}, 9,
-                          "channel count"),
-    "CHANNELS bad name": ({9: "    CHANNELS 3 Xrotation Wrotation Zrotation"}, 9,
-                          "unknown channel 'Wrotation'"),
+    "CHANNELS no count": ({9: "    CHANNELS Xrotation Yrotation Zrotation"}, 9, "channel count"),
+    "CHANNELS bad name": (
+        {9: "    CHANNELS 3 Xrotation Wrotation Zrotation"},
+        9,
+        "unknown channel 'Wrotation'",
+    ),
     "CHANNELS repeated": ({9: "    CHANNELS 3 Xrotation Xrotation Zrotation"}, 9, "repeated"),
     "CHANNELS mixed 3": ({9: "    CHANNELS 3 Xrotation Xposition Zrotation"}, 9, "neither"),
-    "End Site CHANNELS": ({16: "        CHANNELS 3 Xrotation Yrotation Zrotation"}, 16,
-                          "cannot have CHANNELS"),
+    "End Site CHANNELS": (
+        {16: "        CHANNELS 3 Xrotation Yrotation Zrotation"},
+        16,
+        "cannot have CHANNELS",
+    ),
     "End Site child": ({16: "        OFFSET 0 0 10\n JOINT X"}, 17, "cannot have children"),
     "End without Site": ({14: "      End"}, 14, "End Site"),
     "duplicate name": ({10: "    JOINT Knee"}, 10, "duplicate joint name"),
@@ -424,12 +447,14 @@ def test_truncated_anywhere_reads_or_raises(scratch: Path, cut: int) -> None:
 
 
 @settings(max_examples=300, deadline=None)
-@given(pos=st.integers(min_value=0, max_value=len(THREE_JOINTS.encode()) - 1),
-       byte=st.binary(min_size=1, max_size=3))
+@given(
+    pos=st.integers(min_value=0, max_value=len(THREE_JOINTS.encode()) - 1),
+    byte=st.binary(min_size=1, max_size=3),
+)
 def test_corrupted_byte_reads_or_raises(scratch: Path, pos: int, byte: bytes) -> None:
     raw = THREE_JOINTS.encode()
     try:
-        read_bvh(write(scratch, raw[:pos] + byte + raw[pos + 1:]))
+        read_bvh(write(scratch, raw[:pos] + byte + raw[pos + 1 :]))
     except MocapFormatError:
         pass
 
@@ -458,8 +483,10 @@ def motions(draw: st.DrawFn) -> Motion:
     parents = [-1] + [draw(st.integers(0, j - 1)) for j in range(1, n)]
     has_kids = {p for p in parents if p >= 0}
     is_end = [j > 0 and j not in has_kids and draw(st.booleans()) for j in range(n)]
-    orders = [("" if is_end[j] else draw(st.sampled_from(
-        ["", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]))) for j in range(n)]
+    orders = [
+        ("" if is_end[j] else draw(st.sampled_from(["", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"])))
+        for j in range(n)
+    ]
     coords = st.floats(-0.5, 0.5, allow_nan=False)
     offsets = np.array([[draw(coords) for _ in range(3)] for _ in range(n)])
     offsets[0] = 0.0
@@ -469,8 +496,13 @@ def motions(draw: st.DrawFn) -> Motion:
     quats = Rotation.random(t * n, random_state=seed).as_quat().reshape(t, n, 4)
     quats[:, np.array(is_end)] = [0, 0, 0, 1]
     names = tuple(f"p{parents[j]}_end{j}" if is_end[j] else f"joint {j}" for j in range(n))
-    sk = Skeleton(names=names, parents=np.array(parents), offsets=offsets,
-                  rotation_orders=tuple(orders), is_end=np.array(is_end))
+    sk = Skeleton(
+        names=names,
+        parents=np.array(parents),
+        offsets=offsets,
+        rotation_orders=tuple(orders),
+        is_end=np.array(is_end),
+    )
     fps = draw(st.floats(1.0, 480.0))
     return Motion(sk, fps, rng.uniform(-2, 2, (t, 3)), quats, name="random")
 
@@ -503,14 +535,16 @@ def test_written_layout(tmp_path: Path) -> None:
     text = out.read_text()
     assert text.startswith(
         "HIERARCHY\nROOT Hips\n{\n  OFFSET 0.000 0.000 0.000\n"
-        "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n")
+        "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+    )
     assert "    CHANNELS 3 Xrotation Yrotation Zrotation\n" in text
     assert "      End Site\n      {\n        OFFSET 0.000 0.000 0.100\n      }\n" in text
     assert f"Frame Time: {1 / m.fps!r}\n" in text and "Frames: 2\n" in text
     assert "-0.000" not in text
     assert not list(tmp_path.glob("*.tmp"))  # the temporary file was renamed
-    assert text.splitlines()[-1] == "0.100 1.000 0.000 90.000 0.000 0.000 90.000 0.000 0.000 " \
-                                    "0.000 0.000 0.000"
+    assert (
+        text.splitlines()[-1] == "0.100 1.000 0.000 90.000 0.000 0.000 90.000 0.000 0.000 0.000 0.000 0.000"
+    )
 
 
 def test_write_full_precision_frame_time(tmp_path: Path) -> None:
@@ -525,9 +559,13 @@ def test_write_unwraps_angles(tmp_path: Path) -> None:
     # A continuous spin about Y: Euler angles must not jump by 360°.
     t = 100
     angle = np.linspace(0, 4 * np.pi, t)
-    sk = Skeleton(names=("r", "r_end"), parents=np.array([-1, 0]),
-                  offsets=np.array([[0, 0, 0], [0.1, 0, 0]]), rotation_orders=("ZXY", ""),
-                  is_end=np.array([False, True]))
+    sk = Skeleton(
+        names=("r", "r_end"),
+        parents=np.array([-1, 0]),
+        offsets=np.array([[0, 0, 0], [0.1, 0, 0]]),
+        rotation_orders=("ZXY", ""),
+        is_end=np.array([False, True]),
+    )
     rots = np.zeros((t, 2, 4))
     rots[:, 0] = Rotation.from_rotvec(np.outer(angle, [0, 1, 0])).as_quat()
     rots[:, 1, 3] = 1
@@ -541,12 +579,13 @@ def test_write_unwraps_angles(tmp_path: Path) -> None:
 
 
 def test_write_several_end_sites_and_end_with_children(tmp_path: Path) -> None:
-    sk = Skeleton(names=("a", "b", "e1", "e2", "mid", "leaf"),
-                  parents=np.array([-1, 0, 1, 1, 0, 4]),
-                  offsets=np.array([[0, 0, 0], [0, .1, 0], [.1, 0, 0], [-.1, 0, 0],
-                                    [0, 0, .2], [0, 0, .1]]),
-                  rotation_orders=("XYZ", "", "", "", "", ""),
-                  is_end=np.array([False, False, True, True, True, False]))
+    sk = Skeleton(
+        names=("a", "b", "e1", "e2", "mid", "leaf"),
+        parents=np.array([-1, 0, 1, 1, 0, 4]),
+        offsets=np.array([[0, 0, 0], [0, 0.1, 0], [0.1, 0, 0], [-0.1, 0, 0], [0, 0, 0.2], [0, 0, 0.1]]),
+        rotation_orders=("XYZ", "", "", "", "", ""),
+        is_end=np.array([False, False, True, True, True, False]),
+    )
     rng = np.random.default_rng(3)
     rots = Rotation.random(4 * 6, random_state=4).as_quat().reshape(4, 6, 4)
     rots[:, [2, 3, 4]] = [0, 0, 0, 1]
@@ -561,9 +600,13 @@ def test_write_several_end_sites_and_end_with_children(tmp_path: Path) -> None:
 
 def test_write_rejects_unwritable(tmp_path: Path) -> None:
     m = read_bvh(write(tmp_path, THREE_JOINTS))
-    bad = Skeleton(names=("Hips", "Knee\nX", "Ankle", "Ankle_end"), parents=m.skeleton.parents,
-                   offsets=m.skeleton.offsets, rotation_orders=m.skeleton.rotation_orders,
-                   is_end=m.skeleton.is_end)
+    bad = Skeleton(
+        names=("Hips", "Knee\nX", "Ankle", "Ankle_end"),
+        parents=m.skeleton.parents,
+        offsets=m.skeleton.offsets,
+        rotation_orders=m.skeleton.rotation_orders,
+        is_end=m.skeleton.is_end,
+    )
     with pytest.raises(SparsemocapError, match="cannot be written"):
         write_bvh(Motion(bad, m.fps, m.root_translation, m.rotations), tmp_path / "x.bvh")
     assert not (tmp_path / "x.bvh").exists()
@@ -640,8 +683,7 @@ def test_bandai1_body_is_plausible(bandai1: tuple[list[Path], list[Motion], floa
                 chain += lengths[j]
                 j = sk.parents[j]
         assert 1.3 < chain < 2.0, m.name
-        feet = [sk.index(n) for n in ("Foot_L", "Foot_R", "Toes_L", "Toes_R", "Toes_L_end",
-                                      "Toes_R_end")]
+        feet = [sk.index(n) for n in ("Foot_L", "Foot_R", "Toes_L", "Toes_R", "Toes_L_end", "Toes_R_end")]
         assert -0.05 < pos[feet, 1].min() < 0.10, m.name
         assert pos[sk.index("Head"), 1] > pos[0, 1] > pos[feet, 1].min()
 
@@ -653,8 +695,9 @@ def test_bandai1_without_collapse_names_hips(bandai1_dir: Path) -> None:
     assert e.value.line == 6
 
 
-def test_bandai1_write_read_within_1mm(tmp_path: Path,
-                                       bandai1: tuple[list[Path], list[Motion], float]) -> None:
+def test_bandai1_write_read_within_1mm(
+    tmp_path: Path, bandai1: tuple[list[Path], list[Motion], float]
+) -> None:
     _, motions, _ = bandai1
     for m in motions[::17] + [m for m in motions if m.name.endswith("walk_normal_002")]:
         write_bvh(m, tmp_path / "o.bvh")
@@ -671,8 +714,9 @@ def smallest_bandai1(bandai1_dir: Path) -> bytes:
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
-def test_bandai1_truncated_reads_or_raises(scratch: Path, smallest_bandai1: bytes,
-                                           data: st.DataObject) -> None:
+def test_bandai1_truncated_reads_or_raises(
+    scratch: Path, smallest_bandai1: bytes, data: st.DataObject
+) -> None:
     raw = smallest_bandai1
     cut = data.draw(st.integers(0, len(raw) - 1))
     try:

@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mocap_fixtures import write_performer
 
 from sparsemocap.cli import main
 from sparsemocap.recording import read_recording
-
-from mocap_fixtures import write_performer
 
 
 @pytest.fixture()
@@ -51,15 +50,17 @@ def test_noise_is_seeded(amc: Path, tmp_path: Path, capsys: pytest.CaptureFixtur
     paths = []
     for k, seed in enumerate((1, 1, 2)):
         paths.append(tmp_path / f"n{k}.csv")
-        code, err = run([amc, "--sensors", "head", "--out", paths[-1], "--noise", "mpu6050",
-                         "--seed", seed], capsys)
+        code, err = run(
+            [amc, "--sensors", "head", "--out", paths[-1], "--noise", "mpu6050", "--seed", seed], capsys
+        )
         assert code == 0, err
     assert paths[0].read_bytes() == paths[1].read_bytes()
     assert paths[0].read_bytes() != paths[2].read_bytes()
     sig = read_recording(paths[0])
     assert sig.metadata["noise"] == "mpu6050" and sig.metadata["seed"] == "1"
-    code, err = run([amc, "--sensors", "head", "--out", paths[0], "--noise", "mpu6050",
-                     "--misalignment", 5], capsys)
+    code, err = run(
+        [amc, "--sensors", "head", "--out", paths[0], "--noise", "mpu6050", "--misalignment", 5], capsys
+    )
     assert code == 0, err
     assert "misalignment5deg" in read_recording(paths[0]).metadata["noise"]
 
@@ -120,8 +121,24 @@ def test_bvh_with_site_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     sites = tmp_path / "sites.toml"
     sites.write_text(SITES)
     out = tmp_path / "rec.csv"
-    code, err = run([bvh, "--sites", sites, "--sensors", "hand,hip", "--out", out,
-                     "--units", "cm", "--fps", 60, "--step", 1], capsys)
+    code, err = run(
+        [
+            bvh,
+            "--sites",
+            sites,
+            "--sensors",
+            "hand,hip",
+            "--out",
+            out,
+            "--units",
+            "cm",
+            "--fps",
+            60,
+            "--step",
+            1,
+        ],
+        capsys,
+    )
     assert code == 0, err
     sig = read_recording(out)
     assert sig.sites == ("hand", "hip") and sig.n_frames == 61
@@ -130,19 +147,24 @@ def test_bvh_with_site_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     # hand: on a circle of radius 0.3 m at π rad/s about the arm joint, gravity turning with it
     theta = np.pi * sig.times[1:-1]
     gain = (np.sin(np.pi / 120) / (np.pi / 120)) ** 2  # central difference at 60 fps, step 1
-    np.testing.assert_allclose(sig.values[1:-1, 0, 0], 9.81 * np.sin(theta) - np.pi ** 2 * 0.3 * gain,
-                               atol=2e-3)
+    np.testing.assert_allclose(
+        sig.values[1:-1, 0, 0], 9.81 * np.sin(theta) - np.pi**2 * 0.3 * gain, atol=2e-3
+    )
     np.testing.assert_allclose(sig.values[1:-1, 0, 1], 9.81 * np.cos(theta), atol=2e-3)
 
 
-@pytest.mark.parametrize("extra, match", [
-    (["--sensors", "lwrist,elbow"], "unknown sensor site 'elbow'"),
-    (["--step", "0"], "step"),
-    (["--fps", "0"], "--fps must be positive"),
-    (["--misalignment", "-1"], "misalignment"),
-])
-def test_bad_options(amc: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                     extra: list[str], match: str) -> None:
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--sensors", "lwrist,elbow"], "unknown sensor site 'elbow'"),
+        (["--step", "0"], "step"),
+        (["--fps", "0"], "--fps must be positive"),
+        (["--misalignment", "-1"], "misalignment"),
+    ],
+)
+def test_bad_options(
+    amc: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], match: str
+) -> None:
     code, err = run([amc, "--out", tmp_path / "r.csv", *extra], capsys)
     assert code == 1
     assert match in err and err.startswith("sparsemocap simulate: error:")
@@ -168,8 +190,21 @@ def test_help_lists_every_option(capsys: pytest.CaptureFixture[str]) -> None:
         main(["simulate", "--help"])
     assert info.value.code == 0
     text = capsys.readouterr().out
-    for option in ("--sensors", "--out", "--fps", "--step", "--kind", "--noise", "--seed", "--asf",
-                   "--units", "--sites", "--misalignment", "mpu6050", "xsens-mti"):
+    for option in (
+        "--sensors",
+        "--out",
+        "--fps",
+        "--step",
+        "--kind",
+        "--noise",
+        "--seed",
+        "--asf",
+        "--units",
+        "--sites",
+        "--misalignment",
+        "mpu6050",
+        "xsens-mti",
+    ):
         assert option in text
 
 
@@ -177,8 +212,20 @@ def test_help_lists_every_option(capsys: pytest.CaptureFixture[str]) -> None:
 def test_real_hdm05_take(hdm05_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     amc = sorted((hdm05_dir / "amc" / "grabHighR").glob("HDM_bd_*.amc"))[0]
     out = tmp_path / "real.csv"
-    code, err = run([amc, "--sensors", "lwrist,rwrist,lankle,rankle,head,chest,pelvis", "--out", out,
-                     "--noise", "xsens-mti", "--seed", 3], capsys)
+    code, err = run(
+        [
+            amc,
+            "--sensors",
+            "lwrist,rwrist,lankle,rankle,head,chest,pelvis",
+            "--out",
+            out,
+            "--noise",
+            "xsens-mti",
+            "--seed",
+            3,
+        ],
+        capsys,
+    )
     assert code == 0, err
     sig = read_recording(out)
     assert sig.fps == 30.0 and len(sig.sites) == 7 and sig.metadata["step"] == "4"

@@ -59,8 +59,12 @@ def write_db(path: Path, arrays: dict[str, np.ndarray] | None = None, **manifest
     for name, arr in arrays.items():
         file = path / f"{name}.npy"
         np.save(file, arr)
-        table[name] = {"file": file.name, "dtype": arr.dtype.str, "shape": list(arr.shape),
-                       "sha256": sha256(file)}
+        table[name] = {
+            "file": file.name,
+            "dtype": arr.dtype.str,
+            "shape": list(arr.shape),
+            "sha256": sha256(file),
+        }
     manifest = {
         "format": "sparsemocap-database",
         "schema_version": 1,
@@ -70,14 +74,30 @@ def write_db(path: Path, arrays: dict[str, np.ndarray] | None = None, **manifest
         "n_frames": N,
         "sensor_step": 1,
         "gravity": [0.0, -9.81, 0.0],
-        "skeleton": {"name": "tiny", "names": ["root", "lfemur", "ltibia", "head"],
-                     "parents": [-1, 0, 1, 0],
-                     "offsets": [[0, 0, 0], [0.1, -0.1, 0], [0, -0.4, 0], [0, 0.5, 0]],
-                     "rotation_orders": ["XYZ"] * J, "is_end": [False, False, True, True]},
-        "sites": [{"name": s, "joint": "root", "offset": [0.0, float(i), 0.0], "mount": [0, 0, 0, 1]}
-                  for i, s in enumerate(SITES)],
-        "clips": [{"name": n, "performer": p, "motion_class": c, "source": f"{n}.amc",
-                   "source_fps": 120.0, "start": st, "length": ln} for n, p, c, st, ln in CLIPS],
+        "skeleton": {
+            "name": "tiny",
+            "names": ["root", "lfemur", "ltibia", "head"],
+            "parents": [-1, 0, 1, 0],
+            "offsets": [[0, 0, 0], [0.1, -0.1, 0], [0, -0.4, 0], [0, 0.5, 0]],
+            "rotation_orders": ["XYZ"] * J,
+            "is_end": [False, False, True, True],
+        },
+        "sites": [
+            {"name": s, "joint": "root", "offset": [0.0, float(i), 0.0], "mount": [0, 0, 0, 1]}
+            for i, s in enumerate(SITES)
+        ],
+        "clips": [
+            {
+                "name": n,
+                "performer": p,
+                "motion_class": c,
+                "source": f"{n}.amc",
+                "source_fps": 120.0,
+                "start": st,
+                "length": ln,
+            }
+            for n, p, c, st, ln in CLIPS
+        ],
         "arrays": table,
     }
     for key, value in manifest_changes.items():
@@ -150,12 +170,15 @@ def test_missing_manifest_and_directory(tmp_path):
         _core.Database(path)
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"format": "other"}, "not a sparsemocap database manifest"),
-    ({"schema_version": 2}, "unsupported schema version 2"),
-    ({"fps": 0}, "fps: must be a positive number"),
-    ({"n_frames": 8}, "the clips cover 7 rows, n_frames is 8"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"format": "other"}, "not a sparsemocap database manifest"),
+        ({"schema_version": 2}, "unsupported schema version 2"),
+        ({"fps": 0}, "fps: must be a positive number"),
+        ({"n_frames": 8}, "the clips cover 7 rows, n_frames is 8"),
+    ],
+)
 def test_refuses_bad_manifest(tmp_path, change, message):
     path = write_db(tmp_path / "db", **change)
     with pytest.raises(DatabaseError, match=message) as info:
@@ -193,7 +216,9 @@ def test_refuses_truncated_npy(tmp_path):
 def test_refuses_header_that_disagrees(tmp_path):
     path = write_db(tmp_path / "db")
     np.save(path / "root_height.npy", np.zeros((N,), "<f8"))
-    with pytest.raises(DatabaseError, match=r"root_height\.npy: header says <f8 \(7,\), manifest says <f4 \(7,\)"):
+    with pytest.raises(
+        DatabaseError, match=r"root_height\.npy: header says <f8 \(7,\), manifest says <f4 \(7,\)"
+    ):
         _core.Database(path)
     path = write_db(tmp_path / "db2")
     np.save(path / "accelerations.npy", np.zeros((N, S * 3), "<f4"))
@@ -229,10 +254,14 @@ def test_reads_what_the_python_writer_writes(tmp_path):
     from sparsemocap.sites import SensorSite
     from sparsemocap.skeleton import Skeleton
 
-    skel = Skeleton(names=("root", "lfemur", "ltibia", "head"), parents=np.array([-1, 0, 1, 0]),
-                    offsets=np.array([[0, 0, 0], [0.1, -0.1, 0], [0, -0.4, 0], [0, 0.5, 0]], float),
-                    rotation_orders=("XYZ",) * J, is_end=np.array([False, False, True, True]),
-                    name="tiny")
+    skel = Skeleton(
+        names=("root", "lfemur", "ltibia", "head"),
+        parents=np.array([-1, 0, 1, 0]),
+        offsets=np.array([[0, 0, 0], [0.1, -0.1, 0], [0, -0.4, 0], [0, 0.5, 0]], float),
+        rotation_orders=("XYZ",) * J,
+        is_end=np.array([False, False, True, True]),
+        name="tiny",
+    )
     sites = [SensorSite(s, "root") for s in SITES]
     full = sample_arrays()
     clips = []

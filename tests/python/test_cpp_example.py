@@ -21,14 +21,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mocap_fixtures import write_performer
 
 from sparsemocap import _core
 from sparsemocap.database import MotionDatabase, build_database
 from sparsemocap.errors import MocapFormatError
 from sparsemocap.recording import read_recording, write_recording
 from sparsemocap.virtual_sensors import SensorSignals
-
-from mocap_fixtures import write_performer
 
 REPO = Path(__file__).resolve().parents[2]
 SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
@@ -51,11 +50,20 @@ def example(tmp_path_factory: pytest.TempPathFactory) -> Path:
     build = tmp_path_factory.mktemp("example-build")
     # -O1: half the compile time of Release; IEEE arithmetic either way (no
     # fast-math), so the results equal those of the Release Python module.
-    configure = [cmake, "-S", str(REPO), "-B", str(build), "-DCMAKE_BUILD_TYPE=None",
-                 "-DCMAKE_CXX_FLAGS=-O1",
-                 "-DSPARSEMOCAP_BUILD_EXAMPLES=ON", "-DSPARSEMOCAP_BUILD_TESTS=OFF",
-                 "-DSPARSEMOCAP_BUILD_PYTHON=OFF", "-DSPARSEMOCAP_INSTALL=OFF",
-                 "-DSPARSEMOCAP_ALLOW_DOWNLOADS=" + os.environ.get("SPARSEMOCAP_ALLOW_DOWNLOADS", "OFF")]
+    configure = [
+        cmake,
+        "-S",
+        str(REPO),
+        "-B",
+        str(build),
+        "-DCMAKE_BUILD_TYPE=None",
+        "-DCMAKE_CXX_FLAGS=-O1",
+        "-DSPARSEMOCAP_BUILD_EXAMPLES=ON",
+        "-DSPARSEMOCAP_BUILD_TESTS=OFF",
+        "-DSPARSEMOCAP_BUILD_PYTHON=OFF",
+        "-DSPARSEMOCAP_INSTALL=OFF",
+        "-DSPARSEMOCAP_ALLOW_DOWNLOADS=" + os.environ.get("SPARSEMOCAP_ALLOW_DOWNLOADS", "OFF"),
+    ]
     if shutil.which("ninja"):
         configure += ["-G", "Ninja"]
     env = {k: v for k, v in os.environ.items() if k != "SKBUILD"}
@@ -65,8 +73,13 @@ def example(tmp_path_factory: pytest.TempPathFactory) -> Path:
         if "nanoflann not found" in log or "No CMAKE_CXX_COMPILER could be found" in log:
             pytest.skip("the C++ toolchain or nanoflann is missing: cannot build the C++ example")
         pytest.fail(f"configuring the C++ example failed:\n{log}")
-    done = subprocess.run([cmake, "--build", str(build), "--target", "reconstruct_stream"],
-                          capture_output=True, text=True, env=env, timeout=600)
+    done = subprocess.run(
+        [cmake, "--build", str(build), "--target", "reconstruct_stream"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     assert done.returncode == 0, f"building the C++ example failed:\n{done.stdout}{done.stderr}"
     exe = build / "examples" / "cpp" / "reconstruct_stream"
     assert exe.is_file(), f"{exe} was not built"
@@ -84,7 +97,7 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
 def _clip_signals(db: MotionDatabase, clip: int, frames: slice = slice(None)) -> np.ndarray:
     c = db.clips[clip]
     idx = db.site_indices(SENSORS)
-    return np.array(db.accelerations[c.start:c.start + c.length][frames][:, idx], dtype=np.float64)
+    return np.array(db.accelerations[c.start : c.start + c.length][frames][:, idx], dtype=np.float64)
 
 
 def _signals(db: MotionDatabase, values: np.ndarray) -> SensorSignals:
@@ -126,23 +139,40 @@ def parse(stdout: str) -> tuple[list[Row | None], dict[str, float]]:
             assert int(f[0]) == len(rows) and set(f[2:]) == {"-"}, line
             rows.append(None)
             continue
-        row = Row(int(f[0]), float(f[1]), float(f[2]), int(f[3]), int(f[4]), int(f[5]), int(f[6]),
-                  int(f[7]), f[8])
+        row = Row(
+            int(f[0]), float(f[1]), float(f[2]), int(f[3]), int(f[4]), int(f[5]), int(f[6]), int(f[7]), f[8]
+        )
         assert row.frame == len(rows), line
         rows.append(row)
     return rows, stats
 
 
-def python_paths(db: MotionDatabase, csv: Path, sensors: tuple[str, ...], k: int, window: int,
-                 max_step: int, reconstruct: bool) -> tuple[list[object | None], dict]:
+def python_paths(
+    db: MotionDatabase,
+    csv: Path,
+    sensors: tuple[str, ...],
+    k: int,
+    window: int,
+    max_step: int,
+    reconstruct: bool,
+) -> tuple[list[object | None], dict]:
     """The best path of every frame from the Python binding, driven as the example does."""
     rec = read_recording(csv)
     values = rec.select(list(sensors)).values
     tree = _core.KdTree(db.features(list(sensors)))
     graph = _core.NeighbourhoodGraph(
-        db.clip_index, db.site_positions, db.site_orientations, db.root_velocity, db.root_height,
-        db.root_yaw_rate, db.fps, db.site_indices(sensors), window=window, max_step=max_step,
-        reconstruct=reconstruct)
+        db.clip_index,
+        db.site_positions,
+        db.site_orientations,
+        db.root_velocity,
+        db.root_height,
+        db.root_yaw_rate,
+        db.fps,
+        db.site_indices(sensors),
+        window=window,
+        max_step=max_step,
+        reconstruct=reconstruct,
+    )
     last: list[np.ndarray | None] = [None] * len(sensors)
     best: list[object | None] = []
     for frame in values:
@@ -167,12 +197,14 @@ def test_usage_and_argument_errors(example: Path) -> None:
     assert done.stderr.startswith("usage: reconstruct_stream DB_DIR RECORDING.csv") and not done.stdout
     done = run(example, "--help")
     assert done.returncode == 0 and "--no-accel-reconstruction" in done.stdout
-    for args, message in [(("db", "rec.csv", "--k", "0"), "--k needs an integer >= 1, got '0'"),
-                          (("db", "rec.csv", "--window", "1"), "--window needs an integer >= 2"),
-                          (("db", "rec.csv", "--k"), "--k needs a value"),
-                          (("db",), "expected DB_DIR and RECORDING.csv, got 1 argument(s)"),
-                          (("db", "rec.csv", "--sensors", "a,a"), "sensor 'a' is given twice"),
-                          (("db", "rec.csv", "--frob"), "unknown option '--frob'")]:
+    for args, message in [
+        (("db", "rec.csv", "--k", "0"), "--k needs an integer >= 1, got '0'"),
+        (("db", "rec.csv", "--window", "1"), "--window needs an integer >= 2"),
+        (("db", "rec.csv", "--k"), "--k needs a value"),
+        (("db",), "expected DB_DIR and RECORDING.csv, got 1 argument(s)"),
+        (("db", "rec.csv", "--sensors", "a,a"), "sensor 'a' is given twice"),
+        (("db", "rec.csv", "--frob"), "unknown option '--frob'"),
+    ]:
         done = run(example, *args)
         assert done.returncode == 2, args
         assert message in done.stderr, (args, done.stderr)
@@ -184,19 +216,29 @@ def test_missing_database(example: Path, tmp_path: Path) -> None:
     assert done.stderr.startswith("reconstruct_stream: error: ") and str(tmp_path / "nothing") in done.stderr
 
 
-@pytest.mark.parametrize("sensors, k, window, max_step, reconstruct", [
-    (None, 16, 8, 2, True),
-    (("lankle", "lwrist"), 32, 4, 1, True),
-    (None, 24, 6, 3, False),
-])
-def test_best_paths_equal_the_python_graph(example: Path, db: MotionDatabase, tmp_path: Path,
-                                           sensors: tuple[str, ...] | None, k: int, window: int,
-                                           max_step: int, reconstruct: bool) -> None:
+@pytest.mark.parametrize(
+    "sensors, k, window, max_step, reconstruct",
+    [
+        (None, 16, 8, 2, True),
+        (("lankle", "lwrist"), 32, 4, 1, True),
+        (None, 24, 6, 3, False),
+    ],
+)
+def test_best_paths_equal_the_python_graph(
+    example: Path,
+    db: MotionDatabase,
+    tmp_path: Path,
+    sensors: tuple[str, ...] | None,
+    k: int,
+    window: int,
+    max_step: int,
+    reconstruct: bool,
+) -> None:
     # a jump between two clips (needs reconstruction edges) with missing samples
     values = np.concatenate([_clip_signals(db, 0, slice(0, 30)), _clip_signals(db, 3, slice(10, 40))])
-    values[0:2, 2] = np.nan     # lankle waits for its first sample
-    values[12:15, 1] = np.nan   # rwrist held for 3 frames
-    values[40, 0, 1] = np.nan   # one lwrist component missing: the whole sample is held
+    values[0:2, 2] = np.nan  # lankle waits for its first sample
+    values[12:15, 1] = np.nan  # rwrist held for 3 frames
+    values[40, 0, 1] = np.nan  # one lwrist component missing: the whole sample is held
     csv = write_recording(tmp_path / "jump.csv", _signals(db, values))
     args = ["--k", str(k), "--window", str(window), "--max-step", str(max_step)]
     if sensors is not None:
@@ -215,14 +257,23 @@ def test_best_paths_equal_the_python_graph(example: Path, db: MotionDatabase, tm
         if row is None:
             continue
         assert row.db_frame == path.nodes[-1], t
-        assert (row.length, row.temporal, row.reconstructed) == \
-            (path.length, path.n_temporal, path.n_reconstructed), t
+        assert (row.length, row.temporal, row.reconstructed) == (
+            path.length,
+            path.n_temporal,
+            path.n_reconstructed,
+        ), t
         assert row.cost == pytest.approx(path.cost, rel=1e-6, abs=1e-9), t
         assert row.time == pytest.approx(t / db.fps, abs=1e-6)
         clip = db.clips[int(db.clip_index[row.db_frame])]
         assert row.clip == clip.name and row.clip_frame == row.db_frame - clip.start
-    for key in ("frames", "reconstructed_frames", "reconstructed_paths", "reconstructed_path_edges",
-                "reconstructed_edges", "frames_reaching_min_path"):
+    for key in (
+        "frames",
+        "reconstructed_frames",
+        "reconstructed_paths",
+        "reconstructed_path_edges",
+        "reconstructed_edges",
+        "frames_reaching_min_path",
+    ):
         assert stats[key] == py_stats[key], key
     assert stats["ratio"] == pytest.approx(py_stats["ratio"], abs=1e-6)
     if reconstruct:
@@ -248,8 +299,9 @@ def test_replaying_a_clip_follows_it(example: Path, db: MotionDatabase, tmp_path
         assert row.length == 8 and row.reconstructed == 0 and row.cost == 0.0
 
 
-def test_recording_sensors_the_database_lacks_are_ignored(example: Path, db: MotionDatabase,
-                                                          tmp_path: Path) -> None:
+def test_recording_sensors_the_database_lacks_are_ignored(
+    example: Path, db: MotionDatabase, tmp_path: Path
+) -> None:
     values = _clip_signals(db, 1)
     extra = np.concatenate([values, np.zeros((len(values), 1, 3))], axis=1)
     signals = SensorSignals(np.arange(len(values)) / db.fps, extra, SENSORS + ("glove",), db.fps)
@@ -261,8 +313,7 @@ def test_recording_sensors_the_database_lacks_are_ignored(example: Path, db: Mot
     assert done.returncode == 1 and "the database has no site glove" in done.stderr
 
 
-def test_free_acceleration_recordings_are_refused(example: Path, db: MotionDatabase,
-                                                  tmp_path: Path) -> None:
+def test_free_acceleration_recordings_are_refused(example: Path, db: MotionDatabase, tmp_path: Path) -> None:
     signals = _signals(db, _clip_signals(db, 1))
     signals.kind = "free"
     csv = write_recording(tmp_path / "free.csv", signals)
@@ -274,27 +325,31 @@ GOOD = "# sparsemocap-recording 1\n# fps: 30\n# kind: specific_force\n# units: m
 COLS = "time,lwrist_x,lwrist_y,lwrist_z\n"
 
 
-@pytest.mark.parametrize("text", [
-    "time,lwrist_x\n",
-    "# sparsemocap-recording 2\n",
-    GOOD.replace("# fps: 30\n", "# fps 30\n") + COLS + "0,1,2,3\n",
-    GOOD + "# fps: 31\n" + COLS,
-    GOOD.replace("30", "-2") + COLS + "0,1,2,3\n",
-    GOOD.replace("m/s^2", "g") + COLS + "0,1,2,3\n",
-    GOOD,
-    GOOD + "time,lwrist_x,lwrist_y,lwrist_w\n0,1,2,3\n",
-    GOOD + "time,a_x,a_y,a_z,a_x,a_y,a_z\n",
-    GOOD + COLS,
-    GOOD + COLS + "0,1,2\n",
-    GOOD + COLS + ",1,2,3\n",
-    GOOD + COLS + "0,1,2,3\n1,1,abc,3\n",
-    GOOD + COLS + "0,1,inf,3\n",
-    GOOD + COLS + "0.5,1,2,3\n0.25,1,2,3\n",
-    GOOD + COLS + "0,1,2,3\n\n1,1,2,3\n",
-    GOOD + COLS + "0,1,2,3\n# note: x\n",
-])
-def test_malformed_recordings_fail_as_in_python(example: Path, db: MotionDatabase, tmp_path: Path,
-                                                text: str) -> None:
+@pytest.mark.parametrize(
+    "text",
+    [
+        "time,lwrist_x\n",
+        "# sparsemocap-recording 2\n",
+        GOOD.replace("# fps: 30\n", "# fps 30\n") + COLS + "0,1,2,3\n",
+        GOOD + "# fps: 31\n" + COLS,
+        GOOD.replace("30", "-2") + COLS + "0,1,2,3\n",
+        GOOD.replace("m/s^2", "g") + COLS + "0,1,2,3\n",
+        GOOD,
+        GOOD + "time,lwrist_x,lwrist_y,lwrist_w\n0,1,2,3\n",
+        GOOD + "time,a_x,a_y,a_z,a_x,a_y,a_z\n",
+        GOOD + COLS,
+        GOOD + COLS + "0,1,2\n",
+        GOOD + COLS + ",1,2,3\n",
+        GOOD + COLS + "0,1,2,3\n1,1,abc,3\n",
+        GOOD + COLS + "0,1,inf,3\n",
+        GOOD + COLS + "0.5,1,2,3\n0.25,1,2,3\n",
+        GOOD + COLS + "0,1,2,3\n\n1,1,2,3\n",
+        GOOD + COLS + "0,1,2,3\n# note: x\n",
+    ],
+)
+def test_malformed_recordings_fail_as_in_python(
+    example: Path, db: MotionDatabase, tmp_path: Path, text: str
+) -> None:
     csv = tmp_path / "bad.csv"
     csv.write_text(text, encoding="utf-8", newline="\n")
     with pytest.raises(MocapFormatError) as err:
@@ -306,7 +361,7 @@ def test_malformed_recordings_fail_as_in_python(example: Path, db: MotionDatabas
 
 def test_well_formed_variants_are_read(example: Path, db: MotionDatabase, tmp_path: Path) -> None:
     """CRLF line ends, spaces, signs, exponents, empty/nan fields, trailing blank lines."""
-    text = (GOOD + "# noise: none\n" + COLS + "0, +1.5 ,9.81e0,.5\n0.1,NaN,,\n0.2,-1,9.8,2E-1\n\n\n")
+    text = GOOD + "# noise: none\n" + COLS + "0, +1.5 ,9.81e0,.5\n0.1,NaN,,\n0.2,-1,9.8,2E-1\n\n\n"
     csv = tmp_path / "variants.csv"
     csv.write_bytes(text.replace("\n", "\r\n").encode())
     read_recording(csv)  # the Python reader accepts it too

@@ -9,14 +9,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mocap_fixtures import write_performer
 
 from sparsemocap.cli import main
-from sparsemocap.database import (ARRAY_SPECS, MotionDatabase, build_database, clip_arrays,
-                                  verify_database, write_database)
+from sparsemocap.database import (
+    ARRAY_SPECS,
+    MotionDatabase,
+    build_database,
+    clip_arrays,
+    verify_database,
+    write_database,
+)
 from sparsemocap.errors import DatabaseError
 from sparsemocap.mocap_files import load_motion
-
-from mocap_fixtures import write_performer
 
 
 def _expected_frames(n_src: int, src_fps: float = 120.0, fps: float = 30.0) -> int:
@@ -40,8 +45,11 @@ def small_db(corpus: Path, tmp_path_factory: pytest.TempPathFactory) -> MotionDa
 def test_build_counts_and_clip_table(small_db: MotionDatabase) -> None:
     lengths = {c.name: c.length for c in small_db.clips}
     assert lengths == {
-        "HDM_aa_walk_001_120": _expected_frames(120), "HDM_aa_walk_002_120": _expected_frames(137),
-        "HDM_bb_jump_001_120": _expected_frames(90), "HDM_bb_walk_001_120": _expected_frames(100)}
+        "HDM_aa_walk_001_120": _expected_frames(120),
+        "HDM_aa_walk_002_120": _expected_frames(137),
+        "HDM_bb_jump_001_120": _expected_frames(90),
+        "HDM_bb_walk_001_120": _expected_frames(100),
+    }
     assert small_db.n_frames == sum(lengths.values())
     assert small_db.performers == ["aa", "bb"]
     assert small_db.motion_classes == ["jump", "walk"]
@@ -49,8 +57,8 @@ def test_build_counts_and_clip_table(small_db: MotionDatabase) -> None:
     assert small_db.site_names == ("lwrist", "rwrist", "lankle", "rankle", "head", "chest", "pelvis")
     # rows of a clip are contiguous and numbered from 0
     for i, c in enumerate(small_db.clips):
-        assert np.all(small_db.clip_index[c.start:c.start + c.length] == i)
-        assert np.array_equal(small_db.frame_index[c.start:c.start + c.length], np.arange(c.length))
+        assert np.all(small_db.clip_index[c.start : c.start + c.length] == i)
+        assert np.array_equal(small_db.frame_index[c.start : c.start + c.length], np.arange(c.length))
 
 
 def test_arrays_round_trip(small_db: MotionDatabase) -> None:
@@ -150,14 +158,20 @@ def test_schema_and_format_refused(small_db: MotionDatabase, tmp_path: Path) -> 
 
 def test_skeleton_mismatch_refused(small_db: MotionDatabase) -> None:
     other = small_db.skeleton.__class__(
-        names=("root", "a_end"), parents=np.array([-1, 0]), offsets=np.zeros((2, 3)),
-        rotation_orders=("ZXY", ""), is_end=np.array([False, True]), name="other")
+        names=("root", "a_end"),
+        parents=np.array([-1, 0]),
+        offsets=np.zeros((2, 3)),
+        rotation_orders=("ZXY", ""),
+        is_end=np.array([False, True]),
+        name="other",
+    )
     with pytest.raises(DatabaseError, match="does not match"):
         MotionDatabase.open(small_db.path, expect_skeleton=other)
 
 
-def test_interrupted_build_leaves_nothing(corpus: Path, tmp_path: Path,
-                                          monkeypatch: pytest.MonkeyPatch) -> None:
+def test_interrupted_build_leaves_nothing(
+    corpus: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import sparsemocap.database as database
 
     def boom(*args, **kwargs):  # noqa: ANN001, ANN002, ANN003
@@ -173,9 +187,13 @@ def test_mismatched_skeletons_refused(corpus: Path, small_db: MotionDatabase, tm
     a = clip_arrays(load_motion(small_db.clips[0].source))
     b = clip_arrays(load_motion(small_db.clips[0].source))
     b.skeleton = b.skeleton.__class__(
-        names=b.skeleton.names[:-1] + ("renamed",), parents=b.skeleton.parents,
-        offsets=b.skeleton.offsets, rotation_orders=b.skeleton.rotation_orders,
-        is_end=b.skeleton.is_end, name="renamed")
+        names=b.skeleton.names[:-1] + ("renamed",),
+        parents=b.skeleton.parents,
+        offsets=b.skeleton.offsets,
+        rotation_orders=b.skeleton.rotation_orders,
+        is_end=b.skeleton.is_end,
+        name="renamed",
+    )
     with pytest.raises(DatabaseError, match="one database holds one skeleton"):
         write_database(tmp_path / "db", [a, b], fps=30.0)
     assert not (tmp_path / "db").exists()
@@ -186,7 +204,9 @@ def test_cli_build_and_info(corpus: Path, tmp_path: Path, capsys: pytest.Capture
     assert main(["build-db", str(out), str(corpus), "--exclude-performer", "bb", "-q"]) == 0
     assert main(["info", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "checksums  ok" in text and "aa (" in text and "bb" not in text.split("performers")[1].split("\n")[0]
+    assert (
+        "checksums  ok" in text and "aa (" in text and "bb" not in text.split("performers")[1].split("\n")[0]
+    )
     f = out / "root_velocity.npy"
     data = bytearray(f.read_bytes())
     data[-1] ^= 0x01

@@ -34,12 +34,27 @@ class _Scripts(HTMLParser):
 
 
 @pytest.mark.slow
-def test_demo_on_hdm05(hdm05_dir: Path, hdm05_db_without_bd: Path, tmp_path: Path,
-                       capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_on_hdm05(
+    hdm05_dir: Path, hdm05_db_without_bd: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "demo"
     take = "HDM_bd_jogLeftCircle4StepsRstart_001_120"
-    assert main(["demo", str(hdm05_dir), "--out", str(out), "--db", str(hdm05_db_without_bd),
-                 "--take", take, "-q"]) == 0
+    assert (
+        main(
+            [
+                "demo",
+                str(hdm05_dir),
+                "--out",
+                str(out),
+                "--db",
+                str(hdm05_db_without_bd),
+                "--take",
+                take,
+                "-q",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "mean RMS error" in printed and "performer bd held out" in printed
     summary = json.loads((out / "summary.json").read_text())

@@ -10,12 +10,12 @@ import json
 import re
 import threading
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pytest
-
 from mocap_fixtures import write_amc, write_asf
+
 from sparsemocap import download as dl
 from sparsemocap.cli import main
 from sparsemocap.mocap_files import discover, load_motion
@@ -41,7 +41,9 @@ class _Server:
                     return
                 data, mode = outer.routes[path]
                 self.send_response(200)
-                self.send_header("Content-Type", "text/html" if mode == "html" else "application/octet-stream")
+                self.send_header(
+                    "Content-Type", "text/html" if mode == "html" else "application/octet-stream"
+                )
                 self.send_header("Content-Length", str(len(data)))
                 self.end_headers()
                 if mode == "cut_once" and outer.hits[path] == 1:
@@ -56,10 +58,11 @@ class _Server:
         self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.httpd.daemon_threads = True
         self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/"
-        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05},
-                                       daemon=True)
+        self.thread = threading.Thread(
+            target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True
+        )
 
-    def __enter__(self) -> "_Server":
+    def __enter__(self) -> _Server:
         self.thread.start()
         return self
 
@@ -112,12 +115,18 @@ def test_good_corrupted_truncated_and_retry(server: _Server, mocap: dict[str, by
     }
     asf = dl.cmu_files(["02_01"])[0]
     asf = dl.RemoteFile(asf.relpath, asf.url_path, "asf", "cmu", _sha(mocap["asf"]), len(mocap["asf"]))
-    files = [asf, _cmu("02_01", good, known=True), _cmu("02_02", corrupt, known=True),
-             _cmu("02_03", trunc_known, known=True), _cmu("02_04", None, known=False),
-             _cmu("02_05", None, known=False)]
+    files = [
+        asf,
+        _cmu("02_01", good, known=True),
+        _cmu("02_02", corrupt, known=True),
+        _cmu("02_03", trunc_known, known=True),
+        _cmu("02_04", None, known=False),
+        _cmu("02_05", None, known=False),
+    ]
     cache = tmp_path / "cache"
-    results = dl.fetch_files(files, cache, base_url=server.url, retries=1, backoff=0, timeout=5,
-                             raise_on_error=False)
+    results = dl.fetch_files(
+        files, cache, base_url=server.url, retries=1, backoff=0, timeout=5, raise_on_error=False
+    )
     status = {r.file.relpath.split("/")[-1]: r for r in results}
     assert status["02.asf"].status == "downloaded" and status["02.asf"].verified == "sha256"
     assert status["02_01.amc"].status == "downloaded" and status["02_01.amc"].verified == "sha256"
@@ -146,17 +155,26 @@ def test_good_corrupted_truncated_and_retry(server: _Server, mocap: dict[str, by
     server.routes["/subjects/02/02_04.amc"] = (trunc_parse, "ok")
     hits_before = dict(server.hits)
     results = dl.fetch_files(files, cache, base_url=server.url, retries=1, backoff=0, timeout=5)
-    assert [r.status for r in results] == ["cached", "cached", "downloaded", "downloaded", "downloaded",
-                                           "cached"]
+    assert [r.status for r in results] == [
+        "cached",
+        "cached",
+        "downloaded",
+        "downloaded",
+        "downloaded",
+        "cached",
+    ]
     assert server.hits["/subjects/02/02_01.amc"] == hits_before["/subjects/02/02_01.amc"]
     assert len(discover([cache / "cmu"])) == 5
     assert not _leftovers(cache)
 
 
-def test_errors_are_raised_with_every_failure(server: _Server, mocap: dict[str, bytes], tmp_path: Path) -> None:
-    server.routes = {"/subjects/02/02.asf": (mocap["asf"], "ok"),
-                     "/subjects/02/02_01.amc": (b"<!DOCTYPE html><html><form>register first</form>" * 30,
-                                                "html")}
+def test_errors_are_raised_with_every_failure(
+    server: _Server, mocap: dict[str, bytes], tmp_path: Path
+) -> None:
+    server.routes = {
+        "/subjects/02/02.asf": (mocap["asf"], "ok"),
+        "/subjects/02/02_01.amc": (b"<!DOCTYPE html><html><form>register first</form>" * 30, "html"),
+    }
     with pytest.raises(dl.DownloadError) as err:
         dl.fetch_files(dl.cmu_files(["02_01", "02_09"]), tmp_path, base_url=server.url, retries=2, backoff=0)
     text = str(err.value)
@@ -166,15 +184,20 @@ def test_errors_are_raised_with_every_failure(server: _Server, mocap: dict[str, 
     assert server.hits["/subjects/02/02_09.amc"] == 1  # nor a 404
     assert sorted(p.name for p in (tmp_path / "cmu" / "02").iterdir()) == ["02.asf"]
     # An AMC whose skeleton failed is not even requested.
-    results = dl.fetch_files(dl.cmu_files(["05_01"]), tmp_path / "b", base_url=server.url, retries=0,
-                             raise_on_error=False)
+    results = dl.fetch_files(
+        dl.cmu_files(["05_01"]), tmp_path / "b", base_url=server.url, retries=0, raise_on_error=False
+    )
     assert [r.status for r in results] == ["failed", "failed"]
     assert "skeleton" in results[1].error and "/subjects/05/05_01.amc" not in server.hits
 
 
-def test_damaged_cache_file_is_fetched_again(server: _Server, mocap: dict[str, bytes], tmp_path: Path) -> None:
-    server.routes = {"/subjects/02/02.asf": (mocap["asf"], "ok"),
-                     "/subjects/02/02_01.amc": (mocap["amc1"], "ok")}
+def test_damaged_cache_file_is_fetched_again(
+    server: _Server, mocap: dict[str, bytes], tmp_path: Path
+) -> None:
+    server.routes = {
+        "/subjects/02/02.asf": (mocap["asf"], "ok"),
+        "/subjects/02/02_01.amc": (mocap["amc1"], "ok"),
+    }
     files = dl.cmu_files(["02_01"])
     dl.fetch_files(files, tmp_path, base_url=server.url)
     target = tmp_path / "cmu" / "02" / "02_01.amc"
@@ -184,10 +207,13 @@ def test_damaged_cache_file_is_fetched_again(server: _Server, mocap: dict[str, b
     assert target.read_bytes() == mocap["amc1"]
 
 
-def test_cli_download_update_registry_and_pinning(server: _Server, mocap: dict[str, bytes], tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
-    server.routes = {"/subjects/02/02.asf": (mocap["asf"], "ok"),
-                     "/subjects/02/02_01.amc": (mocap["amc1"], "ok")}
+def test_cli_download_update_registry_and_pinning(
+    server: _Server, mocap: dict[str, bytes], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    server.routes = {
+        "/subjects/02/02.asf": (mocap["asf"], "ok"),
+        "/subjects/02/02_01.amc": (mocap["amc1"], "ok"),
+    }
     cache = tmp_path / "c"
     args = ["download", "cmu", "--takes", "02_01", "--url", server.url, "--dest", str(cache)]
     assert main(args + ["--update-registry"]) == 0
@@ -205,11 +231,14 @@ def test_cli_download_update_registry_and_pinning(server: _Server, mocap: dict[s
     assert not _leftovers(cache)
 
 
-def test_cli_subjects_take_every_take(server: _Server, mocap: dict[str, bytes], tmp_path: Path,
-                                      monkeypatch: pytest.MonkeyPatch) -> None:
-    server.routes = {"/subjects/07/07.asf": (mocap["asf"], "ok"),
-                     "/subjects/07/07_01.amc": (mocap["amc1"], "ok"),
-                     "/subjects/07/07_02.amc": (mocap["amc2"], "ok")}
+def test_cli_subjects_take_every_take(
+    server: _Server, mocap: dict[str, bytes], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    server.routes = {
+        "/subjects/07/07.asf": (mocap["asf"], "ok"),
+        "/subjects/07/07_01.amc": (mocap["amc1"], "ok"),
+        "/subjects/07/07_02.amc": (mocap["amc2"], "ok"),
+    }
     monkeypatch.setenv(dl.ENV_URL, server.url)
     monkeypatch.setenv(dl.ENV_CACHE, str(tmp_path))
     assert dl.default_cache_dir() == tmp_path

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mocap_fixtures import write_amc, write_asf, write_performer
 from PIL import Image
 
-from mocap_fixtures import write_amc, write_asf, write_performer
 from sparsemocap.cli import main
 from sparsemocap.database import build_database
 from sparsemocap.reconstruction import MODES
@@ -43,8 +43,20 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 
 def _evaluate(data: dict, out: Path, *extra: str, inputs: list[str] | None = None) -> int:
-    args = ["evaluate", "--db", data["db"], "--sensors", SENSORS, "--out", str(out), "-k", "32",
-            "--quiet", *extra, *(inputs if inputs is not None else [str(data["tests"])])]
+    args = [
+        "evaluate",
+        "--db",
+        data["db"],
+        "--sensors",
+        SENSORS,
+        "--out",
+        str(out),
+        "-k",
+        "32",
+        "--quiet",
+        *extra,
+        *(inputs if inputs is not None else [str(data["tests"])]),
+    ]
     return main(args)
 
 
@@ -63,8 +75,14 @@ def test_metrics_fields_and_types(report: tuple[Path, dict]) -> None:
     _, m = report
     assert _finite(m["mean_rms_cm"]) and m["mean_rms_cm"] > 0
     assert _finite(m["mean_rms_reduced_cm"])
-    for key in ("angle_error_deg", "global_angle_error_deg", "jitter_m_s3", "jitter_truth_m_s3",
-                "seconds_per_frame", "wall_seconds"):
+    for key in (
+        "angle_error_deg",
+        "global_angle_error_deg",
+        "jitter_m_s3",
+        "jitter_truth_m_s3",
+        "seconds_per_frame",
+        "wall_seconds",
+    ):
         assert _finite(m[key]) and m[key] >= 0, key
     assert m["seconds_per_frame"] > 0
     assert isinstance(m["frames"], int) and isinstance(m["takes"], int)
@@ -91,10 +109,17 @@ def test_metrics_fields_and_types(report: tuple[Path, dict]) -> None:
     assert len(m["per_joint_cm"]) == 30
     assert m["noise"] is None
     assert m["command"].startswith("sparsemocap evaluate --db ") and "-k 32" in m["command"]
-    assert set(m["methods"]) == {"with_reconstruction", "without_reconstruction", "nearest_neighbour",
-                                 "mean_pose", "oracle_floor"}
+    assert set(m["methods"]) == {
+        "with_reconstruction",
+        "without_reconstruction",
+        "nearest_neighbour",
+        "mean_pose",
+        "oracle_floor",
+    }
     assert m["comparison"]["with_reconstruction"] == pytest.approx(m["mean_rms_cm"])
-    assert m["comparison"]["without_reconstruction"] == pytest.approx(m["baselines"]["olng_no_reconstruction"])
+    assert m["comparison"]["without_reconstruction"] == pytest.approx(
+        m["baselines"]["olng_no_reconstruction"]
+    )
 
 
 def test_metrics_are_consistent(report: tuple[Path, dict]) -> None:
@@ -106,7 +131,9 @@ def test_metrics_are_consistent(report: tuple[Path, dict]) -> None:
     by_class = sum(m["per_class_frames"][c] * v for c, v in m["per_class"].items()) / frames
     assert by_take == pytest.approx(m["mean_rms_cm"], rel=1e-12)
     assert by_class == pytest.approx(m["mean_rms_cm"], rel=1e-12)
-    assert sum(t["reconstructed_frames"] for t in m["per_take"]) == m["reconstruction"]["reconstructed_frames"]
+    assert (
+        sum(t["reconstructed_frames"] for t in m["per_take"]) == m["reconstruction"]["reconstructed_frames"]
+    )
     # the oracle floor picks the best single database pose per frame: never above the
     # nearest neighbour, which outputs a database pose too
     assert m["baselines"]["oracle_floor"] <= m["baselines"]["nearest_neighbour"] + 1e-9
@@ -129,8 +156,9 @@ def test_report_and_plots(report: tuple[Path, dict]) -> None:
     assert f"{m['mean_rms_cm']:.2f}" in text
 
 
-def test_refuses_a_performer_in_the_database(data: dict, tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_refuses_a_performer_in_the_database(
+    data: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "refused"
     assert _evaluate(data, out, inputs=[str(data["overlap"])]) == 1
     err = capsys.readouterr().err
@@ -141,8 +169,9 @@ def test_refuses_a_performer_in_the_database(data: dict, tmp_path: Path,
     assert m["protocol"]["allow_overlap"] is True and m["protocol"]["test_performers"] == ["aa"]
 
 
-def test_refuses_a_test_take_in_the_database(data: dict, tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_refuses_a_test_take_in_the_database(
+    data: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     take = next(Path(data["db_src"]).rglob("HDM_aa_wave_001_120.amc"))
     assert _evaluate(data, tmp_path / "x", "--allow-overlap", inputs=[str(take)]) == 1
     assert "itself in the database" in capsys.readouterr().err
@@ -159,8 +188,10 @@ def test_leave_one_take_out_excludes_the_take(data: dict, tmp_path: Path) -> Non
 
 def test_without_reconstruction_and_noise(data: dict, tmp_path: Path) -> None:
     out = tmp_path / "ur"
-    assert _evaluate(data, out, "--no-accel-reconstruction", "--no-compare", "--noise", "mpu6050",
-                     "--seed", "3") == 0
+    assert (
+        _evaluate(data, out, "--no-accel-reconstruction", "--no-compare", "--noise", "mpu6050", "--seed", "3")
+        == 0
+    )
     m = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     assert m["accel_reconstruction"] is False and m["method"] == "without_reconstruction"
     assert m["reconstruction"]["reconstructed_frames"] == 0
@@ -169,8 +200,12 @@ def test_without_reconstruction_and_noise(data: dict, tmp_path: Path) -> None:
     assert m["noise"] == {"model": "mpu6050", "seed": 3, "misalignment_deg": 0.0}
     # reproducible: the same seed gives the same numbers
     out2 = tmp_path / "ur2"
-    assert _evaluate(data, out2, "--no-accel-reconstruction", "--no-compare", "--noise", "mpu6050",
-                     "--seed", "3") == 0
+    assert (
+        _evaluate(
+            data, out2, "--no-accel-reconstruction", "--no-compare", "--noise", "mpu6050", "--seed", "3"
+        )
+        == 0
+    )
     m2 = json.loads((out2 / "metrics.json").read_text(encoding="utf-8"))
     assert m2["mean_rms_cm"] == m["mean_rms_cm"]
     assert m2["baselines"]["nearest_neighbour"] == m["baselines"]["nearest_neighbour"]
@@ -181,8 +216,20 @@ def test_usage_errors(data: dict, tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "--db" in capsys.readouterr().err
     assert main(["evaluate", "--db", data["db"], "--out", str(tmp_path / "b")]) == 1
     assert "TEST_INPUT" in capsys.readouterr().err
-    assert main(["evaluate", "--experiment", "nonsense", "--data", str(data["tests"]),
-                 "--out", str(tmp_path / "c")]) == 1
+    assert (
+        main(
+            [
+                "evaluate",
+                "--experiment",
+                "nonsense",
+                "--data",
+                str(data["tests"]),
+                "--out",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 1
+    )
     assert "unknown experiment" in capsys.readouterr().err
     assert _evaluate(data, tmp_path / "d", "--plot-take", "absent") == 1
     assert "absent" in capsys.readouterr().err
@@ -194,11 +241,27 @@ def test_evaluate_on_hdm05(hdm05_dir: Path, tmp_path: Path) -> None:
     of bd): the reconstruction clearly beats the mean pose, and the oracle
     floor is the lowest number."""
     db = build_database([hdm05_dir], tmp_path / "db", exclude_performers=["bd"], jobs=2)
-    takes = [next((hdm05_dir / "amc" / c).glob(f"HDM_bd_{c}_00*_120.amc"))
-             for c in ("jogLeftCircle4StepsRstart", "squat1Reps", "throwBasketball", "grabHighR")]
+    takes = [
+        next((hdm05_dir / "amc" / c).glob(f"HDM_bd_{c}_00*_120.amc"))
+        for c in ("jogLeftCircle4StepsRstart", "squat1Reps", "throwBasketball", "grabHighR")
+    ]
     out = tmp_path / "report"
-    assert main(["evaluate", "--db", str(db.path), "--sensors", SENSORS, "--out", str(out), "--quiet",
-                 *map(str, takes)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--db",
+                str(db.path),
+                "--sensors",
+                SENSORS,
+                "--out",
+                str(out),
+                "--quiet",
+                *map(str, takes),
+            ]
+        )
+        == 0
+    )
     m = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     b = m["baselines"]
     assert m["takes"] == 4 and m["frames"] > 150

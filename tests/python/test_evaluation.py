@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mocap_fixtures import write_performer
 from scipy.spatial.transform import Rotation
+from test_sites import bandai_skeleton
 
 from sparsemocap.database import MotionDatabase, build_database
 from sparsemocap.errors import SparsemocapError
@@ -38,17 +40,61 @@ from sparsemocap.mocap_files import MocapFile, discover, load_motion
 from sparsemocap.resample import resample
 from sparsemocap.skeleton import Motion
 
-from mocap_fixtures import write_performer
-from test_sites import bandai_skeleton
-
 SENSORS = ["lwrist", "rwrist", "lankle", "rankle"]
 
 #: Bone ends of the HDM05/CMU ASF skeleton as read by sparsemocap.asf_amc.
-HDM05_NODES = [2, 3, 4, 5, 6, 8, 9, 10, 11, 12, 14, 15, 16, 17, 18, 19, 21, 22, 23, 24, 25, 26,
-               28, 30, 31, 32, 33, 34, 35, 37]
-HDM05_REDUCED = ["lfemur", "ltibia", "lfoot", "rfemur", "rtibia", "rfoot", "upperback", "thorax",
-                 "lowerneck", "upperneck", "head", "head_end", "lhumerus", "lradius", "lwrist",
-                 "rhumerus", "rradius", "rwrist"]
+HDM05_NODES = [
+    2,
+    3,
+    4,
+    5,
+    6,
+    8,
+    9,
+    10,
+    11,
+    12,
+    14,
+    15,
+    16,
+    17,
+    18,
+    19,
+    21,
+    22,
+    23,
+    24,
+    25,
+    26,
+    28,
+    30,
+    31,
+    32,
+    33,
+    34,
+    35,
+    37,
+]
+HDM05_REDUCED = [
+    "lfemur",
+    "ltibia",
+    "lfoot",
+    "rfemur",
+    "rtibia",
+    "rfoot",
+    "upperback",
+    "thorax",
+    "lowerneck",
+    "upperneck",
+    "head",
+    "head_end",
+    "lhumerus",
+    "lradius",
+    "lwrist",
+    "rhumerus",
+    "rradius",
+    "rwrist",
+]
 
 
 # --------------------------------------------------------------------------- fixtures
@@ -76,8 +122,7 @@ def db_all(corpus: Path, tmp_path_factory: pytest.TempPathFactory) -> MotionData
 
 @pytest.fixture(scope="module")
 def db_aa(corpus: Path, tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
-    return build_database([corpus], tmp_path_factory.mktemp("evaldb") / "aa",
-                          exclude_performers=["bb", "cc"])
+    return build_database([corpus], tmp_path_factory.mktemp("evaldb") / "aa", exclude_performers=["bb", "cc"])
 
 
 def _take(files: list[MocapFile], name: str) -> MocapFile:
@@ -105,8 +150,9 @@ def test_joint_set_is_the_bone_ends(truth: Motion) -> None:
     assert [sk.names[j] for j in reduced_nodes(sk)] == HDM05_REDUCED
     # 28 rotating joints: every bone but lhipjoint/rhipjoint (no dofs), root apart
     rot = rotating_nodes(sk)
-    assert len(rot) == 28 and {sk.names[j] for j in range(1, sk.n_nodes) if not sk.is_end[j]} \
-        - {sk.names[j] for j in rot} == {"lhipjoint", "rhipjoint"}
+    assert len(rot) == 28 and {sk.names[j] for j in range(1, sk.n_nodes) if not sk.is_end[j]} - {
+        sk.names[j] for j in rot
+    } == {"lhipjoint", "rhipjoint"}
     assert rotating_nodes(sk, include_root=True).tolist() == [0] + rot.tolist()
 
 
@@ -147,8 +193,9 @@ def test_identical_motion_has_zero_error(truth: Motion) -> None:
 def test_global_heading_and_position_change_nothing(truth: Motion, base_pitch: float) -> None:
     rng = np.random.default_rng(5)
     rot = truth.rotations.copy()
-    rot[:, 0] = (Rotation.from_euler("x", -base_pitch, degrees=True)
-                 * Rotation.from_quat(rot[:, 0])).as_quat()
+    rot[:, 0] = (
+        Rotation.from_euler("x", -base_pitch, degrees=True) * Rotation.from_quat(rot[:, 0])
+    ).as_quat()
     base = replace(truth, rotations=rot)
     # whole body turned about the vertical by a different angle per frame and moved
     yaw = Rotation.from_euler("y", rng.uniform(-180, 180, (truth.n_frames, 1)), degrees=True)
@@ -209,7 +256,7 @@ def test_rms_error_by_hand() -> None:
     b[:, 3] = [0.0, 0.03, 0.0]
     np.testing.assert_allclose(rms_error(a, b), 0.03 / np.sqrt(7))
     b[1, 0] = [0.04, 0.0, 0.0]
-    assert rms_error(a, b)[1] == pytest.approx(np.sqrt((0.03 ** 2 + 0.04 ** 2) / 7))
+    assert rms_error(a, b)[1] == pytest.approx(np.sqrt((0.03**2 + 0.04**2) / 7))
     with pytest.raises(SparsemocapError):
         rms_error(a, b[:, :3])
 
@@ -224,8 +271,13 @@ def test_rotations_are_applied_to_the_test_skeleton(files: list[MocapFile], db_a
     assert evaluate_take(big, small.rotations).rms_cm == pytest.approx(0.0, abs=1e-9)
     # ... while comparing positions of the two bodies would show the size difference
     nodes = evaluated_nodes(big.skeleton)
-    size_gap = rms_error(heading_frame_positions(small.skeleton, small.rotations, nodes),
-                         heading_frame_positions(big.skeleton, big.rotations, nodes)).mean() * 100
+    size_gap = (
+        rms_error(
+            heading_frame_positions(small.skeleton, small.rotations, nodes),
+            heading_frame_positions(big.skeleton, big.rotations, nodes),
+        ).mean()
+        * 100
+    )
     assert size_gap > 5.0
     # the oracle retargets the database (aa only) onto bb: its floor is ~0 (float32 rotations)
     rot, rows, rms = oracle_floor(db_aa, big, return_index=True)
@@ -276,8 +328,7 @@ def test_angle_error_of_one_joint(truth: Motion) -> None:
     assert np.delete(m.per_joint_angle_deg, k) == pytest.approx(0.0, abs=1e-6)
     assert m.angle_error_deg == pytest.approx(30.0 / 28, rel=1e-9)
     # globally, the shin and every node below it turn by 30 degrees
-    below = {j} | {n for n in range(truth.skeleton.n_nodes) if truth.skeleton.parents[n] in
-                   (j, j + 1, j + 2)}
+    below = {j} | {n for n in range(truth.skeleton.n_nodes) if truth.skeleton.parents[n] in (j, j + 1, j + 2)}
     g = dict(zip(m.global_angle_nodes.tolist(), m.per_joint_global_angle_deg))
     assert {n for n, v in g.items() if v > 1.0} == below & set(g)
     assert all(v == pytest.approx(30.0, abs=1e-6) for n, v in g.items() if n in below)
@@ -354,8 +405,7 @@ def test_nearest_neighbour_finds_exact_features(db_all: MotionDatabase) -> None:
     # [T, S, 3] works too; a mask keeps the search off the masked rows
     mask = np.ones(db_all.n_frames, dtype=bool)
     mask[rows] = False
-    _, found2, _ = nearest_neighbour(db_all, feats.reshape(4, 4, 3), SENSORS, mask=mask,
-                                     return_index=True)
+    _, found2, _ = nearest_neighbour(db_all, feats.reshape(4, 4, 3), SENSORS, mask=mask, return_index=True)
     assert not set(found2) & set(rows.tolist())
     # weights: a zero weight ignores a sensor
     noisy = feats.copy()
@@ -383,11 +433,12 @@ def test_test_take_signals_match_the_database(db_all: MotionDatabase, files: lis
     """Simulated input of a take equals the database's features of that take."""
     truth, signals = prepare_test_take(_take(files, "HDM_cc_jump_002_120"), db_all, SENSORS)
     clip = next(c for c in db_all.clips if c.name == truth.name)
-    feats = db_all.features(SENSORS)[clip.start:clip.start + clip.length]
+    feats = db_all.features(SENSORS)[clip.start : clip.start + clip.length]
     assert truth.n_frames == clip.length == signals.n_frames
     np.testing.assert_allclose(signals.features(), feats, rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(truth.rotations, db_all.rotations[clip.start:clip.start + clip.length],
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        truth.rotations, db_all.rotations[clip.start : clip.start + clip.length], atol=1e-6
+    )
 
 
 def test_oracle_is_the_exact_minimum(db_aa: MotionDatabase, files: list[MocapFile]) -> None:
@@ -422,8 +473,9 @@ def test_oracle_with_a_mask_on_whole_database_poses(db_all: MotionDatabase, file
     folds = {f.name: f for f in split_leave_one_take_out(files)}
     mask = database_mask(db_all, folds[truth.name].database)
     poses = RetargetedPoses(db_all, truth.skeleton)  # every row, the test take's included
-    rot, rows, rms = oracle_floor(db_all, truth, mask=mask, poses=poses, allow_overlap=True,
-                                  return_index=True)
+    rot, rows, rms = oracle_floor(
+        db_all, truth, mask=mask, poses=poses, allow_overlap=True, return_index=True
+    )
     assert np.all(mask[rows]) and rms.min() > 0
     ref = oracle_floor(db_all, truth, mask=mask, allow_overlap=True)
     np.testing.assert_array_equal(rot, ref)

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mocap_fixtures import write_performer
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
-from mocap_fixtures import write_performer
 from sparsemocap.database import build_database
 from sparsemocap.errors import SparsemocapError
 from sparsemocap.evaluation import experiments as ex
@@ -82,8 +82,9 @@ def test_mounting_error_is_a_rotated_mount(folder: Path) -> None:
         q, _ = Rotation.align_vectors(off.values[:, s], signals.values[:, s])  # off ≈ q · true
         misalign = q.inv()
         assert np.degrees(misalign.magnitude()) == pytest.approx(15.0, abs=1e-6)
-        turned = SensorSite(site.name, site.joint, site.offset,
-                            (Rotation.from_quat(site.mount) * misalign).as_quat())
+        turned = SensorSite(
+            site.name, site.joint, site.offset, (Rotation.from_quat(site.mount) * misalign).as_quat()
+        )
         again = simulate(motion, [turned], fps_out=30.0)
         np.testing.assert_allclose(again.values[:, 0], off.values[:, s], atol=1e-9)
     assert ex.perturb_signals(signals, None, 7, "take") is signals
@@ -98,7 +99,9 @@ def test_subset_database_equals_a_built_database(folder: Path, tmp_path: Path) -
     sub = ex.subset_database(full, keep)
     built = build_database([f.path for f in discover([folder]) if f.performer == "bb"], tmp_path / "bb")
     assert sub.n_frames == built.n_frames
-    assert [(c.name, c.start, c.length) for c in sub.clips] == [(c.name, c.start, c.length) for c in built.clips]
+    assert [(c.name, c.start, c.length) for c in sub.clips] == [
+        (c.name, c.start, c.length) for c in built.clips
+    ]
     for name in built.manifest["arrays"]:
         np.testing.assert_array_equal(sub.array(name), built.array(name), err_msg=name)
     assert sub.manifest["subset_of"] == str(full.path)
@@ -124,7 +127,9 @@ def test_without_take(folder: Path, tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def experiments(folder: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[ex.ExperimentRunner, dict, Path]:
+def experiments(
+    folder: Path, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[ex.ExperimentRunner, dict, Path]:
     cache = tmp_path_factory.mktemp("cache")
     runner = ex.ExperimentRunner([folder], cache=cache, settings={"k": 16}, jobs=1)
     doc = ex.run_experiments(runner, list(ex.EXPERIMENTS))
@@ -164,9 +169,11 @@ def test_sensor_sweep(experiments: tuple) -> None:
             assert np.isfinite(b["mean_rms_cm"]) and set(b["folds"]) == {"aa", "bb", "cc"}
             assert b["mean_rms_cm"] == pytest.approx(_pooled_from_folds(b))
             assert b["across_folds"]["mean"] == pytest.approx(
-                np.mean([f["mean_rms_cm"] for f in b["folds"].values()]))
+                np.mean([f["mean_rms_cm"] for f in b["folds"].values()])
+            )
             assert b["across_folds"]["sd"] == pytest.approx(
-                np.std([f["mean_rms_cm"] for f in b["folds"].values()], ddof=1))
+                np.std([f["mean_rms_cm"] for f in b["folds"].values()], ddof=1)
+            )
         assert row["oracle_floor"]["mean_rms_cm"] <= row["nearest_neighbour"]["mean_rms_cm"] + 1e-9
         assert row["reconstruction"]["frames"] == row[ex.METHODS[0]]["frames"]
 
@@ -186,7 +193,10 @@ def test_classes_stats_and_per_frame(experiments: tuple) -> None:
     assert classes[ex.METHODS[0]]["mean_rms_cm"] == e["sensors"]["rows"]["4"][ex.METHODS[0]]["mean_rms_cm"]
     stats = e["stats"]
     assert sum(c["frames"] for c in stats["per_class"].values()) == stats["total"]["frames"]
-    assert sum(c["reconstructed_frames"] for c in stats["per_class"].values()) == stats["total"]["reconstructed_frames"]
+    assert (
+        sum(c["reconstructed_frames"] for c in stats["per_class"].values())
+        == stats["total"]["reconstructed_frames"]
+    )
     for c in stats["per_class"].values():
         assert 0 <= c["reconstructed_frames"] <= c["frames"]
         assert c["ratio"] == pytest.approx(c["reconstructed_frames"] / c["frames"])
@@ -220,8 +230,14 @@ def test_experiment_report_files(experiments: tuple) -> None:
             img.verify()
         with Image.open(out / name) as img:
             assert img.format == "PNG" and img.size[0] > 500
-    for heading in ("Error versus number of sensors", "Error per motion class",
-                    "Reconstruction statistics per class", "Per-frame error", "Robustness", "Run time"):
+    for heading in (
+        "Error versus number of sensors",
+        "Error per motion class",
+        "Reconstruction statistics per class",
+        "Per-frame error",
+        "Robustness",
+        "Run time",
+    ):
         assert heading in text
 
 
@@ -249,8 +265,9 @@ def test_leave_one_take_out_runner(folder: Path, tmp_path: Path) -> None:
 
 def test_a_reused_reconstructor_forgets_the_previous_take(folder: Path, tmp_path: Path) -> None:
     db = build_database([f.path for f in discover([folder]) if f.performer != "cc"], tmp_path / "db")
-    takes = ex.prepare_takes([next(folder.rglob("HDM_cc_wave_001_120.amc")),
-                              next(folder.rglob("HDM_cc_stomp_001_120.amc"))], db)
+    takes = ex.prepare_takes(
+        [next(folder.rglob("HDM_cc_wave_001_120.amc")), next(folder.rglob("HDM_cc_stomp_001_120.amc"))], db
+    )
     settings = ex.reconstructor_settings(k=16)
     sensors = ["lwrist", "rwrist", "lankle", "rankle"]
     rec = ex.make_reconstructor(db, sensors, settings, True)

@@ -116,8 +116,9 @@ def test_jump_uses_reconstruction_edge_and_counts_it() -> None:
 
 def test_reconstruction_off_needs_only_clips() -> None:
     kin = swing_kinematics()
-    g = _core.NeighbourhoodGraph(kin["clip_index"], None, None, None, None, None, FPS, [0],
-                                 reconstruct=False, window=4, max_step=2)
+    g = _core.NeighbourhoodGraph(
+        kin["clip_index"], None, None, None, None, None, FPS, [0], reconstruct=False, window=4, max_step=2
+    )
     for t in range(10):
         paths = g.push(np.array([2 * t], np.int32), np.array([0.5]))  # converted dtypes
     np.testing.assert_array_equal(paths[0].nodes, [12, 14, 16, 18])
@@ -125,8 +126,9 @@ def test_reconstruction_off_needs_only_clips() -> None:
         g.specific_force(1, 2)
 
 
-def _reference_force(kin: dict[str, np.ndarray], sites: list[int], i: int, j: int,
-                     stencil: str) -> np.ndarray:
+def _reference_force(
+    kin: dict[str, np.ndarray], sites: list[int], i: int, j: int, stencil: str
+) -> np.ndarray:
     """The re-simulation of accel_reconstruction.hpp, written with numpy/scipy."""
     dt = 1.0 / FPS
     h = dt / 2
@@ -171,8 +173,10 @@ def test_specific_force_matches_numpy_reference(stencil: str) -> None:
     kin = {
         "clip_index": np.repeat(np.arange(4, dtype=np.int32), 20),
         "site_positions": rng.uniform(-0.5, 0.5, (n, s, 3)).astype(np.float32),
-        "site_orientations": Rotation.random(n * s, random_state=4).as_quat()
-                                     .reshape(n, s, 4).astype(np.float32),
+        "site_orientations": Rotation.random(n * s, random_state=4)
+        .as_quat()
+        .reshape(n, s, 4)
+        .astype(np.float32),
         "root_velocity": rng.uniform(-2, 2, (n, 3)).astype(np.float32),
         "root_height": rng.uniform(0.9, 1.1, n).astype(np.float32),
         "root_yaw_rate": rng.uniform(-2, 2, n).astype(np.float32),
@@ -202,9 +206,21 @@ def test_resimulation_reproduces_database_accelerations(tmp_path: Path) -> None:
     db = build_database([tmp_path / "corpus"], tmp_path / "db")
     acc = np.asarray(db.array("accelerations"))
     clip = np.asarray(db.array("clip_index"))
-    g = _core.NeighbourhoodGraph(*(db.array(k) for k in (
-        "clip_index", "site_positions", "site_orientations", "root_velocity", "root_height",
-        "root_yaw_rate")), fps=db.fps, sites=list(range(acc.shape[1])))
+    g = _core.NeighbourhoodGraph(
+        *(
+            db.array(k)
+            for k in (
+                "clip_index",
+                "site_positions",
+                "site_orientations",
+                "root_velocity",
+                "root_height",
+                "root_yaw_rate",
+            )
+        ),
+        fps=db.fps,
+        sites=list(range(acc.shape[1])),
+    )
     errors, signal = [], []
     for i in range(1, len(clip) - 1):
         if clip[i - 1] == clip[i] == clip[i + 1]:
@@ -227,8 +243,10 @@ def test_zero_copy_and_kept_alive() -> None:
     after = g.specific_force(10, 11)
     assert after[0, 0] == pytest.approx(before[0, 0] + 0.01 * FPS**2, rel=1e-3)
     # Arrays that needed a conversion (float64) are converted once and kept.
-    kin64 = {k: (v.astype(np.float64) if v.dtype == np.float32 else v.astype(np.int64))
-             for k, v in swing_kinematics().items()}
+    kin64 = {
+        k: (v.astype(np.float64) if v.dtype == np.float32 else v.astype(np.int64))
+        for k, v in swing_kinematics().items()
+    }
     g64 = make_graph(kin64)
     del kin64
     gc.collect()

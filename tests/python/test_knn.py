@@ -103,11 +103,13 @@ def test_hypothesis_against_brute_force(sensors, n, data):
     # Coarse values on half the examples: many exact ties.
     if data.draw(st.booleans()):
         rows = np.round(rows / 25.0).astype(np.float32)
-    weights = data.draw(st.one_of(
-        st.none(),
-        hnp.arrays(np.float32, (sensors,), elements=st.floats(0, 4, width=32)),
-        hnp.arrays(np.float32, (dim,), elements=st.floats(0, 4, width=32)),
-    ))
+    weights = data.draw(
+        st.one_of(
+            st.none(),
+            hnp.arrays(np.float32, (sensors,), elements=st.floats(0, 4, width=32)),
+            hnp.arrays(np.float32, (dim,), elements=st.floats(0, 4, width=32)),
+        )
+    )
     k = data.draw(st.integers(1, n))
     q = data.draw(hnp.arrays(np.float32, (3, dim), elements=finite))
     if rows.dtype == np.float32 and data.draw(st.booleans()):

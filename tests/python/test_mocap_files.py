@@ -5,20 +5,22 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from mocap_fixtures import write_amc, write_asf
 
 from sparsemocap.errors import MocapFormatError, SparsemocapError
 from sparsemocap.mocap_files import discover, find_asf, labels_from_name, load_motion, read_labels
 
-from mocap_fixtures import write_amc, write_asf
 
-
-@pytest.mark.parametrize("name, expected", [
-    ("HDM_bd_squat1Reps_001_120.amc", ("bd", "squat1Reps")),
-    ("HDM_dg_06-03_03_120.amc", ("dg", "06-03")),
-    ("07_05.amc", ("07", "")),
-    ("dataset-2_walk-turn-left_feminine_023.bvh", ("", "walk-turn-left")),
-    ("something.bvh", ("", "")),
-])
+@pytest.mark.parametrize(
+    "name, expected",
+    [
+        ("HDM_bd_squat1Reps_001_120.amc", ("bd", "squat1Reps")),
+        ("HDM_dg_06-03_03_120.amc", ("dg", "06-03")),
+        ("07_05.amc", ("07", "")),
+        ("dataset-2_walk-turn-left_feminine_023.bvh", ("", "walk-turn-left")),
+        ("something.bvh", ("", "")),
+    ],
+)
 def test_labels_from_name(name: str, expected: tuple[str, str]) -> None:
     assert labels_from_name(name) == expected
 

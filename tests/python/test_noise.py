@@ -76,8 +76,9 @@ def test_bias_statistics() -> None:
 def test_bias_random_walk_grows_like_sqrt_time() -> None:
     k = 100.0  # µg/√s
     fps, n = 50.0, 2001  # 40 s
-    out = apply(signals(n=n, n_sites=800, fps=fps, value=0.0),
-                SensorErrorModel(bias_random_walk_ug=k), seed=4)
+    out = apply(
+        signals(n=n, n_sites=800, fps=fps, value=0.0), SensorErrorModel(bias_random_walk_ug=k), seed=4
+    )
     end = out.values[-1]  # after (n) steps of dt
     expected = k * 1e-6 * G_UNIT * np.sqrt(n / fps)
     assert end.std() == pytest.approx(expected, rel=0.06)
@@ -160,11 +161,17 @@ def test_mpu6050_on_a_resting_sensor() -> None:
     assert abs(mean[2]) < 0.08 * G_UNIT + 0.02 * 9.81 + 1e-3
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"bias_mg": (1.0, 2.0)}, "bias_mg"), ({"noise_density_ug": -1.0}, "noise_density_ug"),
-    ({"bandwidth_hz": 0.0}, "bandwidth_hz"), ({"bits": 16}, "needs range_g"),
-    ({"range_g": 2.0, "bits": 1}, "bits"), ({"misalignment_deg": float("nan")}, "misalignment"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"bias_mg": (1.0, 2.0)}, "bias_mg"),
+        ({"noise_density_ug": -1.0}, "noise_density_ug"),
+        ({"bandwidth_hz": 0.0}, "bandwidth_hz"),
+        ({"bits": 16}, "needs range_g"),
+        ({"range_g": 2.0, "bits": 1}, "bits"),
+        ({"misalignment_deg": float("nan")}, "misalignment"),
+    ],
+)
 def test_invalid_models(kwargs: dict, match: str) -> None:
     with pytest.raises(SensorError, match=match):
         SensorErrorModel(**kwargs)

@@ -26,9 +26,16 @@ SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
 def make_solver(db: MotionDatabase, sites=None, **config) -> _core.PoseSolver:
     sk = db.skeleton
     chosen = db.sites if sites is None else [db.sites[i] for i in db.site_indices(list(sites))]
-    return _core.PoseSolver(sk.parents, sk.offsets, [sk.index(s.joint) for s in chosen],
-                            np.array([s.offset for s in chosen]), np.array([s.mount for s in chosen]),
-                            None, db.fps, **config)
+    return _core.PoseSolver(
+        sk.parents,
+        sk.offsets,
+        [sk.index(s.joint) for s in chosen],
+        np.array([s.offset for s in chosen]),
+        np.array([s.mount for s in chosen]),
+        None,
+        db.fps,
+        **config,
+    )
 
 
 def heading_poses(db: MotionDatabase, frames) -> np.ndarray:
@@ -124,9 +131,16 @@ def test_solve_on_real_poses(hdm05_db: MotionDatabase) -> None:
         frames = np.array([t, t + 1, t - 1, t + 3])
         w = np.full(4, 0.25)
         sacc = np.einsum("k,ksc->sc", w, free[frames])
-        pose, info = given.solve(heading_poses(db, frames), w, None, np.zeros(3), 0.0, 1.0,
-                                 db.accelerations[t, db.site_indices(list(SENSORS))],
-                                 site_accelerations=sacc)
+        pose, info = given.solve(
+            heading_poses(db, frames),
+            w,
+            None,
+            np.zeros(3),
+            0.0,
+            1.0,
+            db.accelerations[t, db.site_indices(list(SENSORS))],
+            site_accelerations=sacc,
+        )
         assert info["control_active"]
         assert info["after"]["control_distance"] <= info["before"]["control_distance"] + 1e-9
         assert info["energy_after"] <= info["energy_before"]
@@ -157,14 +171,27 @@ def test_float32_inputs_previous_and_options(synthetic_db: MotionDatabase) -> No
     db = synthetic_db
     cand = heading_poses(db, [50, 51, 52]).astype(np.float32)
     prev = heading_poses(db, [48, 49])
-    for config in ({}, {"stencil": "backward"}, {"smooth_order": 2}, {"pca_components": 1},
-                   {"control": "given"}):
+    for config in (
+        {},
+        {"stencil": "backward"},
+        {"smooth_order": 2},
+        {"pca_components": 1},
+        {"control": "given"},
+    ):
         solver = make_solver(db, SENSORS, **config)
         assert solver.config["stencil"] == config.get("stencil", "central")
         for _ in range(3):
-            pose, info = solver.solve(cand, None, prev, np.array([0.0, 0.0, 1.0]), 0.1, 0.9,
-                                      np.full((4, 3), 3.0), root_acceleration=np.zeros(3),
-                                      site_accelerations=np.zeros((4, 3)))
+            pose, info = solver.solve(
+                cand,
+                None,
+                prev,
+                np.array([0.0, 0.0, 1.0]),
+                0.1,
+                0.9,
+                np.full((4, 3), 3.0),
+                root_acceleration=np.zeros(3),
+                site_accelerations=np.zeros((4, 3)),
+            )
             assert np.all(np.isfinite(pose))
         assert info["control_active"] and info["smooth_active"]
     # A single pose [J, 4] is one candidate.
@@ -198,8 +225,15 @@ def test_errors(synthetic_db: MotionDatabase) -> None:
     with pytest.raises(ValueError, match="no candidate"):
         solver.solve(np.zeros((0, j, 4)), None, None, *ok)
     assert solver.history_length == 0
-    for config in ({"w_control": -1.0}, {"damping": 0.0}, {"prior_epsilon": 0.0}, {"smooth_order": 3},
-                   {"stencil": "forward"}, {"control": "x"}, {"iterations": -1}):
+    for config in (
+        {"w_control": -1.0},
+        {"damping": 0.0},
+        {"prior_epsilon": 0.0},
+        {"smooth_order": 3},
+        {"stencil": "forward"},
+        {"control": "x"},
+        {"iterations": -1},
+    ):
         with pytest.raises(ValueError):
             make_solver(db, SENSORS, **config)
     with pytest.raises(ValueError, match="parent"):

@@ -40,27 +40,61 @@ def test_bvh_of_a_real_take_round_trips_within_1mm(hdm05_dir: Path, tmp_path: Pa
 
 
 @pytest.mark.slow
-def test_held_out_take_through_the_cli(hdm05_dir: Path, tmp_path: Path,
-                                       capsys: pytest.CaptureFixture[str]) -> None:
+def test_held_out_take_through_the_cli(
+    hdm05_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     db_dir, rec, out = tmp_path / "db", tmp_path / "rec.csv", tmp_path / "out.bvh"
     # a subset of classes keeps the build short; the performer bd stays out
-    classes = [hdm05_dir / "amc" / c for c in ("jogLeftCircle4StepsRstart", "sneak2StepsLStart",
-                                              "hopBothLegs1hops", "kickLFront1Reps")]
-    assert main(["build-db", str(db_dir), *map(str, classes), "--exclude-performer", "bd",
-                 "-j", "2", "-q"]) == 0
-    assert main(["simulate", str(hdm05_dir / TAKE), "--sensors", "lwrist,rwrist,lankle,rankle",
-                 "--out", str(rec), "--fps", "30"]) == 0
+    classes = [
+        hdm05_dir / "amc" / c
+        for c in ("jogLeftCircle4StepsRstart", "sneak2StepsLStart", "hopBothLegs1hops", "kickLFront1Reps")
+    ]
+    assert (
+        main(["build-db", str(db_dir), *map(str, classes), "--exclude-performer", "bd", "-j", "2", "-q"]) == 0
+    )
+    assert (
+        main(
+            [
+                "simulate",
+                str(hdm05_dir / TAKE),
+                "--sensors",
+                "lwrist,rwrist,lankle,rankle",
+                "--out",
+                str(rec),
+                "--fps",
+                "30",
+            ]
+        )
+        == 0
+    )
     db = MotionDatabase.open(db_dir)
     assert "bd" not in db.performers
     truth = resample(load_motion(hdm05_dir / TAKE), db.fps)
     baseline = evaluate_take(truth, mean_pose(db, truth.n_frames))
     for mode in ("select", "optimise"):
-        assert main(["reconstruct", "--db", str(db_dir), "--input", str(rec), "--out", str(out),
-                     "--mode", mode, "-q"]) == 0
+        assert (
+            main(
+                [
+                    "reconstruct",
+                    "--db",
+                    str(db_dir),
+                    "--input",
+                    str(rec),
+                    "--out",
+                    str(out),
+                    "--mode",
+                    mode,
+                    "-q",
+                ]
+            )
+            == 0
+        )
         result = read_bvh(out)
         assert result.n_frames == truth.n_frames
         method = evaluate_take(truth, _by_name(result, truth.skeleton))
         capsys.readouterr()
-        print(f"\nheld-out {Path(TAKE).stem}, {mode}: reconstruction {method.rms_cm:.2f} cm, "
-              f"mean pose {baseline.rms_cm:.2f} cm, {truth.n_frames} frames")
+        print(
+            f"\nheld-out {Path(TAKE).stem}, {mode}: reconstruction {method.rms_cm:.2f} cm, "
+            f"mean pose {baseline.rms_cm:.2f} cm, {truth.n_frames} frames"
+        )
         assert method.rms_cm < 0.7 * baseline.rms_cm

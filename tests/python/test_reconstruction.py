@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mocap_fixtures import write_performer
 
 from sparsemocap.database import MotionDatabase, build_database
 from sparsemocap.errors import ReconstructionError, SensorError
 from sparsemocap.reconstruction import Reconstructor, SensorDroppedWarning
 from sparsemocap.virtual_sensors import SensorSignals
-
-from mocap_fixtures import write_performer
 
 SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
 
@@ -29,7 +28,7 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
 def _replay(db: MotionDatabase, clip: int, sensors=SENSORS) -> SensorSignals:  # noqa: ANN001
     c = db.clips[clip]
     idx = db.site_indices(sensors)
-    values = np.array(db.accelerations[c.start:c.start + c.length][:, idx], dtype=np.float64)
+    values = np.array(db.accelerations[c.start : c.start + c.length][:, idx], dtype=np.float64)
     return SensorSignals(np.arange(c.length) / db.fps, values, tuple(sensors), db.fps)
 
 
@@ -106,8 +105,9 @@ def test_sensor_comes_back(db: MotionDatabase) -> None:
 def test_other_frame_rate_is_resampled(db: MotionDatabase) -> None:
     sig = _replay(db, 1)
     t = np.arange(0, sig.times[-1] + 1e-9, 1 / 60)
-    up = np.stack([np.stack([np.interp(t, sig.times, sig.values[:, s, a]) for a in range(3)], -1)
-                   for s in range(4)], 1)
+    up = np.stack(
+        [np.stack([np.interp(t, sig.times, sig.values[:, s, a]) for a in range(3)], -1) for s in range(4)], 1
+    )
     with pytest.warns(UserWarning, match="resampled"):
         out = Reconstructor(db, SENSORS, k=16).run(SensorSignals(t, up, SENSORS, 60.0))
     assert out.motion.n_frames == sig.n_frames
@@ -120,22 +120,40 @@ def test_bad_inputs(db: MotionDatabase) -> None:
     with pytest.raises(ReconstructionError, match="mode"):
         Reconstructor(db, SENSORS, k=16, mode="magic")
     with pytest.raises(ReconstructionError, match="k must be"):
-        Reconstructor(db, SENSORS, k=10 ** 9)
+        Reconstructor(db, SENSORS, k=10**9)
     rec = Reconstructor(db, SENSORS, k=16)
     with pytest.raises(SensorError, match="no sensor has delivered"):
         rec.push(np.full((4, 3), np.nan))
 
 
-def test_reconstruct_cli_writes_bvh(db: MotionDatabase, tmp_path: Path,
-                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_reconstruct_cli_writes_bvh(
+    db: MotionDatabase, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from sparsemocap.bvh import read_bvh
     from sparsemocap.cli import main
     from sparsemocap.recording import write_recording
 
     rec_path = write_recording(tmp_path / "rec.csv", _replay(db, 1))
     out = tmp_path / "out.bvh"
-    assert main(["reconstruct", "--db", str(db.path), "--input", str(rec_path), "--out", str(out),
-                 "-k", "16", "--positions", str(tmp_path / "pos.npz"), "--no-accel-reconstruction"]) == 0
+    assert (
+        main(
+            [
+                "reconstruct",
+                "--db",
+                str(db.path),
+                "--input",
+                str(rec_path),
+                "--out",
+                str(out),
+                "-k",
+                "16",
+                "--positions",
+                str(tmp_path / "pos.npz"),
+                "--no-accel-reconstruction",
+            ]
+        )
+        == 0
+    )
     assert '"reconstructed_frames": 0' in capsys.readouterr().out
     motion = read_bvh(out)
     assert motion.n_frames == db.clips[1].length
@@ -195,9 +213,27 @@ def test_reconstruct_cli_live_view(db: MotionDatabase, tmp_path: Path) -> None:
     rec_path = write_recording(tmp_path / "rec.csv", _replay(db, 3))
     out = tmp_path / "out.bvh"
     status: list[int] = []
-    worker = threading.Thread(target=lambda: status.append(main(
-        ["reconstruct", "--db", str(db.path), "--input", str(rec_path), "--out", str(out), "-k", "16",
-         "--view", "--port", str(port), "-q"])))
+    worker = threading.Thread(
+        target=lambda: status.append(
+            main(
+                [
+                    "reconstruct",
+                    "--db",
+                    str(db.path),
+                    "--input",
+                    str(rec_path),
+                    "--out",
+                    str(out),
+                    "-k",
+                    "16",
+                    "--view",
+                    "--port",
+                    str(port),
+                    "-q",
+                ]
+            )
+        )
+    )
     worker.start()
     page = b""
     deadline = time.monotonic() + 20

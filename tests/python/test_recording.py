@@ -12,13 +12,21 @@ from sparsemocap.recording import read_recording, write_recording
 from sparsemocap.virtual_sensors import SensorSignals
 
 
-def sample(n: int = 7, sites: tuple[str, ...] = ("lwrist", "rankle"), kind: str = "specific_force",
-           fps: float = 30.0) -> SensorSignals:
+def sample(
+    n: int = 7, sites: tuple[str, ...] = ("lwrist", "rankle"), kind: str = "specific_force", fps: float = 30.0
+) -> SensorSignals:
     rng = np.random.default_rng(0)
     values = rng.normal(size=(n, len(sites), 3)) * 5 + [0, 9.81, 0]
     values[2, 0, 1] = np.nan  # a missing sample
-    return SensorSignals(np.arange(n) / fps, values, sites, fps, kind, source="HDM_bd_x_001_120.amc",
-                         metadata={"step": "4", "noise": "mpu6050"})
+    return SensorSignals(
+        np.arange(n) / fps,
+        values,
+        sites,
+        fps,
+        kind,
+        source="HDM_bd_x_001_120.amc",
+        metadata={"step": "4", "noise": "mpu6050"},
+    )
 
 
 def assert_same(a: SensorSignals, b: SensorSignals) -> None:
@@ -43,8 +51,7 @@ def test_odd_rate_round_trips_exactly(tmp_path: Path) -> None:
 def test_csv_layout(tmp_path: Path) -> None:
     path = write_recording(tmp_path / "rec.csv", sample(n=3))
     lines = path.read_text().splitlines()
-    assert lines[:4] == ["# sparsemocap-recording 1", "# fps: 30", "# kind: specific_force",
-                         "# units: m/s^2"]
+    assert lines[:4] == ["# sparsemocap-recording 1", "# fps: 30", "# kind: specific_force", "# units: m/s^2"]
     assert lines[4] == "# source: HDM_bd_x_001_120.amc"
     assert lines[7] == "time,lwrist_x,lwrist_y,lwrist_z,rankle_x,rankle_y,rankle_z"
     assert len(lines) == 8 + 3
@@ -63,7 +70,7 @@ def write(tmp_path: Path, text: str, name: str = "r.csv") -> Path:
 
 
 def test_handwritten_csv_with_nan_and_crlf(tmp_path: Path) -> None:
-    text = (HEADER + "# device: mpu6050 on strap 3\n" + COLUMNS + "0,1,2,3\n0.01,nan,NaN,\n0.02,4,5,6\n\n")
+    text = HEADER + "# device: mpu6050 on strap 3\n" + COLUMNS + "0,1,2,3\n0.01,nan,NaN,\n0.02,4,5,6\n\n"
     path = tmp_path / "r.csv"
     path.write_bytes(text.replace("\n", "\r\n").encode())
     sig = read_recording(path)
@@ -73,30 +80,33 @@ def test_handwritten_csv_with_nan_and_crlf(tmp_path: Path) -> None:
     assert sig.metadata == {"device": "mpu6050 on strap 3"} and sig.source == ""
 
 
-@pytest.mark.parametrize("text, line, match", [
-    ("", 1, "not a sensor recording"),
-    ("time,a_x,a_y,a_z\n0,1,2,3\n", 1, "not a sensor recording"),
-    ("# sparsemocap-recording 2\n# fps: 1\n", 1, "unknown recording format version '2'"),
-    ("# sparsemocap-recording 1\n# kind: free\n# units: m/s^2\n" + COLUMNS, 4, "lacks '# fps"),
-    (HEADER.replace("# kind: specific_force\n", "# kind specific_force\n"), 3, "# key: value"),
-    (HEADER + "# fps: 30\n" + COLUMNS, 5, "given twice"),
-    (HEADER, 5, "column row is missing"),
-    (HEADER + "time,a_x,a_y\n", 5, "column row"),
-    (HEADER + "t,a_x,a_y,a_z\n", 5, "column row"),
-    (HEADER + "time,a_x,a_z,a_y\n", 5, "a_x,a_y,a_z"),
-    (HEADER + "time,a_x,a_y,a_z,a_x,a_y,a_z\n", 5, "appears twice"),
-    (HEADER + COLUMNS, 6, "no samples"),
-    (HEADER + COLUMNS + "0,1,2,3\n0.1,1,2\n", 7, "expected 4 columns, got 3"),
-    (HEADER + COLUMNS + "0,1,2,3\n0.1,1,2,3,4\n", 7, "expected 4 columns, got 5"),
-    (HEADER + COLUMNS + "0,1,x,3\n", 6, "column 3: not a number: 'x'"),
-    (HEADER + COLUMNS + "0,1,inf,3\n", 6, "finite"),
-    (HEADER + COLUMNS + "0,1,2,3\n0,1,2,3\n", 7, "does not increase"),
-    (HEADER + COLUMNS + "0.2,1,2,3\n0.1,1,2,3\n", 7, "does not increase"),
-    (HEADER + COLUMNS + ",1,2,3\n", 6, "time may not be missing"),
-    (HEADER + COLUMNS + "0,1,2,3\n\n0.1,1,2,3\n", 7, "blank line"),
-    (HEADER + COLUMNS + "0,1,2,3\n# late\n", 7, "comment lines"),
-    (HEADER + COLUMNS + "0,1,2,3\n0.01,1,2", 7, "expected 4 columns"),  # truncated mid-row
-])
+@pytest.mark.parametrize(
+    "text, line, match",
+    [
+        ("", 1, "not a sensor recording"),
+        ("time,a_x,a_y,a_z\n0,1,2,3\n", 1, "not a sensor recording"),
+        ("# sparsemocap-recording 2\n# fps: 1\n", 1, "unknown recording format version '2'"),
+        ("# sparsemocap-recording 1\n# kind: free\n# units: m/s^2\n" + COLUMNS, 4, "lacks '# fps"),
+        (HEADER.replace("# kind: specific_force\n", "# kind specific_force\n"), 3, "# key: value"),
+        (HEADER + "# fps: 30\n" + COLUMNS, 5, "given twice"),
+        (HEADER, 5, "column row is missing"),
+        (HEADER + "time,a_x,a_y\n", 5, "column row"),
+        (HEADER + "t,a_x,a_y,a_z\n", 5, "column row"),
+        (HEADER + "time,a_x,a_z,a_y\n", 5, "a_x,a_y,a_z"),
+        (HEADER + "time,a_x,a_y,a_z,a_x,a_y,a_z\n", 5, "appears twice"),
+        (HEADER + COLUMNS, 6, "no samples"),
+        (HEADER + COLUMNS + "0,1,2,3\n0.1,1,2\n", 7, "expected 4 columns, got 3"),
+        (HEADER + COLUMNS + "0,1,2,3\n0.1,1,2,3,4\n", 7, "expected 4 columns, got 5"),
+        (HEADER + COLUMNS + "0,1,x,3\n", 6, "column 3: not a number: 'x'"),
+        (HEADER + COLUMNS + "0,1,inf,3\n", 6, "finite"),
+        (HEADER + COLUMNS + "0,1,2,3\n0,1,2,3\n", 7, "does not increase"),
+        (HEADER + COLUMNS + "0.2,1,2,3\n0.1,1,2,3\n", 7, "does not increase"),
+        (HEADER + COLUMNS + ",1,2,3\n", 6, "time may not be missing"),
+        (HEADER + COLUMNS + "0,1,2,3\n\n0.1,1,2,3\n", 7, "blank line"),
+        (HEADER + COLUMNS + "0,1,2,3\n# late\n", 7, "comment lines"),
+        (HEADER + COLUMNS + "0,1,2,3\n0.01,1,2", 7, "expected 4 columns"),  # truncated mid-row
+    ],
+)
 def test_csv_errors_name_file_and_line(tmp_path: Path, text: str, line: int, match: str) -> None:
     path = write(tmp_path, text)
     with pytest.raises(MocapFormatError, match=match) as info:
@@ -106,13 +116,20 @@ def test_csv_errors_name_file_and_line(tmp_path: Path, text: str, line: int, mat
     assert str(info.value).startswith(f"{path}:{line}: ")
 
 
-@pytest.mark.parametrize("field, value, match", [
-    ("fps", "-30", "fps must be a positive"), ("fps", "fast", "fps must be a positive"),
-    ("kind", "gyro", "kind must be one of"), ("units", "g", "units must be"),
-])
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("fps", "-30", "fps must be a positive"),
+        ("fps", "fast", "fps must be a positive"),
+        ("kind", "gyro", "kind must be one of"),
+        ("units", "g", "units must be"),
+    ],
+)
 def test_csv_bad_header_values(tmp_path: Path, field: str, value: str, match: str) -> None:
-    text = HEADER.replace(f"# {field}: " + {"fps": "100", "kind": "specific_force",
-                                            "units": "m/s^2"}[field], f"# {field}: {value}")
+    text = HEADER.replace(
+        f"# {field}: " + {"fps": "100", "kind": "specific_force", "units": "m/s^2"}[field],
+        f"# {field}: {value}",
+    )
     with pytest.raises(MocapFormatError, match=match):
         read_recording(write(tmp_path, text + COLUMNS + "0,1,2,3\n"))
 
@@ -138,29 +155,40 @@ def test_every_truncation_of_a_csv_fails_cleanly_or_reads_a_prefix(tmp_path: Pat
 
 def _npz(path: Path, **override: object) -> Path:
     sig = sample()
-    arrays = dict(times=sig.times, values=sig.values, sites=np.array(sig.sites), fps=np.float64(30),
-                  kind=np.array("free"), units=np.array("m/s^2"), source=np.array(""),
-                  format_version=np.int64(1), metadata=np.array("{}"))
+    arrays = dict(
+        times=sig.times,
+        values=sig.values,
+        sites=np.array(sig.sites),
+        fps=np.float64(30),
+        kind=np.array("free"),
+        units=np.array("m/s^2"),
+        source=np.array(""),
+        format_version=np.int64(1),
+        metadata=np.array("{}"),
+    )
     arrays.update(override)
     arrays = {k: v for k, v in arrays.items() if v is not None}
     np.savez(path, **arrays)
     return path
 
 
-@pytest.mark.parametrize("override, match", [
-    ({"format_version": np.int64(2)}, "unknown recording format version 2"),
-    ({"format_version": None}, "lacks array.*format_version"),
-    ({"values": np.zeros((7, 3, 3))}, "shapes do not agree"),
-    ({"values": np.zeros((7, 2, 3), dtype=np.int64)}, "float arrays"),
-    ({"times": np.zeros(7)}, "does not increase"),
-    ({"times": np.array([0, 1, 2, np.inf, 4, 5, 6.0])}, "finite"),
-    ({"units": np.array("g")}, "units"),
-    ({"kind": np.array("gyro")}, "kind"),
-    ({"fps": np.float64(0)}, "rate"),
-    ({"fps": np.array([30.0])}, "scalar"),
-    ({"metadata": np.array("[1]")}, "JSON object"),
-    ({"sites": np.array(["a", "a"])}, "repeat"),
-])
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ({"format_version": np.int64(2)}, "unknown recording format version 2"),
+        ({"format_version": None}, "lacks array.*format_version"),
+        ({"values": np.zeros((7, 3, 3))}, "shapes do not agree"),
+        ({"values": np.zeros((7, 2, 3), dtype=np.int64)}, "float arrays"),
+        ({"times": np.zeros(7)}, "does not increase"),
+        ({"times": np.array([0, 1, 2, np.inf, 4, 5, 6.0])}, "finite"),
+        ({"units": np.array("g")}, "units"),
+        ({"kind": np.array("gyro")}, "kind"),
+        ({"fps": np.float64(0)}, "rate"),
+        ({"fps": np.array([30.0])}, "scalar"),
+        ({"metadata": np.array("[1]")}, "JSON object"),
+        ({"sites": np.array(["a", "a"])}, "repeat"),
+    ],
+)
 def test_npz_errors(tmp_path: Path, override: dict, match: str) -> None:
     path = _npz(tmp_path / "r.npz", **override)
     with pytest.raises(MocapFormatError, match=match) as info:

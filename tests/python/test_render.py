@@ -9,14 +9,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from mocap_fixtures import write_performer
+
 from sparsemocap.cli import main
 from sparsemocap.errors import SparsemocapError
 from sparsemocap.forward_kinematics import motion_positions
 from sparsemocap.mocap_files import load_motion
-from sparsemocap.render import (COLORS, frames_json, make_scene, make_tracks, render_gif, render_html,
-                                render_positions)
+from sparsemocap.render import (
+    COLORS,
+    frames_json,
+    make_scene,
+    make_tracks,
+    render_gif,
+    render_html,
+    render_positions,
+)
 
 PIL = pytest.importorskip("PIL.Image")
 pytest.importorskip("matplotlib")
@@ -141,8 +148,14 @@ def test_html_escapes_labels(motion, tmp_path: Path) -> None:  # noqa: ANN001
 def test_raw_positions_side_by_side(motion, tmp_path: Path) -> None:  # noqa: ANN001
     pos = motion_positions(motion).positions
     recon = pos[::4] + 0.01  # e.g. a reconstruction at 30 fps
-    out = render_positions(tmp_path / "r.html", [pos, recon], motion.skeleton.parents, [120.0, 30.0],
-                           labels=["truth", "recon"], layout="side")
+    out = render_positions(
+        tmp_path / "r.html",
+        [pos, recon],
+        motion.skeleton.parents,
+        [120.0, 30.0],
+        labels=["truth", "recon"],
+        layout="side",
+    )
     _, data, _ = _parse(out)
     a = np.asarray(data["tracks"][0]["positions"])
     b = np.asarray(data["tracks"][1]["positions"])
@@ -150,8 +163,9 @@ def test_raw_positions_side_by_side(motion, tmp_path: Path) -> None:  # noqa: AN
     # side by side: the second lies to the right of the first on screen, which is
     # +x when the camera looks across x, else -z
     assert a[..., 0].max() < b[..., 0].min() or b[..., 2].max() < a[..., 2].min()
-    gif = render_positions(tmp_path / "r.gif", pos, motion.skeleton.parents, 120.0, max_frames=4,
-                           size=(160, 120))
+    gif = render_positions(
+        tmp_path / "r.gif", pos, motion.skeleton.parents, 120.0, max_frames=4, size=(160, 120)
+    )
     assert _gif_info(gif)[0] <= 4
 
 
@@ -186,8 +200,27 @@ def test_bad_inputs(motion, tmp_path: Path) -> None:  # noqa: ANN001
 
 def test_cli_render_fixture(takes: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     gif, page = tmp_path / "a.gif", tmp_path / "a.html"
-    assert main(["render", str(takes[0]), "--compare", str(takes[1]), "--out", str(gif), "--fps", "5",
-                 "--size", "200x150", "--labels", "truth", "other", "-q"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(takes[0]),
+                "--compare",
+                str(takes[1]),
+                "--out",
+                str(gif),
+                "--fps",
+                "5",
+                "--size",
+                "200x150",
+                "--labels",
+                "truth",
+                "other",
+                "-q",
+            ]
+        )
+        == 0
+    )
     n, size, _ = _gif_info(gif)
     assert size == (200, 150) and n == int(np.floor((240 + 17 - 1) / 120 * 5)) + 1
     assert main(["render", str(takes[0]), "--out", str(page), "--side-by-side", "--title", "T"]) == 0
@@ -212,6 +245,22 @@ def test_cli_render_real_hdm05(hdm05_dir: Path, tmp_path: Path) -> None:
     first = np.asarray(data["tracks"][0]["positions"][0]) / 1000
     assert 1.2 < np.ptp(first[:, 1]) < 2.3
     assert abs(first[:, 1].min() - data["floor"] / 1000) < 0.3
-    assert main(["render", str(take), "--compare", str(amcs[1]), "--out", str(gif), "--max-frames", "8",
-                 "--size", "320x240", "-q"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(take),
+                "--compare",
+                str(amcs[1]),
+                "--out",
+                str(gif),
+                "--max-frames",
+                "8",
+                "--size",
+                "320x240",
+                "-q",
+            ]
+        )
+        == 0
+    )
     assert _gif_info(gif)[0] <= 8

@@ -18,8 +18,13 @@ def chain_skeleton(n: int) -> Skeleton:
     names = tuple(f"j{k}" for k in range(n)) + (f"j{n - 1}_end",)
     offsets = np.zeros((n + 1, 3))
     offsets[1:, 1] = 0.1
-    return Skeleton(names=names, parents=np.arange(-1, n), offsets=offsets,
-                    rotation_orders=("ZXY",) * n + ("",), is_end=np.arange(n + 1) == n)
+    return Skeleton(
+        names=names,
+        parents=np.arange(-1, n),
+        offsets=offsets,
+        rotation_orders=("ZXY",) * n + ("",),
+        is_end=np.arange(n + 1) == n,
+    )
 
 
 def make_motion(quats: np.ndarray, fps: float, translation: np.ndarray | None = None) -> Motion:
@@ -61,10 +66,12 @@ def test_slerp_is_not_componentwise() -> None:
     got = out.rotations[:, 0]
     np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-12)
     rotvec = Rotation.from_quat(got).as_rotvec()
-    np.testing.assert_allclose(np.degrees(np.linalg.norm(rotvec, axis=1)),
-                               [0, 42.5, 85, 127.5, 170], atol=1e-9)
-    np.testing.assert_allclose(rotvec[1:] / np.linalg.norm(rotvec[1:], axis=1)[:, None],
-                               np.tile(axis, (4, 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        np.degrees(np.linalg.norm(rotvec, axis=1)), [0, 42.5, 85, 127.5, 170], atol=1e-9
+    )
+    np.testing.assert_allclose(
+        rotvec[1:] / np.linalg.norm(rotvec[1:], axis=1)[:, None], np.tile(axis, (4, 1)), atol=1e-12
+    )
     # componentwise (normalised) interpolation would give another angle at 1/4
     nlerp = (0.75 * q[0] + 0.25 * q[1]) / np.linalg.norm(0.75 * q[0] + 0.25 * q[1])
     assert abs(np.degrees(Rotation.from_quat(nlerp).magnitude()) - 42.5) > 1.0
@@ -105,9 +112,20 @@ def test_bvh_frame_time_rounding_counts_as_same_rate() -> None:
     assert strict.n_frames == 127
 
 
-@pytest.mark.parametrize("n, src, dst, expected", [
-    (481, 120, 30, 121), (480, 120, 30, 120), (2, 30, 120, 5), (100, 120, 25, 21),
-    (11, 10, 30, 31), (1, 120, 30, 1), (7, 30, 30, 7), (10, 100, 7, 1), (31, 120, 29.97, 8)])
+@pytest.mark.parametrize(
+    "n, src, dst, expected",
+    [
+        (481, 120, 30, 121),
+        (480, 120, 30, 120),
+        (2, 30, 120, 5),
+        (100, 120, 25, 21),
+        (11, 10, 30, 31),
+        (1, 120, 30, 1),
+        (7, 30, 30, 7),
+        (10, 100, 7, 1),
+        (31, 120, 29.97, 8),
+    ],
+)
 def test_frame_count_formula(n: int, src: float, dst: float, expected: int) -> None:
     assert resampled_length(n, src, dst) == expected
     m = hdm05_like(n, fps=src)
@@ -192,16 +210,14 @@ def test_vectors_linear_signal_any_shape() -> None:
     out = resample_vectors(values, 120.0, 50.0)
     assert out.shape == (resampled_length(37, 120, 50), 3, 2) and out.dtype == np.float64
     times = np.arange(out.shape[0]) / 50.0
-    np.testing.assert_allclose(out, 3.0 + times[:, None, None] * np.arange(6.0).reshape(1, 3, 2),
-                               atol=1e-12)
+    np.testing.assert_allclose(out, 3.0 + times[:, None, None] * np.arange(6.0).reshape(1, 3, 2), atol=1e-12)
 
 
 def test_vectors_match_motion_resampling() -> None:
     m = hdm05_like(300)
     for dst in (30.0, 47.3, 200.0):
         out = resample(m, dst)
-        np.testing.assert_array_equal(resample_vectors(m.root_translation, m.fps, dst),
-                                      out.root_translation)
+        np.testing.assert_array_equal(resample_vectors(m.root_translation, m.fps, dst), out.root_translation)
 
 
 def test_vectors_n_out_and_edge_cases() -> None:
@@ -212,8 +228,7 @@ def test_vectors_n_out_and_edge_cases() -> None:
     np.testing.assert_array_equal(resample_vectors(values, 120, 30, n_out=2), [0, 4])
     assert resample_vectors(values, 120, 30, n_out=0).shape == (0,)
     np.testing.assert_array_equal(resample_vectors(values, 120, 120), values)
-    np.testing.assert_array_equal(resample_vectors([[1.0, 2.0]], 120, 30, n_out=3),
-                                  [[1, 2]] * 3)
+    np.testing.assert_array_equal(resample_vectors([[1.0, 2.0]], 120, 30, n_out=3), [[1, 2]] * 3)
     with pytest.raises(SparsemocapError):
         resample_vectors(np.zeros((0, 3)), 120, 30)
     with pytest.raises(SparsemocapError):
@@ -223,8 +238,9 @@ def test_vectors_n_out_and_edge_cases() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(t=st.integers(1, 40), src=st.floats(1.0, 500.0), dst=st.floats(1.0, 500.0),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    t=st.integers(1, 40), src=st.floats(1.0, 500.0), dst=st.floats(1.0, 500.0), seed=st.integers(0, 2**32 - 1)
+)
 def test_vectors_stay_within_neighbours(t: int, src: float, dst: float, seed: int) -> None:
     values = np.random.default_rng(seed).normal(size=(t, 2))
     out = resample_vectors(values, src, dst)

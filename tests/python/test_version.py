@@ -24,6 +24,7 @@ def test_versions_agree() -> None:
 
 
 def test_cli_version() -> None:
-    out = subprocess.run([sys.executable, "-m", "sparsemocap", "--version"],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "sparsemocap", "--version"], capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == f"sparsemocap {sparsemocap.__version__}"

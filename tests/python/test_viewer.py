@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from mocap_fixtures import write_performer
 
 pytest.importorskip("viser")
@@ -46,15 +45,22 @@ def test_live_view_serves_and_updates(take: Path) -> None:
     motion = load_motion(take)
     pos = motion_positions(motion).positions
     parents = motion.skeleton.parents
-    view = LiveView(parents, labels=["truth", "recon"], port=free_port(), title="test",
-                    bounds=(pos.min(axis=(0, 1)), pos.max(axis=(0, 1))))
+    view = LiveView(
+        parents,
+        labels=["truth", "recon"],
+        port=free_port(),
+        title="test",
+        bounds=(pos.min(axis=(0, 1)), pos.max(axis=(0, 1))),
+    )
     try:
         assert view.url.startswith("http://127.0.0.1:")
         page = _get(view.url, time.monotonic() + 15)
         assert "<html" in page.lower()
         for k in range(5):
-            sensors = {"lwrist": np.array([0.0, 9.81, 0.1 * k]),
-                       "rwrist": (pos[k, 5], np.array([1.0, 9.0, 0.0]))}
+            sensors = {
+                "lwrist": np.array([0.0, 9.81, 0.1 * k]),
+                "rwrist": (pos[k, 5], np.array([1.0, 9.0, 0.0])),
+            }
             view.update([pos[k], pos[k] + 0.01], sensors=sensors, status=f"frame {k}")
         view.update([pos[5], None])  # one track may stay as it was
         with pytest.raises(SparsemocapError, match="tracks"):
@@ -83,9 +89,25 @@ def test_busy_port_moves_and_url_tells() -> None:
 def test_cli_view_answers_then_stops(take: Path) -> None:
     port = free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "sparsemocap", "view", str(take), "--compare", str(take),
-                             "--side-by-side", "--port", str(port), "--stop-after", "3"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sparsemocap",
+            "view",
+            str(take),
+            "--compare",
+            str(take),
+            "--side-by-side",
+            "--port",
+            str(port),
+            "--stop-after",
+            "3",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
     try:
         page = _get(f"http://127.0.0.1:{port}/", time.monotonic() + 20)
         assert "<html" in page.lower()

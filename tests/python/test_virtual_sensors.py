@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_sites import asf_skeleton
 
 from sparsemocap.errors import SensorError
 from sparsemocap.forward_kinematics import motion_positions
@@ -23,8 +24,6 @@ from sparsemocap.virtual_sensors import (
     site_kinematics,
     specific_force,
 )
-
-from test_sites import asf_skeleton
 
 G = 9.81
 
@@ -43,8 +42,14 @@ def sinc2(theta: np.ndarray | float) -> np.ndarray | float:
 
 def arm(radius: float) -> Skeleton:
     """Root plus one child at ``radius`` along X (a rigid arm)."""
-    return Skeleton(("root", "tip"), np.array([-1, 0]), np.array([[0, 0, 0], [radius, 0, 0]]),
-                    ("XYZ", ""), np.array([False, True]), name="arm")
+    return Skeleton(
+        ("root", "tip"),
+        np.array([-1, 0]),
+        np.array([[0, 0, 0], [radius, 0, 0]]),
+        ("XYZ", ""),
+        np.array([False, True]),
+        name="arm",
+    )
 
 
 def test_motionless_reads_gravity_along_local_up() -> None:
@@ -78,21 +83,22 @@ def test_circle_reads_centripetal_plus_gravity(step: int) -> None:
     motion = Motion(arm(radius), fps, np.zeros((n, 3)), rot)
     sig = simulate(motion, [SensorSite("tip", "tip")], step=step)
     gain = sinc2(omega * step / fps)
-    expected = np.array([-omega ** 2 * radius * gain, G, 0.0])  # centre along -x of the sensor
-    inner = sig.values[step:n - step, 0]
+    expected = np.array([-(omega**2) * radius * gain, G, 0.0])  # centre along -x of the sensor
+    inner = sig.values[step : n - step, 0]
     np.testing.assert_allclose(inner, np.tile(expected, (n - 2 * step, 1)), atol=1e-9)
     # edge frames hold the nearest world acceleration, which has turned a little
-    np.testing.assert_allclose(sig.values[:, 0], np.tile(expected, (n, 1)),
-                               atol=omega ** 2 * radius * omega * step / fps)
+    np.testing.assert_allclose(
+        sig.values[:, 0], np.tile(expected, (n, 1)), atol=omega**2 * radius * omega * step / fps
+    )
     assert abs(gain - 1) < 0.02  # and close to the ideal ω²r for these steps
-    assert -sig.values[:, 0, 0].mean() == pytest.approx(omega ** 2 * radius, rel=0.02)
+    assert -sig.values[:, 0, 0].mean() == pytest.approx(omega**2 * radius, rel=0.02)
 
 
 def test_linear_acceleration_of_the_root_is_exact() -> None:
     sk = asf_skeleton()
     n, fps, a = 50, 100.0, np.array([2.0, -1.0, 0.5])
     t = np.arange(n) / fps
-    motion = Motion(sk, fps, 0.5 * np.outer(t ** 2, a) + [0, 1, 0], identity_rotations(n, sk.n_nodes))
+    motion = Motion(sk, fps, 0.5 * np.outer(t**2, a) + [0, 1, 0], identity_rotations(n, sk.n_nodes))
     for step in (1, 2, 5):
         sig = simulate(motion, default_sites(sk), step=step)
         np.testing.assert_allclose(sig.values, np.broadcast_to(a - GRAVITY, sig.values.shape), atol=1e-8)
@@ -104,10 +110,11 @@ def test_second_derivative_stencil_and_edges() -> None:
     for h in (1, 2, 4, 8):
         acc = second_derivative(x, fps, step=h)
         assert acc.shape == x.shape
-        np.testing.assert_allclose(acc[h:n - h], -omega ** 2 * sinc2(omega * h / fps) * x[h:n - h],
-                                   atol=1e-8)
-        np.testing.assert_array_equal(acc[:h], np.repeat(acc[h:h + 1], h, axis=0))
-        np.testing.assert_array_equal(acc[n - h:], np.repeat(acc[n - h - 1:n - h], h, axis=0))
+        np.testing.assert_allclose(
+            acc[h : n - h], -(omega**2) * sinc2(omega * h / fps) * x[h : n - h], atol=1e-8
+        )
+        np.testing.assert_array_equal(acc[:h], np.repeat(acc[h : h + 1], h, axis=0))
+        np.testing.assert_array_equal(acc[n - h :], np.repeat(acc[n - h - 1 : n - h], h, axis=0))
 
 
 def test_wider_step_attenuates_noise() -> None:
@@ -117,7 +124,7 @@ def test_wider_step_attenuates_noise() -> None:
     std1 = second_derivative(x, fps, 1).std()
     std4 = second_derivative(x, fps, 4).std()
     # white noise: std = σ·√6·(fps/h)², so a 4× wider step is 16× quieter
-    assert std1 == pytest.approx(1e-3 * np.sqrt(6) * fps ** 2, rel=0.03)
+    assert std1 == pytest.approx(1e-3 * np.sqrt(6) * fps**2, rel=0.03)
     assert std1 / std4 == pytest.approx(16, rel=0.05)
 
 
@@ -167,7 +174,7 @@ def test_free_acceleration_in_the_heading_frame() -> None:
     a = 3.0
     rot = identity_rotations(n, sk.n_nodes)
     rot[:, 0] = Rotation.from_euler("y", 90, degrees=True).as_quat()  # body faces world +X
-    motion = Motion(sk, fps, np.outer(0.5 * a * t ** 2, [1, 0, 0]), rot)
+    motion = Motion(sk, fps, np.outer(0.5 * a * t**2, [1, 0, 0]), rot)
     sig = simulate(motion, default_sites(sk), kind="free")
     assert sig.kind == "free"
     np.testing.assert_allclose(sig.values, np.broadcast_to([0, 0, a], sig.values.shape), atol=1e-8)
@@ -201,8 +208,9 @@ def test_simulate_resamples_to_the_output_rate() -> None:
     # gravity rotates in the sensor frame as the arm turns about z
     ang = omega * out.times
     np.testing.assert_allclose(out.values[1:-1, 0, 1], G * np.cos(ang[1:-1]), atol=1e-6)
-    np.testing.assert_allclose(out.values[1:-1, 0, 0], G * np.sin(ang[1:-1])
-                               - omega ** 2 * radius * sinc2(omega * 4 / fps), atol=1e-6)
+    np.testing.assert_allclose(
+        out.values[1:-1, 0, 0], G * np.sin(ang[1:-1]) - omega**2 * radius * sinc2(omega * 4 / fps), atol=1e-6
+    )
 
 
 def test_simulate_rejects_bad_arguments() -> None:
@@ -236,10 +244,17 @@ def test_sensor_signals_container() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("take, lo, hi", [
-    ("sneak2StepsLStart", 9.0, 11.0), ("grabHighR", 9.0, 11.0), ("depositFloorR", 9.0, 11.0),
-    # arm swings of jogging and throwing add centripetal acceleration
-    ("jogLeftCircle4StepsRstart", 9.5, 14.0), ("throwBasketball", 9.5, 14.0)])
+@pytest.mark.parametrize(
+    "take, lo, hi",
+    [
+        ("sneak2StepsLStart", 9.0, 11.0),
+        ("grabHighR", 9.0, 11.0),
+        ("depositFloorR", 9.0, 11.0),
+        # arm swings of jogging and throwing add centripetal acceleration
+        ("jogLeftCircle4StepsRstart", 9.5, 14.0),
+        ("throwBasketball", 9.5, 14.0),
+    ],
+)
 def test_real_hdm05_magnitudes(hdm05_dir: Path, take: str, lo: float, hi: float) -> None:
     asf_amc = pytest.importorskip("sparsemocap.asf_amc", reason="ASF/AMC reader not available")
     amc = sorted((hdm05_dir / "amc" / take).glob("HDM_bd_*.amc"))[0]

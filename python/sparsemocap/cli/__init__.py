@@ -12,7 +12,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from .. import __version__
 from ..errors import SparsemocapError
@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sparsemocap",
         description="Full-body motion capture from sparse body-worn accelerometers: "
-                    "simulate sensors, build motion databases, reconstruct and evaluate.",
+        "simulate sensors, build motion databases, reconstruct and evaluate.",
     )
     parser.add_argument("--version", action="version", version=f"sparsemocap {__version__}")
     sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")

@@ -9,30 +9,52 @@ import time
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "build-db", help="build a motion database from ASF/AMC and BVH files",
+        "build-db",
+        help="build a motion database from ASF/AMC and BVH files",
         description="Build a motion database directory (manifest.json + .npy arrays) from mocap "
-                    "files. Inputs are files or folders searched recursively for .amc and .bvh. "
-                    "The ASF of an AMC is found by the HDM05 (HDM_<performer>_... -> "
-                    "HDM_<performer>.asf) and CMU (07_05.amc -> 07.asf) conventions in the same "
-                    "folder or an asf/ folder beside it or its parents, or given with --asf.")
+        "files. Inputs are files or folders searched recursively for .amc and .bvh. "
+        "The ASF of an AMC is found by the HDM05 (HDM_<performer>_... -> "
+        "HDM_<performer>.asf) and CMU (07_05.amc -> 07.asf) conventions in the same "
+        "folder or an asf/ folder beside it or its parents, or given with --asf.",
+    )
     p.add_argument("out_dir", metavar="OUT_DIR", help="database directory to create")
     p.add_argument("inputs", metavar="INPUT", nargs="+", help="mocap files or folders")
-    p.add_argument("--fps", type=float, default=30.0,
-                   help="database frame rate in frames per second (default: 30, as in the paper)")
-    p.add_argument("--exclude-performer", action="append", default=[], metavar="NAME",
-                   help="leave out every take of this performer (repeatable), e.g. for "
-                        "leave-one-performer-out evaluation")
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        help="database frame rate in frames per second (default: 30, as in the paper)",
+    )
+    p.add_argument(
+        "--exclude-performer",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="leave out every take of this performer (repeatable), e.g. for "
+        "leave-one-performer-out evaluation",
+    )
     p.add_argument("--asf", metavar="FILE", help="use this ASF skeleton for every AMC file")
-    p.add_argument("--labels", metavar="CSV",
-                   help="CSV with columns file,performer,class that overrides the labels read "
-                        "from file names")
-    p.add_argument("--units", default="cm",
-                   help="length unit of BVH files: m, cm, mm, inch or metres per unit (default: cm)")
-    p.add_argument("--step", type=int, default=None, metavar="N",
-                   help="half-width in source frames of the central difference for simulated "
-                        "accelerations (default: about 1/30 s at each file's rate)")
-    p.add_argument("--jobs", "-j", type=int, default=1,
-                   help="worker processes for reading files (default: 1)")
+    p.add_argument(
+        "--labels",
+        metavar="CSV",
+        help="CSV with columns file,performer,class that overrides the labels read from file names",
+    )
+    p.add_argument(
+        "--units",
+        default="cm",
+        help="length unit of BVH files: m, cm, mm, inch or metres per unit (default: cm)",
+    )
+    p.add_argument(
+        "--step",
+        type=int,
+        default=None,
+        metavar="N",
+        help="half-width in source frames of the central difference for simulated "
+        "accelerations (default: about 1/30 s at each file's rate)",
+    )
+    p.add_argument(
+        "--jobs", "-j", type=int, default=1, help="worker processes for reading files (default: 1)"
+    )
     p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)
@@ -45,11 +67,19 @@ def run(args: argparse.Namespace) -> int:
     progress, close = tqdm_progress("build-db", args.quiet)
     t0 = time.perf_counter()
     try:
-        db = build_database(args.inputs, args.out_dir, fps=args.fps,
-                            exclude_performers=args.exclude_performer, asf=args.asf,
-                            labels=args.labels, step=args.step, units=args.units,
-                            jobs=args.jobs,
-                            overwrite=args.force, progress=progress)
+        db = build_database(
+            args.inputs,
+            args.out_dir,
+            fps=args.fps,
+            exclude_performers=args.exclude_performer,
+            asf=args.asf,
+            labels=args.labels,
+            step=args.step,
+            units=args.units,
+            jobs=args.jobs,
+            overwrite=args.force,
+            progress=progress,
+        )
     finally:
         close()
     if not args.quiet:

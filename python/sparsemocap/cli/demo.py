@@ -7,25 +7,32 @@ import argparse
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "demo", help="build a database, reconstruct a held-out take, write pictures",
+        "demo",
+        help="build a database, reconstruct a held-out take, write pictures",
         description="The main job for a new user: build a motion database from DATA_DIR without "
-                    "one performer, simulate 4 virtual sensors (wrists and ankles) on a take of "
-                    "that performer, reconstruct it, and write the reconstructed BVH, a "
-                    "side-by-side GIF and HTML page of truth and reconstruction, the per-frame "
-                    "error plot and a summary (also printed). Without DATA_DIR a small fixed set "
-                    "of CMU takes is downloaded into the cache first.")
-    p.add_argument("data_dir", metavar="DATA_DIR", nargs="?",
-                   help="folder of ASF/AMC or BVH takes of at least two performers "
-                        "(default: download the CMU demo set)")
-    p.add_argument("--out", default="sparsemocap-demo", metavar="DIR",
-                   help="output folder (default: ./sparsemocap-demo)")
+        "one performer, simulate 4 virtual sensors (wrists and ankles) on a take of "
+        "that performer, reconstruct it, and write the reconstructed BVH, a "
+        "side-by-side GIF and HTML page of truth and reconstruction, the per-frame "
+        "error plot and a summary (also printed). Without DATA_DIR a small fixed set "
+        "of CMU takes is downloaded into the cache first.",
+    )
+    p.add_argument(
+        "data_dir",
+        metavar="DATA_DIR",
+        nargs="?",
+        help="folder of ASF/AMC or BVH takes of at least two performers (default: download the CMU demo set)",
+    )
+    p.add_argument(
+        "--out", default="sparsemocap-demo", metavar="DIR", help="output folder (default: ./sparsemocap-demo)"
+    )
     p.add_argument("--performer", help="performer to hold out (default: the first by name)")
-    p.add_argument("--take", help="test take, a file name or stem (default: the performer's "
-                                  "longest take)")
-    p.add_argument("--sensors", default="lwrist,rwrist,lankle,rankle",
-                   help="virtual sensors (default: lwrist,rwrist,lankle,rankle)")
-    p.add_argument("--db", metavar="DIR", help="database folder to build or reuse "
-                                              "(default: OUT/database)")
+    p.add_argument("--take", help="test take, a file name or stem (default: the performer's longest take)")
+    p.add_argument(
+        "--sensors",
+        default="lwrist,rwrist,lankle,rankle",
+        help="virtual sensors (default: lwrist,rwrist,lankle,rankle)",
+    )
+    p.add_argument("--db", metavar="DIR", help="database folder to build or reuse (default: OUT/database)")
     p.add_argument("--jobs", "-j", type=int, default=2, help="processes for the build (default: 2)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -43,9 +50,16 @@ def run(args: argparse.Namespace) -> int:
         data_dir = fetch_demo_data()
     progress, close = tqdm_progress("database", args.quiet)
     try:
-        result = run_demo(data_dir, args.out, performer=args.performer, take=args.take,
-                          sensors=parse_sensor_list(args.sensors), db_dir=args.db, jobs=args.jobs,
-                          progress=progress)
+        result = run_demo(
+            data_dir,
+            args.out,
+            performer=args.performer,
+            take=args.take,
+            sensors=parse_sensor_list(args.sensors),
+            db_dir=args.db,
+            jobs=args.jobs,
+            progress=progress,
+        )
     finally:
         close()
     print(result.files["summary"].read_text(encoding="utf-8"), end="")

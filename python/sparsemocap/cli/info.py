@@ -9,10 +9,12 @@ import sys
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "info", help="print a database summary and verify its checksums",
+        "info",
+        help="print a database summary and verify its checksums",
         description="Print the summary of a motion database (frames, clips, performers, classes, "
-                    "frame rate, sensors, size on disk) and verify the SHA-256 of every array. "
-                    "Exits with status 1 and names the damaged file when a check fails.")
+        "frame rate, sensors, size on disk) and verify the SHA-256 of every array. "
+        "Exits with status 1 and names the damaged file when a check fails.",
+    )
     p.add_argument("db_dir", metavar="DB_DIR", help="database directory")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-verify", action="store_true", help="skip the checksum verification")
@@ -38,8 +40,7 @@ def run(args: argparse.Namespace) -> int:
     for c in db.clips:
         per_perf[c.performer or "?"] = per_perf.get(c.performer or "?", 0) + c.length
     print(f"database   {summary['path']}")
-    print(f"frames     {summary['frames']} at {summary['fps']:g} fps "
-          f"({summary['duration_s'] / 60:.1f} min)")
+    print(f"frames     {summary['frames']} at {summary['fps']:g} fps ({summary['duration_s'] / 60:.1f} min)")
     print(f"clips      {summary['clips']}")
     print("performers " + ", ".join(f"{p} ({n} frames)" for p, n in sorted(per_perf.items())))
     print(f"classes    {len(summary['classes'])}: " + ", ".join(c or "?" for c in summary["classes"]))

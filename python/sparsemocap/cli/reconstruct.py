@@ -11,44 +11,70 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "reconstruct", help="reconstruct full-body motion from a sensor recording",
+        "reconstruct",
+        help="reconstruct full-body motion from a sensor recording",
         description="Reconstruct a full-body pose sequence from a sensor recording (CSV or NPZ, "
-                    "see the README) by online search of a motion database, and write it as BVH "
-                    "(three rotation channels per joint, six on the root, degrees). The pose is "
-                    "exact relative to the root; the root's heading and position in the BVH are "
-                    "integrated estimates. A recording at another frame rate than the database "
-                    "is resampled to the database rate (with a warning).")
+        "see the README) by online search of a motion database, and write it as BVH "
+        "(three rotation channels per joint, six on the root, degrees). The pose is "
+        "exact relative to the root; the root's heading and position in the BVH are "
+        "integrated estimates. A recording at another frame rate than the database "
+        "is resampled to the database rate (with a warning).",
+    )
     p.add_argument("--db", required=True, metavar="DB_DIR", help="motion database directory")
     p.add_argument("--input", required=True, metavar="REC", help="sensor recording (.csv or .npz)")
     p.add_argument("--out", required=True, metavar="OUT.bvh", help="BVH file to write")
-    p.add_argument("--sensors", default=None,
-                   help="comma-separated sensors to use (default: every recording sensor that the "
-                        "database has, in the recording's order)")
-    p.add_argument("--mode", choices=("select", "optimise"), default="select",
-                   help="pose synthesis: 'select' = pose of the best path (or a blend of the best "
-                        "--blend paths); 'optimise' = energy minimisation over the pose (prior "
-                        "of the best 32 paths' poses, smoothness, sensor control term) in C++")
-    p.add_argument("--no-accel-reconstruction", action="store_true",
-                   help="temporal edges only (the Tautges 2011 baseline)")
+    p.add_argument(
+        "--sensors",
+        default=None,
+        help="comma-separated sensors to use (default: every recording sensor that the "
+        "database has, in the recording's order)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("select", "optimise"),
+        default="select",
+        help="pose synthesis: 'select' = pose of the best path (or a blend of the best "
+        "--blend paths); 'optimise' = energy minimisation over the pose (prior "
+        "of the best 32 paths' poses, smoothness, sensor control term) in C++",
+    )
+    p.add_argument(
+        "--no-accel-reconstruction",
+        action="store_true",
+        help="temporal edges only (the Tautges 2011 baseline)",
+    )
     p.add_argument("-k", type=int, default=256, help="nearest neighbours per frame (default: 256)")
     p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
-    p.add_argument("--min-path", type=int, default=None,
-                   help="minimum path length M in [3, w] (default: w)")
-    p.add_argument("--max-step", type=int, default=2,
-                   help="largest database step of a temporal edge (default: 2)")
-    p.add_argument("--blend", type=int, default=16,
-                   help="blend the poses of the best N paths by cost (default: 16; 1 = the best "
-                        "path's pose only, the paper's rule)")
-    p.add_argument("--smoothing", choices=("causal", "zero-phase", "none"), default="causal",
-                   help="output smoothing: causal (live, small lag), zero-phase (offline, no lag) "
-                        "or none (default: causal)")
-    p.add_argument("--positions", metavar="FILE",
-                   help="also write root-relative heading-frame joint positions (.csv or .npz)")
+    p.add_argument("--min-path", type=int, default=None, help="minimum path length M in [3, w] (default: w)")
+    p.add_argument(
+        "--max-step", type=int, default=2, help="largest database step of a temporal edge (default: 2)"
+    )
+    p.add_argument(
+        "--blend",
+        type=int,
+        default=16,
+        help="blend the poses of the best N paths by cost (default: 16; 1 = the best "
+        "path's pose only, the paper's rule)",
+    )
+    p.add_argument(
+        "--smoothing",
+        choices=("causal", "zero-phase", "none"),
+        default="causal",
+        help="output smoothing: causal (live, small lag), zero-phase (offline, no lag) "
+        "or none (default: causal)",
+    )
+    p.add_argument(
+        "--positions",
+        metavar="FILE",
+        help="also write root-relative heading-frame joint positions (.csv or .npz)",
+    )
     p.add_argument("--units", default="cm", help="length unit of the BVH written (default: cm)")
-    p.add_argument("--view", action="store_true",
-                   help="show the skeleton frame by frame in a live 3D view (a local web page, "
-                        "viser) while reconstructing, with the sensor signals beside it; paced at "
-                        "the database frame rate")
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="show the skeleton frame by frame in a live 3D view (a local web page, "
+        "viser) while reconstructing, with the sensor signals beside it; paced at "
+        "the database frame rate",
+    )
     p.add_argument("--port", type=int, default=8080, help="port of the live view (default: 8080)")
     p.add_argument("--quiet", "-q", action="store_true", help="print no summary")
     p.set_defaults(func=run)
@@ -58,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
     from ..bvh import write_bvh
     from ..database import MotionDatabase
     from ..errors import SensorError
-    from ..recording import read_recording
     from ..reconstruction import Reconstructor
+    from ..recording import read_recording
 
     db = MotionDatabase.open(args.db)
     recording = read_recording(args.input)
@@ -68,12 +94,23 @@ def run(args: argparse.Namespace) -> int:
     else:
         sensors = [s for s in recording.sites if s in db.site_names]
         if not sensors:
-            raise SensorError(f"{args.input}: none of its sensors {list(recording.sites)} is in the "
-                              f"database ({list(db.site_names)})")
-    rec = Reconstructor(db, sensors, k=args.k, window=args.window, min_path=args.min_path,
-                        max_step=args.max_step, n_paths=max(16, args.blend), blend=args.blend,
-                        mode=args.mode, reconstruct_accelerations=not args.no_accel_reconstruction,
-                        smoothing="none" if args.smoothing == "zero-phase" else args.smoothing)
+            raise SensorError(
+                f"{args.input}: none of its sensors {list(recording.sites)} is in the "
+                f"database ({list(db.site_names)})"
+            )
+    rec = Reconstructor(
+        db,
+        sensors,
+        k=args.k,
+        window=args.window,
+        min_path=args.min_path,
+        max_step=args.max_step,
+        n_paths=max(16, args.blend),
+        blend=args.blend,
+        mode=args.mode,
+        reconstruct_accelerations=not args.no_accel_reconstruction,
+        smoothing="none" if args.smoothing == "zero-phase" else args.smoothing,
+    )
     view, on_frame = _live_view(args, db, rec) if args.view else (None, None)
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -88,8 +125,12 @@ def run(args: argparse.Namespace) -> int:
     if args.positions:
         write_positions(args.positions, result.joint_positions, db.skeleton.names, db.fps)
     if not args.quiet:
-        summary = {"frames": result.motion.n_frames, "sensors": list(result.sensors),
-                   "out": str(args.out), **{k: result.stats[k] for k in sorted(result.stats)}}
+        summary = {
+            "frames": result.motion.n_frames,
+            "sensors": list(result.sensors),
+            "out": str(args.out),
+            **{k: result.stats[k] for k in sorted(result.stats)},
+        }
         print(json.dumps(summary, indent=2))
     return 0
 
@@ -100,16 +141,22 @@ def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
 
     from ..viewer import LiveView
 
-    view = LiveView(db.skeleton.parents, labels=("reconstruction",), port=args.port,
-                    names=list(db.skeleton.names), title=f"sparsemocap reconstruct {args.input}")
+    view = LiveView(
+        db.skeleton.parents,
+        labels=("reconstruction",),
+        port=args.port,
+        names=list(db.skeleton.names),
+        title=f"sparsemocap reconstruct {args.input}",
+    )
     print(f"sparsemocap reconstruct: live view at {view.url}", file=sys.stderr)
     start = time.perf_counter()
 
     def on_frame(t: int, pose, reading) -> None:  # noqa: ANN001
         standing = pose.joint_positions.copy()
         standing[:, 1] += pose.root_translation[1]
-        view.update(standing, sensors=dict(zip(rec.sensors, reading)),
-                    status=f"frame {t}  cost {pose.cost:.2f}")
+        view.update(
+            standing, sensors=dict(zip(rec.sensors, reading)), status=f"frame {t}  cost {pose.cost:.2f}"
+        )
         delay = start + (t + 1) / db.fps - time.perf_counter()
         if delay > 0:
             time.sleep(delay)

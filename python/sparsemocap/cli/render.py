@@ -11,31 +11,60 @@ from ..errors import SparsemocapError
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "render", help="draw a mocap file (and optionally a second one) as a GIF or HTML animation",
+        "render",
+        help="draw a mocap file (and optionally a second one) as a GIF or HTML animation",
         description="Render a motion (.bvh or .amc) as an animated GIF (matplotlib + Pillow) or as a "
-                    "self-contained HTML page with a 3D view you can rotate (no network needed to "
-                    "open it). The camera is fixed and frames the whole clip; a floor grid is drawn. "
-                    "With --compare a second motion is drawn in orange next to the first (grey-blue), "
-                    "overlaid or side by side.")
+        "self-contained HTML page with a 3D view you can rotate (no network needed to "
+        "open it). The camera is fixed and frames the whole clip; a floor grid is drawn. "
+        "With --compare a second motion is drawn in orange next to the first (grey-blue), "
+        "overlaid or side by side.",
+    )
     p.add_argument("motion", metavar="MOTION", help="mocap file (.bvh or .amc)")
-    p.add_argument("--compare", metavar="OTHER", help="second mocap file drawn with the first, "
-                   "e.g. a reconstruction next to the ground truth")
-    p.add_argument("--out", "-o", required=True, metavar="FILE",
-                   help="output file: .gif or .html (the suffix chooses the format)")
-    p.add_argument("--fps", type=float, default=None,
-                   help="output frame rate (frames are subsampled; default 15 for GIF, 30 for HTML)")
-    p.add_argument("--max-frames", type=int, default=None,
-                   help="at most this many frames; the rate is lowered so the whole clip fits "
-                        "(default 240 for GIF, 3000 for HTML)")
+    p.add_argument(
+        "--compare",
+        metavar="OTHER",
+        help="second mocap file drawn with the first, e.g. a reconstruction next to the ground truth",
+    )
+    p.add_argument(
+        "--out",
+        "-o",
+        required=True,
+        metavar="FILE",
+        help="output file: .gif or .html (the suffix chooses the format)",
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        help="output frame rate (frames are subsampled; default 15 for GIF, 30 for HTML)",
+    )
+    p.add_argument(
+        "--max-frames",
+        type=int,
+        default=None,
+        help="at most this many frames; the rate is lowered so the whole clip fits "
+        "(default 240 for GIF, 3000 for HTML)",
+    )
     p.add_argument("--title", default=None, help="title line (default: the file name and labels)")
-    p.add_argument("--labels", nargs="+", metavar="LABEL", default=None,
-                   help="legend names of MOTION and OTHER (default: their file names)")
-    p.add_argument("--side-by-side", action="store_true",
-                   help="shift the motions apart so they do not overlap (default: overlaid)")
+    p.add_argument(
+        "--labels",
+        nargs="+",
+        metavar="LABEL",
+        default=None,
+        help="legend names of MOTION and OTHER (default: their file names)",
+    )
+    p.add_argument(
+        "--side-by-side",
+        action="store_true",
+        help="shift the motions apart so they do not overlap (default: overlaid)",
+    )
     p.add_argument("--size", default="640x480", metavar="WxH", help="GIF size in pixels (default 640x480)")
     p.add_argument("--asf", default=None, help="skeleton of an AMC MOTION (found by name when omitted)")
-    p.add_argument("--units", default="cm", help="length unit of BVH files: cm, m, mm, inch or metres "
-                   "per unit (default cm)")
+    p.add_argument(
+        "--units",
+        default="cm",
+        help="length unit of BVH files: cm, m, mm, inch or metres per unit (default cm)",
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -68,8 +97,9 @@ def run(args: argparse.Namespace) -> int:
     options = dict(
         labels=args.labels,
         fps=args.fps if args.fps is not None else (GIF_FPS if gif else HTML_FPS),
-        max_frames=args.max_frames if args.max_frames is not None else (
-            GIF_MAX_FRAMES if gif else HTML_MAX_FRAMES),
+        max_frames=args.max_frames
+        if args.max_frames is not None
+        else (GIF_MAX_FRAMES if gif else HTML_MAX_FRAMES),
         title=args.title,
         layout="side" if args.side_by_side else "overlay",
     )

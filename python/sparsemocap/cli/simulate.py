@@ -12,47 +12,90 @@ def register(sub: argparse._SubParsersAction) -> None:
     from ..sites import CANONICAL_SITES
 
     p = sub.add_parser(
-        "simulate", help="simulate body-worn accelerometers on a mocap file",
+        "simulate",
+        help="simulate body-worn accelerometers on a mocap file",
         description="Simulate virtual accelerometers on a mocap take (ASF/AMC or BVH) and write "
-                    "a sensor recording (.csv or .npz, the format real sensors are recorded in). "
-                    "Each sensor reads the specific force f = R^T (p'' - g) in its own frame "
-                    "(+9.81 m/s^2 along its up axis at rest), computed at the source frame rate "
-                    "with a smoothed central difference and linearly resampled to --fps.")
+        "a sensor recording (.csv or .npz, the format real sensors are recorded in). "
+        "Each sensor reads the specific force f = R^T (p'' - g) in its own frame "
+        "(+9.81 m/s^2 along its up axis at rest), computed at the source frame rate "
+        "with a smoothed central difference and linearly resampled to --fps.",
+    )
     p.add_argument("mocap", metavar="MOCAP_FILE", help="an .amc or .bvh file")
-    p.add_argument("--out", "-o", required=True, metavar="FILE",
-                   help="recording to write; the suffix chooses the format (.csv or .npz)")
-    p.add_argument("--sensors", default=_DEFAULT_SENSORS, metavar="LIST",
-                   help="comma-separated sensor sites, from "
-                        f"{','.join(CANONICAL_SITES)} and any defined in --sites "
-                        f"(default: {_DEFAULT_SENSORS})")
-    p.add_argument("--fps", type=float, default=30.0,
-                   help="sample rate of the recording in Hz (default: 30, the database rate)")
-    p.add_argument("--step", type=int, default=None, metavar="N",
-                   help="half-width in source frames of the central difference "
-                        "(default: about 1/30 s, e.g. 4 at 120 fps)")
-    p.add_argument("--kind", choices=("specific_force", "free"), default="specific_force",
-                   help="specific_force: what an accelerometer reads, in the sensor frame, "
-                        "gravity included; free: gravity-free acceleration in the body heading "
-                        "frame (+X left, +Y up, +Z forward) (default: specific_force)")
-    p.add_argument("--noise", choices=tuple(PRESETS), default="ideal",
-                   help="sensor error model from datasheets: bias, white noise, scale and "
-                        "cross-axis error, clipping, quantisation (default: ideal, no errors)")
-    p.add_argument("--seed", type=int, default=0,
-                   help="random seed of the error model; the same seed gives the same "
-                        "recording (default: 0)")
-    p.add_argument("--misalignment", type=float, default=None, metavar="DEG",
-                   help="mounting misalignment in degrees about a random axis per sensor, "
-                        "added to the --noise model (default: the model's, 0 for presets)")
-    p.add_argument("--asf", metavar="FILE",
-                   help="ASF skeleton of an AMC file (default: found by the HDM05/CMU naming "
-                        "convention)")
-    p.add_argument("--units", default="cm",
-                   help="length unit of a BVH file: m, cm, mm, inch or metres per unit "
-                        "(default: cm)")
-    p.add_argument("--sites", metavar="SITEFILE",
-                   help="TOML or JSON file that overrides or adds sensor sites "
-                        "([site.NAME] joint, offset in metres, mount_euler_deg/mount_order "
-                        "or mount_quat)")
+    p.add_argument(
+        "--out",
+        "-o",
+        required=True,
+        metavar="FILE",
+        help="recording to write; the suffix chooses the format (.csv or .npz)",
+    )
+    p.add_argument(
+        "--sensors",
+        default=_DEFAULT_SENSORS,
+        metavar="LIST",
+        help="comma-separated sensor sites, from "
+        f"{','.join(CANONICAL_SITES)} and any defined in --sites "
+        f"(default: {_DEFAULT_SENSORS})",
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        help="sample rate of the recording in Hz (default: 30, the database rate)",
+    )
+    p.add_argument(
+        "--step",
+        type=int,
+        default=None,
+        metavar="N",
+        help="half-width in source frames of the central difference "
+        "(default: about 1/30 s, e.g. 4 at 120 fps)",
+    )
+    p.add_argument(
+        "--kind",
+        choices=("specific_force", "free"),
+        default="specific_force",
+        help="specific_force: what an accelerometer reads, in the sensor frame, "
+        "gravity included; free: gravity-free acceleration in the body heading "
+        "frame (+X left, +Y up, +Z forward) (default: specific_force)",
+    )
+    p.add_argument(
+        "--noise",
+        choices=tuple(PRESETS),
+        default="ideal",
+        help="sensor error model from datasheets: bias, white noise, scale and "
+        "cross-axis error, clipping, quantisation (default: ideal, no errors)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="random seed of the error model; the same seed gives the same recording (default: 0)",
+    )
+    p.add_argument(
+        "--misalignment",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="mounting misalignment in degrees about a random axis per sensor, "
+        "added to the --noise model (default: the model's, 0 for presets)",
+    )
+    p.add_argument(
+        "--asf",
+        metavar="FILE",
+        help="ASF skeleton of an AMC file (default: found by the HDM05/CMU naming convention)",
+    )
+    p.add_argument(
+        "--units",
+        default="cm",
+        help="length unit of a BVH file: m, cm, mm, inch or metres per unit (default: cm)",
+    )
+    p.add_argument(
+        "--sites",
+        metavar="SITEFILE",
+        help="TOML or JSON file that overrides or adds sensor sites "
+        "([site.NAME] joint, offset in metres, mount_euler_deg/mount_order "
+        "or mount_quat)",
+    )
     p.set_defaults(func=run)
 
 
@@ -78,8 +121,11 @@ def run(args: argparse.Namespace) -> int:
     if args.misalignment is not None:
         if not (args.misalignment >= 0):
             raise SensorError(f"--misalignment must be ≥ 0 degrees, got {args.misalignment}")
-        model = replace(model, name=f"{model.name}+misalignment{args.misalignment:g}deg",
-                        misalignment_deg=args.misalignment)
+        model = replace(
+            model,
+            name=f"{model.name}+misalignment{args.misalignment:g}deg",
+            misalignment_deg=args.misalignment,
+        )
     signals = apply(signals, model, seed=args.seed)
     write_recording(args.out, signals)
     return 0

@@ -19,7 +19,7 @@ used, so that one database of every take serves all folds of a protocol
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -59,8 +59,10 @@ def _rows_mask(db: MotionDatabase, mask: np.ndarray) -> np.ndarray:
     """``mask`` checked to be boolean ``[N]``."""
     mask = np.asarray(mask)
     if mask.dtype != bool or mask.shape != (db.n_frames,):
-        raise SparsemocapError(f"mask must be a boolean array of the database's {db.n_frames} rows, "
-                               f"got {mask.dtype} {list(mask.shape)}")
+        raise SparsemocapError(
+            f"mask must be a boolean array of the database's {db.n_frames} rows, "
+            f"got {mask.dtype} {list(mask.shape)}"
+        )
     return mask
 
 
@@ -97,8 +99,9 @@ def _heading_free_root(skeleton: Skeleton, rotations: np.ndarray) -> np.ndarray:
     return (heading.inv() * Rotation.from_quat(rotations[:, 0])).as_quat()
 
 
-def mean_pose(db: MotionDatabase, n_frames: int = 1, mask: np.ndarray | None = None,
-              chunk: int = DEFAULT_CHUNK) -> np.ndarray:
+def mean_pose(
+    db: MotionDatabase, n_frames: int = 1, mask: np.ndarray | None = None, chunk: int = DEFAULT_CHUNK
+) -> np.ndarray:
     """The database's mean pose, repeated ``n_frames`` times: ``[n_frames, J, 4]``.
 
     Per node, the :func:`chordal_mean` of its local rotations over the
@@ -118,7 +121,7 @@ def mean_pose(db: MotionDatabase, n_frames: int = 1, mask: np.ndarray | None = N
     skeleton = db.skeleton
     scatter = np.zeros((skeleton.n_nodes, 4, 4))
     for start in range(0, rows.size, chunk):
-        rot = _db_rotations(db, rows[start:start + chunk])
+        rot = _db_rotations(db, rows[start : start + chunk])
         rot[:, 0] = _heading_free_root(skeleton, rot)
         scatter += np.einsum("tji,tjk->jik", rot, rot)
     pose = np.zeros((skeleton.n_nodes, 4))
@@ -134,15 +137,19 @@ def mean_pose(db: MotionDatabase, n_frames: int = 1, mask: np.ndarray | None = N
 # --------------------------------------------------------------------------- nearest neighbour
 
 
-def _signal_features(db: MotionDatabase, signals: SensorSignals | np.ndarray,
-                     sensors: Sequence[str] | None) -> tuple[np.ndarray, list[str]]:
+def _signal_features(
+    db: MotionDatabase, signals: SensorSignals | np.ndarray, sensors: Sequence[str] | None
+) -> tuple[np.ndarray, list[str]]:
     if isinstance(signals, SensorSignals):
         if signals.kind != "specific_force":
-            raise SparsemocapError(f"the database's features are specific force; these signals are "
-                                   f"{signals.kind!r}")
+            raise SparsemocapError(
+                f"the database's features are specific force; these signals are {signals.kind!r}"
+            )
         if abs(signals.fps - db.fps) > 1e-6 * db.fps:
-            raise SparsemocapError(f"signals are at {signals.fps:g} Hz, the database at {db.fps:g} Hz; "
-                                   f"simulate or resample them at the database rate")
+            raise SparsemocapError(
+                f"signals are at {signals.fps:g} Hz, the database at {db.fps:g} Hz; "
+                f"simulate or resample them at the database rate"
+            )
         sensors = list(signals.sites if sensors is None else sensors)
         values = signals.select(sensors).values
     else:
@@ -153,20 +160,28 @@ def _signal_features(db: MotionDatabase, signals: SensorSignals | np.ndarray,
         if values.ndim == 2:
             values = values.reshape(values.shape[0], -1, 3)
         if values.ndim != 3 or values.shape[1:] != (len(sensors), 3):
-            raise SparsemocapError(f"signals must be [T, {len(sensors)}, 3] or [T, {3 * len(sensors)}], "
-                                   f"got {list(np.shape(signals))}")
+            raise SparsemocapError(
+                f"signals must be [T, {len(sensors)}, 3] or [T, {3 * len(sensors)}], "
+                f"got {list(np.shape(signals))}"
+            )
     feats = values.reshape(values.shape[0], -1)
     if not np.all(np.isfinite(feats)):
-        raise SparsemocapError("sensor signals contain NaN or infinite samples (missing data); "
-                               "fill or drop them before the nearest-neighbour baseline")
+        raise SparsemocapError(
+            "sensor signals contain NaN or infinite samples (missing data); "
+            "fill or drop them before the nearest-neighbour baseline"
+        )
     return np.ascontiguousarray(feats, dtype=np.float32), sensors
 
 
-def nearest_neighbour(db: MotionDatabase, sensor_signals: SensorSignals | np.ndarray,
-                      sensors: Sequence[str] | None = None,
-                      weights: Sequence[float] | np.ndarray | None = None,
-                      mask: np.ndarray | None = None, threads: int = 1,
-                      return_index: bool = False):
+def nearest_neighbour(
+    db: MotionDatabase,
+    sensor_signals: SensorSignals | np.ndarray,
+    sensors: Sequence[str] | None = None,
+    weights: Sequence[float] | np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+    threads: int = 1,
+    return_index: bool = False,
+):
     """Single-frame nearest neighbour: per frame the database pose whose
     sensor features are closest (``k = 1``, weighted Euclidean, exact
     :class:`sparsemocap._core.KdTree`; ties go to the lowest row).
@@ -213,11 +228,19 @@ class RetargetedPoses:
     HDM05).  Build one per test performer and :meth:`query` every take.
     """
 
-    def __init__(self, db: MotionDatabase, skeleton: Skeleton, joint_set: str = "all",
-                 mask: np.ndarray | None = None, chunk: int = DEFAULT_CHUNK) -> None:
+    def __init__(
+        self,
+        db: MotionDatabase,
+        skeleton: Skeleton,
+        joint_set: str = "all",
+        mask: np.ndarray | None = None,
+        chunk: int = DEFAULT_CHUNK,
+    ) -> None:
         if not db.skeleton.same_topology(skeleton):
-            raise SparsemocapError(f"{db.path}: database skeleton {db.skeleton.name!r} does not have "
-                                   f"the joints of the test skeleton {skeleton.name!r}")
+            raise SparsemocapError(
+                f"{db.path}: database skeleton {db.skeleton.name!r} does not have "
+                f"the joints of the test skeleton {skeleton.name!r}"
+            )
         self.db = db
         self.skeleton = skeleton
         self.joint_set = joint_set
@@ -227,13 +250,15 @@ class RetargetedPoses:
         n = self.rows.size
         self.vectors = np.empty((n, 3 * self.nodes.size))
         for start in range(0, n, self.chunk):
-            rot = _db_rotations(self.db, self.rows[start:start + self.chunk])
-            self.vectors[start:start + len(rot)] = heading_frame_positions(
-                skeleton, rot, self.nodes).reshape(len(rot), -1)
+            rot = _db_rotations(self.db, self.rows[start : start + self.chunk])
+            self.vectors[start : start + len(rot)] = heading_frame_positions(
+                skeleton, rot, self.nodes
+            ).reshape(len(rot), -1)
         self.norms = np.einsum("nd,nd->n", self.vectors, self.vectors)
 
-    def query(self, truth: Motion | np.ndarray, mask: np.ndarray | None = None
-              ) -> tuple[np.ndarray, np.ndarray]:
+    def query(
+        self, truth: Motion | np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Per test frame the allowed database row with the smallest RMS
         distance to the truth, and that distance in cm.
 
@@ -261,7 +286,9 @@ class RetargetedPoses:
         else:
             target = np.asarray(truth, dtype=np.float64)
             if target.ndim != 3 or target.shape[1:] != (self.nodes.size, 3):
-                raise SparsemocapError(f"positions must be [T, {self.nodes.size}, 3], got {list(target.shape)}")
+                raise SparsemocapError(
+                    f"positions must be [T, {self.nodes.size}, 3], got {list(target.shape)}"
+                )
         allowed = None
         if mask is not None:
             allowed = np.asarray(_rows_mask(self.db, mask))[self.rows]
@@ -276,25 +303,31 @@ class RetargetedPoses:
         best_row = np.zeros(t, dtype=np.int64)
         block_t = max(1, (1 << 23) // self.chunk)  # ≤ 64 MB of distances per block
         for t0 in range(0, t, block_t):
-            at, an = a[t0:t0 + block_t], a_norm[t0:t0 + block_t]
+            at, an = a[t0 : t0 + block_t], a_norm[t0 : t0 + block_t]
             for start in range(0, self.rows.size, self.chunk):
-                b = self.vectors[start:start + self.chunk]
-                d2 = an[:, None] + self.norms[None, start:start + self.chunk] - 2.0 * (at @ b.T)
+                b = self.vectors[start : start + self.chunk]
+                d2 = an[:, None] + self.norms[None, start : start + self.chunk] - 2.0 * (at @ b.T)
                 if allowed is not None:
-                    d2[:, ~allowed[start:start + self.chunk]] = np.inf
+                    d2[:, ~allowed[start : start + self.chunk]] = np.inf
                 k = np.argmin(d2, axis=1)  # first minimum: lowest row
                 val = d2[np.arange(len(k)), k]
-                better = val < best[t0:t0 + block_t]
-                best[t0:t0 + block_t][better] = val[better]
-                best_row[t0:t0 + block_t][better] = start + k[better]
+                better = val < best[t0 : t0 + block_t]
+                best[t0 : t0 + block_t][better] = val[better]
+                best_row[t0 : t0 + block_t][better] = start + k[better]
         diff = self.vectors[best_row] - a
         rms_cm = np.sqrt(np.einsum("td,td->t", diff, diff) / self.nodes.size) * 100.0
         return self.rows[best_row], rms_cm
 
 
-def oracle_floor(db: MotionDatabase, truth: Motion, joint_set: str = "all",
-                 mask: np.ndarray | None = None, poses: RetargetedPoses | None = None,
-                 allow_overlap: bool = False, return_index: bool = False):
+def oracle_floor(
+    db: MotionDatabase,
+    truth: Motion,
+    joint_set: str = "all",
+    mask: np.ndarray | None = None,
+    poses: RetargetedPoses | None = None,
+    allow_overlap: bool = False,
+    return_index: bool = False,
+):
     """The oracle floor: per frame the database pose closest to the truth
     under the main metric itself.
 
@@ -331,10 +364,12 @@ def oracle_floor(db: MotionDatabase, truth: Motion, joint_set: str = "all",
     else:
         same_skeleton = poses.skeleton is truth.skeleton or (
             poses.skeleton.same_topology(truth.skeleton)
-            and np.array_equal(poses.skeleton.offsets, truth.skeleton.offsets))
+            and np.array_equal(poses.skeleton.offsets, truth.skeleton.offsets)
+        )
         if poses.db is not db or poses.joint_set != joint_set or not same_skeleton:
-            raise SparsemocapError("the precomputed poses are for another database, joint set or "
-                                   "skeleton than this call")
+            raise SparsemocapError(
+                "the precomputed poses are for another database, joint set or skeleton than this call"
+            )
     rows, rms_cm = poses.query(truth, mask)
     rotations = _db_rotations(db, rows)
     if return_index:

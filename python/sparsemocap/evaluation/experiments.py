@@ -40,11 +40,12 @@ import os
 import time
 import warnings
 import zlib
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Callable
 
 import numpy as np
 
@@ -54,7 +55,8 @@ from ..errors import SparsemocapError
 from ..mocap_files import MocapFile, discover, load_motion
 from ..progress import ProgressCallback
 from ..reconstruction import MODES, Reconstructor
-from ..sensors.noise import SensorErrorModel, apply as apply_noise, get_preset
+from ..sensors.noise import SensorErrorModel, get_preset
+from ..sensors.noise import apply as apply_noise
 from ..skeleton import Motion
 from ..virtual_sensors import SensorSignals
 from .baselines import RetargetedPoses, mean_pose, nearest_neighbour, oracle_floor
@@ -116,12 +118,30 @@ SENSOR_SETS: Mapping[int, tuple[str, ...]] = {
 #: ``R_misᵀ f``), so it is that model with no other error.
 PERTURBATIONS = ("ideal", "mpu6050", "xsens-mti", "mount-15deg")
 #: Counters of :attr:`Reconstructor.stats` summed over takes.
-STAT_KEYS = ("frames", "reconstructed_frames", "reconstructed_paths", "reconstructed_path_edges",
-             "reconstructed_edges", "frames_with_reconstructed_edges", "frames_reaching_min_path")
+STAT_KEYS = (
+    "frames",
+    "reconstructed_frames",
+    "reconstructed_paths",
+    "reconstructed_path_edges",
+    "reconstructed_edges",
+    "frames_with_reconstructed_edges",
+    "frames_reaching_min_path",
+)
 
 #: Keyword arguments of :class:`Reconstructor` an evaluation may set.
-_SETTING_KEYS = ("k", "window", "min_path", "max_step", "n_paths", "blend", "mode", "threshold",
-                 "smoothing", "smoothing_alpha", "weights")
+_SETTING_KEYS = (
+    "k",
+    "window",
+    "min_path",
+    "max_step",
+    "n_paths",
+    "blend",
+    "mode",
+    "threshold",
+    "smoothing",
+    "smoothing_alpha",
+    "weights",
+)
 
 
 # --------------------------------------------------------------------------- settings
@@ -144,7 +164,9 @@ def reconstructor_settings(**overrides: object) -> dict:
     settings = {k: params[k].default for k in _SETTING_KEYS}
     unknown = sorted(set(overrides) - set(_SETTING_KEYS))
     if unknown:
-        raise SparsemocapError(f"unknown reconstruction setting(s) {unknown}; known: {', '.join(_SETTING_KEYS)}")
+        raise SparsemocapError(
+            f"unknown reconstruction setting(s) {unknown}; known: {', '.join(_SETTING_KEYS)}"
+        )
     settings.update({k: v for k, v in overrides.items() if v is not None})
     if settings["mode"] not in MODES:
         raise SparsemocapError(f"mode {settings['mode']!r} is not one of {list(MODES)}")
@@ -169,15 +191,17 @@ def perturbation_model(name: str | None, misalignment_deg: float | None = None) 
         model = None
     elif name.startswith("mount-") and name.endswith("deg"):
         try:
-            deg = float(name[len("mount-"):-len("deg")])
+            deg = float(name[len("mount-") : -len("deg")])
         except ValueError:
             raise SparsemocapError(f"perturbation {name!r}: expected mount-<degrees>deg") from None
         model = SensorErrorModel(name=name, misalignment_deg=deg)
     else:
         model = get_preset(name)
     if misalignment_deg:
-        model = replace(model or SensorErrorModel(name=f"mount-{misalignment_deg:g}deg"),
-                        misalignment_deg=float(misalignment_deg))
+        model = replace(
+            model or SensorErrorModel(name=f"mount-{misalignment_deg:g}deg"),
+            misalignment_deg=float(misalignment_deg),
+        )
     if model is not None and model.is_ideal():
         return None
     return model
@@ -186,7 +210,7 @@ def perturbation_model(name: str | None, misalignment_deg: float | None = None) 
 def _take_seed(seed: int, perturbation: str, take: str) -> int:
     """A per-take seed: the same take and perturbation always draw the same
     errors, different takes draw different ones."""
-    salt = zlib.crc32(f"{perturbation}/{take}".encode("utf-8"))
+    salt = zlib.crc32(f"{perturbation}/{take}".encode())
     return int(np.random.SeedSequence([int(seed), salt]).generate_state(1)[0])
 
 
@@ -236,9 +260,12 @@ class TakeResult:
         return self.metrics.n_frames
 
 
-def prepare_takes(files: Iterable[MocapFile | str | os.PathLike], db: MotionDatabase,
-                  sensors: Sequence[str] | None = None,
-                  progress: ProgressCallback | None = None) -> list[PreparedTake]:
+def prepare_takes(
+    files: Iterable[MocapFile | str | os.PathLike],
+    db: MotionDatabase,
+    sensors: Sequence[str] | None = None,
+    progress: ProgressCallback | None = None,
+) -> list[PreparedTake]:
     """:func:`~sparsemocap.evaluation.protocols.prepare_test_take` of every
     file, keeping its labels."""
     files = list(files)
@@ -248,15 +275,19 @@ def prepare_takes(files: Iterable[MocapFile | str | os.PathLike], db: MotionData
         motion = load_motion(f)
         truth, signals = prepare_test_take(motion, db, sensors)
         path = entry.path if entry else Path(f)
-        out.append(PreparedTake(path.stem, motion.performer, motion.motion_class,
-                                str(Path(path).resolve()), truth, signals))
+        out.append(
+            PreparedTake(
+                path.stem, motion.performer, motion.motion_class, str(Path(path).resolve()), truth, signals
+            )
+        )
         if progress:
             progress(i, len(files), path.name)
     return out
 
 
-def perturb_signals(signals: SensorSignals, model: SensorErrorModel | None, seed: int,
-                    take_name: str) -> SensorSignals:
+def perturb_signals(
+    signals: SensorSignals, model: SensorErrorModel | None, seed: int, take_name: str
+) -> SensorSignals:
     """``signals`` with the sensor error ``model`` applied (per-take seed
     from ``seed``, the model's name and the take's name); unchanged when
     ``model`` is None."""
@@ -277,10 +308,10 @@ def subset_database(db: MotionDatabase, keep_clips: Sequence[int]) -> MotionData
     keep = sorted({int(c) for c in keep_clips})
     if not keep:
         raise SparsemocapError(f"{db.path}: a database subset needs at least one clip")
-    rows = np.concatenate([np.arange(db.clips[c].start, db.clips[c].start + db.clips[c].length)
-                           for c in keep])
-    arrays = {name: np.ascontiguousarray(np.asarray(db.array(name))[rows])
-              for name in db.manifest["arrays"]}
+    rows = np.concatenate(
+        [np.arange(db.clips[c].start, db.clips[c].start + db.clips[c].length) for c in keep]
+    )
+    arrays = {name: np.ascontiguousarray(np.asarray(db.array(name))[rows]) for name in db.manifest["arrays"]}
     remap = np.full(len(db.clips), -1, dtype=np.int32)
     remap[keep] = np.arange(len(keep), dtype=np.int32)
     arrays["clip_index"] = remap[np.asarray(db.clip_index)[rows]]
@@ -298,8 +329,11 @@ def subset_database(db: MotionDatabase, keep_clips: Sequence[int]) -> MotionData
 
 def _take_clips(db: MotionDatabase, take: PreparedTake) -> list[int]:
     """Clips of ``db`` that are the take itself (same resolved source or name)."""
-    return [i for i, c in enumerate(db.clips)
-            if (c.source and str(Path(c.source).resolve()) == take.source) or c.name == take.name]
+    return [
+        i
+        for i, c in enumerate(db.clips)
+        if (c.source and str(Path(c.source).resolve()) == take.source) or c.name == take.name
+    ]
 
 
 def without_take(db: MotionDatabase, take: PreparedTake) -> tuple[MotionDatabase, np.ndarray | None]:
@@ -316,22 +350,27 @@ def without_take(db: MotionDatabase, take: PreparedTake) -> tuple[MotionDatabase
 # --------------------------------------------------------------------------- one take
 
 
-def make_reconstructor(db: MotionDatabase, sensors: Sequence[str], settings: Mapping[str, object],
-                       reconstruct: bool) -> Reconstructor:
+def make_reconstructor(
+    db: MotionDatabase, sensors: Sequence[str], settings: Mapping[str, object], reconstruct: bool
+) -> Reconstructor:
     """The :class:`Reconstructor` of an evaluation setting (``smoothing``
     ``"zero-phase"`` turns the live filter off; :func:`reconstruct_take`
     smooths offline)."""
     settings = dict(settings)
     smoothing = settings.pop("smoothing")
     live = "none" if smoothing == "zero-phase" else smoothing
-    return Reconstructor(db, list(sensors), reconstruct_accelerations=reconstruct, smoothing=live,
-                         **settings)
+    return Reconstructor(db, list(sensors), reconstruct_accelerations=reconstruct, smoothing=live, **settings)
 
 
-def reconstruct_take(db: MotionDatabase, take: PreparedTake, sensors: Sequence[str],
-                     settings: Mapping[str, object], reconstruct: bool,
-                     signals: SensorSignals | None = None,
-                     reconstructor: Reconstructor | None = None) -> TakeResult:
+def reconstruct_take(
+    db: MotionDatabase,
+    take: PreparedTake,
+    sensors: Sequence[str],
+    settings: Mapping[str, object],
+    reconstruct: bool,
+    signals: SensorSignals | None = None,
+    reconstructor: Reconstructor | None = None,
+) -> TakeResult:
     """Reconstruct ``take`` from its (possibly perturbed) ``signals`` and score it.
 
     ``reconstructor`` (from :func:`make_reconstructor` with the same
@@ -350,8 +389,15 @@ def reconstruct_take(db: MotionDatabase, take: PreparedTake, sensors: Sequence[s
         result = rec.run(signals, smoothing=smoothing)
     seconds = time.perf_counter() - t0
     metrics = evaluate_take(take.truth, result.motion.rotations, name=take.name)
-    return TakeResult(METHODS[0] if reconstruct else METHODS[1], take.name, take.performer,
-                      take.motion_class, metrics, dict(result.stats), seconds)
+    return TakeResult(
+        METHODS[0] if reconstruct else METHODS[1],
+        take.name,
+        take.performer,
+        take.motion_class,
+        metrics,
+        dict(result.stats),
+        seconds,
+    )
 
 
 class _Baselines:
@@ -363,8 +409,15 @@ class _Baselines:
         self._poses: dict = {}
         self._mean: dict = {}
 
-    def run(self, which: Sequence[str], take: PreparedTake, sensors: Sequence[str],
-            signals: SensorSignals, mask: np.ndarray | None, allow_overlap: bool) -> list[TakeResult]:
+    def run(
+        self,
+        which: Sequence[str],
+        take: PreparedTake,
+        sensors: Sequence[str],
+        signals: SensorSignals,
+        mask: np.ndarray | None,
+        allow_overlap: bool,
+    ) -> list[TakeResult]:
         out = []
         for name in which:
             t0 = time.perf_counter()
@@ -373,8 +426,9 @@ class _Baselines:
                 key = (sk.names, sk.offsets.tobytes())
                 if key not in self._poses:
                     self._poses[key] = RetargetedPoses(self.db, sk, "all")
-                rot = oracle_floor(self.db, take.truth, mask=mask, poses=self._poses[key],
-                                   allow_overlap=allow_overlap)
+                rot = oracle_floor(
+                    self.db, take.truth, mask=mask, poses=self._poses[key], allow_overlap=allow_overlap
+                )
             elif name == "nearest_neighbour":
                 rot = nearest_neighbour(self.db, signals, list(sensors), mask=mask)
             elif name == "mean_pose":
@@ -385,16 +439,34 @@ class _Baselines:
             else:
                 raise SparsemocapError(f"unknown baseline {name!r}; known: {', '.join(BASELINE_METHODS)}")
             seconds = time.perf_counter() - t0
-            out.append(TakeResult(name, take.name, take.performer, take.motion_class,
-                                  evaluate_take(take.truth, rot, name=take.name), None, seconds))
+            out.append(
+                TakeResult(
+                    name,
+                    take.name,
+                    take.performer,
+                    take.motion_class,
+                    evaluate_take(take.truth, rot, name=take.name),
+                    None,
+                    seconds,
+                )
+            )
         return out
 
 
-def _run_takes(db: MotionDatabase, takes: Sequence[PreparedTake], sensors: Sequence[str],
-               settings: Mapping[str, object], methods: Sequence[str], baselines: Sequence[str],
-               model: SensorErrorModel | None, seed: int, leave_take_out: bool, allow_overlap: bool,
-               shared: _Baselines | None = None,
-               progress: Callable[[], None] | None = None) -> list[TakeResult]:
+def _run_takes(
+    db: MotionDatabase,
+    takes: Sequence[PreparedTake],
+    sensors: Sequence[str],
+    settings: Mapping[str, object],
+    methods: Sequence[str],
+    baselines: Sequence[str],
+    model: SensorErrorModel | None,
+    seed: int,
+    leave_take_out: bool,
+    allow_overlap: bool,
+    shared: _Baselines | None = None,
+    progress: Callable[[], None] | None = None,
+) -> list[TakeResult]:
     """Every requested method and baseline on every take against ``db``."""
     shared = shared or _Baselines(db)
     out: list[TakeResult] = []
@@ -421,9 +493,15 @@ def _run_takes(db: MotionDatabase, takes: Sequence[PreparedTake], sensors: Seque
 
 
 def _summary_dict(s: Summary) -> dict:
-    return {"mean_rms_cm": s.rms_cm, "mean_rms_reduced_cm": s.rms_reduced_cm,
-            "angle_error_deg": s.angle_error_deg, "global_angle_error_deg": s.global_angle_error_deg,
-            "jitter_m_s3": s.jitter_reconstructed, "frames": s.n_frames, "takes": s.n_takes}
+    return {
+        "mean_rms_cm": s.rms_cm,
+        "mean_rms_reduced_cm": s.rms_reduced_cm,
+        "angle_error_deg": s.angle_error_deg,
+        "global_angle_error_deg": s.global_angle_error_deg,
+        "jitter_m_s3": s.jitter_reconstructed,
+        "frames": s.n_frames,
+        "takes": s.n_takes,
+    }
 
 
 def _stats_totals(results: Sequence[TakeResult]) -> dict:
@@ -433,7 +511,9 @@ def _stats_totals(results: Sequence[TakeResult]) -> dict:
     for r in results:
         for k in STAT_KEYS:
             totals[k] += int((r.stats or {}).get(k, 0))
-        seconds += float((r.stats or {}).get("seconds_per_frame", 0.0)) * int((r.stats or {}).get("frames", 0))
+        seconds += float((r.stats or {}).get("seconds_per_frame", 0.0)) * int(
+            (r.stats or {}).get("frames", 0)
+        )
     frames = max(totals["frames"], 1)
     totals["ratio"] = totals["reconstructed_frames"] / frames
     totals["seconds_per_frame"] = seconds / frames
@@ -444,28 +524,40 @@ def _spread(values: Sequence[float]) -> dict:
     v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
     if v.size == 0:
         return {"mean": float("nan"), "sd": float("nan"), "min": float("nan"), "max": float("nan")}
-    return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if v.size > 1 else 0.0,
-            "min": float(v.min()), "max": float(v.max())}
+    return {
+        "mean": float(v.mean()),
+        "sd": float(v.std(ddof=1)) if v.size > 1 else 0.0,
+        "min": float(v.min()),
+        "max": float(v.max()),
+    }
 
 
 def fold_table(results: Sequence[TakeResult], key: Callable[[TakeResult], str] | None = None) -> dict:
     """Main metric of a set of take results: pooled over all frames, per
     fold (test performer), and mean/SD/min/max over the folds; optionally
     per group (``key``, e.g. the motion class) the same."""
+
     def block(rs: Sequence[TakeResult]) -> dict:
         pooled = summarize([r.metrics for r in rs])
         folds = {}
         for perf in sorted({r.performer for r in rs}):
             s = summarize([r.metrics for r in rs if r.performer == perf])
-            folds[perf] = {"mean_rms_cm": s.rms_cm, "mean_rms_reduced_cm": s.rms_reduced_cm,
-                           "frames": s.n_frames}
-        return {**_summary_dict(pooled),
-                "folds": folds,
-                "across_folds": _spread([f["mean_rms_cm"] for f in folds.values()])}
+            folds[perf] = {
+                "mean_rms_cm": s.rms_cm,
+                "mean_rms_reduced_cm": s.rms_reduced_cm,
+                "frames": s.n_frames,
+            }
+        return {
+            **_summary_dict(pooled),
+            "folds": folds,
+            "across_folds": _spread([f["mean_rms_cm"] for f in folds.values()]),
+        }
+
     out = block(results)
     if key is not None:
-        out["groups"] = {g: block([r for r in results if key(r) == g])
-                         for g in sorted({key(r) for r in results})}
+        out["groups"] = {
+            g: block([r for r in results if key(r) == g]) for g in sorted({key(r) for r in results})
+        }
     return out
 
 
@@ -491,13 +583,21 @@ class Evaluation:
         return summarize([r.metrics for r in self.results[method or self.method]])
 
 
-def evaluate_database(db: MotionDatabase, files: Sequence[MocapFile], sensors: Sequence[str],
-                      settings: Mapping[str, object] | None = None, reconstruct: bool = True,
-                      protocol: str = "lopo", allow_overlap: bool = False,
-                      noise: str | None = None, misalignment_deg: float | None = None,
-                      seed: int = 0, compare: bool = True,
-                      baselines: Sequence[str] = BASELINE_METHODS,
-                      progress: ProgressCallback | None = None) -> Evaluation:
+def evaluate_database(
+    db: MotionDatabase,
+    files: Sequence[MocapFile],
+    sensors: Sequence[str],
+    settings: Mapping[str, object] | None = None,
+    reconstruct: bool = True,
+    protocol: str = "lopo",
+    allow_overlap: bool = False,
+    noise: str | None = None,
+    misalignment_deg: float | None = None,
+    seed: int = 0,
+    compare: bool = True,
+    baselines: Sequence[str] = BASELINE_METHODS,
+    progress: ProgressCallback | None = None,
+) -> Evaluation:
     """Evaluate the reconstruction (and the baselines) on held-out takes.
 
     Args:
@@ -546,24 +646,44 @@ def evaluate_database(db: MotionDatabase, files: Sequence[MocapFile], sensors: S
         for take in takes:
             _, mask = without_take(db, take)
             check_held_out(db, take.truth, mask=mask, allow_overlap=True)
-    results = _run_takes(db, takes, sensors, settings, methods, list(baselines), model, seed,
-                         loto, allow_overlap or loto, _Baselines(db), tick)
+    results = _run_takes(
+        db,
+        takes,
+        sensors,
+        settings,
+        methods,
+        list(baselines),
+        model,
+        seed,
+        loto,
+        allow_overlap or loto,
+        _Baselines(db),
+        tick,
+    )
     by_method = {m: [r for r in results if r.method == m] for m in [*methods, *baselines]}
-    proto = {"name": protocol,
-             "description": ("leave one take out: each test take against the database without its "
-                             "own clip" if loto else
-                             "leave one performer out: no frame of a test performer in the database"
-                             if not allow_overlap else
-                             "performer overlap allowed (--allow-overlap): the database may hold the "
-                             "test performers' other takes"),
-             "allow_overlap": bool(allow_overlap or loto),
-             "database": str(db.path), "database_frames": db.n_frames, "database_clips": len(db.clips),
-             "database_performers": db.performers,
-             "test_performers": sorted({t.performer for t in takes})}
-    noise_info = None if model is None else {"model": model.name, "seed": int(seed),
-                                             "misalignment_deg": model.misalignment_deg}
-    return Evaluation(main, by_method, sensors, settings, proto, noise_info,
-                      time.perf_counter() - t_start)
+    proto = {
+        "name": protocol,
+        "description": (
+            "leave one take out: each test take against the database without its own clip"
+            if loto
+            else "leave one performer out: no frame of a test performer in the database"
+            if not allow_overlap
+            else "performer overlap allowed (--allow-overlap): the database may hold the "
+            "test performers' other takes"
+        ),
+        "allow_overlap": bool(allow_overlap or loto),
+        "database": str(db.path),
+        "database_frames": db.n_frames,
+        "database_clips": len(db.clips),
+        "database_performers": db.performers,
+        "test_performers": sorted({t.performer for t in takes}),
+    }
+    noise_info = (
+        None
+        if model is None
+        else {"model": model.name, "seed": int(seed), "misalignment_deg": model.misalignment_deg}
+    )
+    return Evaluation(main, by_method, sensors, settings, proto, noise_info, time.perf_counter() - t_start)
 
 
 # --------------------------------------------------------------------------- experiments
@@ -607,9 +727,19 @@ def _run_task(task: _Task) -> tuple[_Task, list[TakeResult], float]:
             _WORKER["takes"][key] = prepare_takes([f], db)[0]
         takes.append(_WORKER["takes"][key])
     shared = _WORKER["baselines"].setdefault(task.db_path, _Baselines(db))
-    results = _run_takes(db, takes, task.sensors, dict(task.settings), task.methods, task.baselines,
-                         perturbation_model(task.perturbation), task.seed, task.leave_take_out,
-                         task.leave_take_out, shared)
+    results = _run_takes(
+        db,
+        takes,
+        task.sensors,
+        dict(task.settings),
+        task.methods,
+        task.baselines,
+        perturbation_model(task.perturbation),
+        task.seed,
+        task.leave_take_out,
+        task.leave_take_out,
+        shared,
+    )
     return task, results, time.process_time() - t0
 
 
@@ -618,7 +748,9 @@ def _files_key(files: Sequence[MocapFile]) -> str:
     h = hashlib.sha256(__version__.encode())
     for f in sorted(files, key=lambda f: str(f.path)):
         st = f.path.stat()
-        h.update(f"{f.path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{f.performer}|{f.motion_class}\n".encode())
+        h.update(
+            f"{f.path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{f.performer}|{f.motion_class}\n".encode()
+        )
     return h.hexdigest()[:16]
 
 
@@ -648,13 +780,22 @@ class ExperimentRunner:
         progress: ``progress(done, total, what)`` per finished task.
     """
 
-    def __init__(self, data: Sequence[str | os.PathLike], protocol: str = "lopo",
-                 cache: str | os.PathLike | None = None, settings: Mapping[str, object] | None = None,
-                 seed: int = 0, jobs: int = 1, labels: str | os.PathLike | None = None,
-                 log: Callable[[str], None] | None = None,
-                 progress: ProgressCallback | None = None) -> None:
+    def __init__(
+        self,
+        data: Sequence[str | os.PathLike],
+        protocol: str = "lopo",
+        cache: str | os.PathLike | None = None,
+        settings: Mapping[str, object] | None = None,
+        seed: int = 0,
+        jobs: int = 1,
+        labels: str | os.PathLike | None = None,
+        log: Callable[[str], None] | None = None,
+        progress: ProgressCallback | None = None,
+    ) -> None:
         if protocol not in PROTOCOL_NAMES:
-            raise SparsemocapError(f"unknown protocol {protocol!r}; expected one of {', '.join(PROTOCOL_NAMES)}")
+            raise SparsemocapError(
+                f"unknown protocol {protocol!r}; expected one of {', '.join(PROTOCOL_NAMES)}"
+            )
         self.data = [Path(d) for d in data]
         self.protocol = protocol
         self.cache = Path(cache) if cache is not None else default_cache_dir()
@@ -680,8 +821,9 @@ class ExperimentRunner:
         if not (path / "manifest.json").is_file():
             t0 = time.perf_counter()
             self.log(f"building database {path.name} from {len(files)} takes")
-            build_database([str(f.path) for f in files], path, labels=self.labels, jobs=self.jobs,
-                           overwrite=True)
+            build_database(
+                [str(f.path) for f in files], path, labels=self.labels, jobs=self.jobs, overwrite=True
+            )
             self.timings["database_seconds"] += time.perf_counter() - t0
         return str(path)
 
@@ -704,14 +846,17 @@ class ExperimentRunner:
         tasks = []
         for sensors, perturbation in requests:
             key = (tuple(sensors), perturbation)
-            if key in self._memo or any(t.sensors == key[0] and t.perturbation == perturbation
-                                        for t in tasks):
+            if key in self._memo or any(
+                t.sensors == key[0] and t.perturbation == perturbation for t in tasks
+            ):
                 continue
             for fold in self.folds:
                 tasks.append(self._task(fold.name, key[0], perturbation, METHODS, ("nearest_neighbour",)))
         if ("oracle",) not in self._memo:
             for fold in self.folds:
-                tasks.append(self._task(fold.name, SENSOR_SETS[4], "ideal", (), ("oracle_floor", "mean_pose")))
+                tasks.append(
+                    self._task(fold.name, SENSOR_SETS[4], "ideal", (), ("oracle_floor", "mean_pose"))
+                )
         self.last_cpu_seconds = 0.0
         if not tasks:
             return 0.0
@@ -720,7 +865,11 @@ class ExperimentRunner:
         self.log(f"{what or 'runs'}: {len(tasks)} tasks on {min(self.jobs, len(tasks))} process(es)")
         collected: dict[tuple, list[TakeResult]] = {}
         for n, (task, results, seconds) in enumerate(self._execute(tasks), 1):
-            key = ("oracle",) if task.baselines == ("oracle_floor", "mean_pose") else (task.sensors, task.perturbation)
+            key = (
+                ("oracle",)
+                if task.baselines == ("oracle_floor", "mean_pose")
+                else (task.sensors, task.perturbation)
+            )
             collected.setdefault(key, []).extend(results)
             self.task_seconds[(key, task.fold)] = seconds
             self.last_cpu_seconds += seconds
@@ -733,12 +882,27 @@ class ExperimentRunner:
         self.log(f"{what or 'runs'}: {wall:.0f} s wall, {self.last_cpu_seconds:.0f} s CPU in the workers")
         return wall
 
-    def _task(self, fold: str, sensors: tuple[str, ...], perturbation: str, methods: Sequence[str],
-              baselines: Sequence[str]) -> _Task:
+    def _task(
+        self,
+        fold: str,
+        sensors: tuple[str, ...],
+        perturbation: str,
+        methods: Sequence[str],
+        baselines: Sequence[str],
+    ) -> _Task:
         f = next(x for x in self.folds if x.name == fold)
-        return _Task(fold, self.database_path(fold), tuple(f.test), tuple(sensors), perturbation,
-                     tuple(methods), tuple(baselines), tuple(sorted(self.settings.items())), self.seed,
-                     self.protocol == "loto")
+        return _Task(
+            fold,
+            self.database_path(fold),
+            tuple(f.test),
+            tuple(sensors),
+            perturbation,
+            tuple(methods),
+            tuple(baselines),
+            tuple(sorted(self.settings.items())),
+            self.seed,
+            self.protocol == "loto",
+        )
 
     def _execute(self, tasks: Sequence[_Task]):
         if self.jobs == 1 or len(tasks) == 1:
@@ -747,8 +911,9 @@ class ExperimentRunner:
             return
         # fork where there is fork (no re-import of the caller's main module)
         method = "fork" if "fork" in get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=min(self.jobs, len(tasks)),
-                                 mp_context=get_context(method)) as pool:
+        with ProcessPoolExecutor(
+            max_workers=min(self.jobs, len(tasks)), mp_context=get_context(method)
+        ) as pool:
             futures = [pool.submit(_run_task, t) for t in tasks]
             for fut in as_completed(futures):
                 yield fut.result()
@@ -771,18 +936,22 @@ class ExperimentRunner:
         rows = {}
         for n, sensors in SENSOR_SETS.items():
             res = self.results(sensors)
-            rows[str(n)] = {"sensors": list(sensors),
-                            **{m: fold_table(res[m]) for m in (*METHODS, *BASELINE_METHODS)},
-                            "reconstruction": _stats_totals(res[METHODS[0]])}
+            rows[str(n)] = {
+                "sensors": list(sensors),
+                **{m: fold_table(res[m]) for m in (*METHODS, *BASELINE_METHODS)},
+                "reconstruction": _stats_totals(res[METHODS[0]]),
+            }
         return {"rows": rows, "wall_seconds": wall, "cpu_seconds": cpu}
 
     def classes_experiment(self, sensors: Sequence[str] = SENSOR_SETS[4]) -> dict:
         """Experiment 2 (paper Fig. 4): error per motion class, R and UR."""
         wall = self.ensure([(tuple(sensors), "ideal")], "4-sensor run")
         res = self.results(sensors)
-        return {"sensors": list(sensors), "wall_seconds": wall,
-                **{m: fold_table(res[m], key=lambda r: r.motion_class)
-                   for m in (*METHODS, *BASELINE_METHODS)}}
+        return {
+            "sensors": list(sensors),
+            "wall_seconds": wall,
+            **{m: fold_table(res[m], key=lambda r: r.motion_class) for m in (*METHODS, *BASELINE_METHODS)},
+        }
 
     def stats_experiment(self, sensors: Sequence[str] = SENSOR_SETS[4]) -> dict:
         """Experiment 3 (paper Table 1): reconstruction statistics per class."""
@@ -792,11 +961,21 @@ class ExperimentRunner:
         per_class = {}
         for c in classes:
             rs = [r for r in res if r.motion_class == c]
-            per_class[c] = {**_stats_totals(rs),
-                            "ratio_across_folds": _spread([_stats_totals([r for r in rs if r.performer == p])["ratio"]
-                                                           for p in sorted({r.performer for r in rs})])}
-        return {"sensors": list(sensors), "wall_seconds": wall, "per_class": per_class,
-                "total": _stats_totals(res)}
+            per_class[c] = {
+                **_stats_totals(rs),
+                "ratio_across_folds": _spread(
+                    [
+                        _stats_totals([r for r in rs if r.performer == p])["ratio"]
+                        for p in sorted({r.performer for r in rs})
+                    ]
+                ),
+            }
+        return {
+            "sensors": list(sensors),
+            "wall_seconds": wall,
+            "per_class": per_class,
+            "total": _stats_totals(res),
+        }
 
     def per_frame_experiment(self, take: str | None = None, sensors: Sequence[str] = SENSOR_SETS[4]) -> dict:
         """Experiment 4 (paper Fig. 5): per-frame error of one take, R and UR
@@ -812,14 +991,24 @@ class ExperimentRunner:
         series = {}
         for m in (*METHODS, "nearest_neighbour", "oracle_floor"):
             r = next(x for x in res[m] if x.name == take)
-            series[m] = {"mean_rms_cm": r.metrics.rms_cm,
-                         "per_frame_rms_cm": [round(float(v), 4) for v in r.metrics.per_frame_rms_cm]}
+            series[m] = {
+                "mean_rms_cm": r.metrics.rms_cm,
+                "per_frame_rms_cm": [round(float(v), 4) for v in r.metrics.per_frame_rms_cm],
+            }
         rec = names[take]
-        return {"take": take, "performer": rec.performer, "motion_class": rec.motion_class,
-                "frames": rec.n_frames, "fps": rec.metrics.fps, "sensors": list(sensors),
-                "reconstruction": {k: rec.stats.get(k) for k in ("reconstructed_frames", "ratio",
-                                                                 "reconstructed_paths")},
-                "series": series, "wall_seconds": wall}
+        return {
+            "take": take,
+            "performer": rec.performer,
+            "motion_class": rec.motion_class,
+            "frames": rec.n_frames,
+            "fps": rec.metrics.fps,
+            "sensors": list(sensors),
+            "reconstruction": {
+                k: rec.stats.get(k) for k in ("reconstructed_frames", "ratio", "reconstructed_paths")
+            },
+            "series": series,
+            "wall_seconds": wall,
+        }
 
     def robustness_experiment(self, sensors: Sequence[str] = SENSOR_SETS[4]) -> dict:
         """Experiment 5: sensor noise presets and 15° mounting error."""
@@ -828,13 +1017,20 @@ class ExperimentRunner:
         for p in PERTURBATIONS:
             res = self.results(sensors, p)
             model = perturbation_model(p)
-            rows[p] = {"model": None if model is None else asdict(model),
-                       **{m: fold_table(res[m]) for m in (*METHODS, "nearest_neighbour")},
-                       "reconstruction": _stats_totals(res[METHODS[0]])}
+            rows[p] = {
+                "model": None if model is None else asdict(model),
+                **{m: fold_table(res[m]) for m in (*METHODS, "nearest_neighbour")},
+                "reconstruction": _stats_totals(res[METHODS[0]]),
+            }
         oracle = self.results(sensors)
-        return {"sensors": list(sensors), "seed": self.seed, "rows": rows, "wall_seconds": wall,
-                "oracle_floor": fold_table(oracle["oracle_floor"]),
-                "mean_pose": fold_table(oracle["mean_pose"])}
+        return {
+            "sensors": list(sensors),
+            "seed": self.seed,
+            "rows": rows,
+            "wall_seconds": wall,
+            "oracle_floor": fold_table(oracle["oracle_floor"]),
+            "mean_pose": fold_table(oracle["mean_pose"]),
+        }
 
 
 def _load_average() -> list[float] | None:
@@ -863,10 +1059,13 @@ def run_experiments(runner: ExperimentRunner, names: Sequence[str], take: str | 
         "jobs": runner.jobs,
         "experiments": {},
     }
-    fns = {"sensors": runner.sensors_experiment, "classes": runner.classes_experiment,
-           "stats": runner.stats_experiment,
-           "per-frame": lambda: runner.per_frame_experiment(take),
-           "robustness": runner.robustness_experiment}
+    fns = {
+        "sensors": runner.sensors_experiment,
+        "classes": runner.classes_experiment,
+        "stats": runner.stats_experiment,
+        "per-frame": lambda: runner.per_frame_experiment(take),
+        "robustness": runner.robustness_experiment,
+    }
     for name in EXPERIMENTS:  # fixed order: the sweep first, it holds the 4-sensor run
         if name in names:
             doc["experiments"][name] = fns[name]()
@@ -876,17 +1075,23 @@ def run_experiments(runner: ExperimentRunner, names: Sequence[str], take: str | 
         db = MotionDatabase.open(runner.database_path(fold.name), verify=False)
         doc["folds"][fold.name] = {
             "test_takes": len(fold.test),
-            "test_frames": sum(r.n_frames for r in res4 if r.performer == fold.name
-                               and r.method == res4[0].method),
+            "test_frames": sum(
+                r.n_frames for r in res4 if r.performer == fold.name and r.method == res4[0].method
+            ),
             "database_frames": db.n_frames,
             "database_performers": db.performers,
-            "database_note": ("built without the test performer" if runner.protocol == "lopo" else
-                              "all takes; each test take's own clip left out of its search"),
+            "database_note": (
+                "built without the test performer"
+                if runner.protocol == "lopo"
+                else "all takes; each test take's own clip left out of its search"
+            ),
         }
-    doc["timing"] = {"wall_seconds": time.perf_counter() - t0,
-                     "database_build_seconds": runner.timings["database_seconds"],
-                     "task_cpu_seconds": sum(runner.task_seconds.values()),
-                     "cpu_count": os.cpu_count(),
-                     "load_average_start": load_start,
-                     "load_average_end": _load_average()}
+    doc["timing"] = {
+        "wall_seconds": time.perf_counter() - t0,
+        "database_build_seconds": runner.timings["database_seconds"],
+        "task_cpu_seconds": sum(runner.task_seconds.values()),
+        "cpu_count": os.cpu_count(),
+        "load_average_start": load_start,
+        "load_average_end": _load_average(),
+    }
     return doc

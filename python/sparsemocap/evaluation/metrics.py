@@ -35,8 +35,8 @@ heading-frame global joint angle errors, and jitter.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -138,8 +138,9 @@ def rotating_nodes(skeleton: Skeleton, include_root: bool = False) -> np.ndarray
     for j in range(skeleton.n_nodes):
         if skeleton.is_end[j] or (j == 0 and not include_root):
             continue
-        if skeleton.dofs is not None and not any(d in ("rx", "ry", "rz") for d in
-                                                 (x.lower() for x in skeleton.dofs[j])):
+        if skeleton.dofs is not None and not any(
+            d in ("rx", "ry", "rz") for d in (x.lower() for x in skeleton.dofs[j])
+        ):
             continue
         nodes.append(j)
     return np.asarray(nodes, dtype=np.int64)
@@ -156,8 +157,10 @@ def check_rotations(rotations: np.ndarray, skeleton: Skeleton, what: str = "rota
     """
     q = np.asarray(rotations, dtype=np.float64)
     if q.ndim != 3 or q.shape[1:] != (skeleton.n_nodes, 4):
-        raise SparsemocapError(f"{what} must have shape [T, {skeleton.n_nodes}, 4] for skeleton "
-                               f"{skeleton.name!r}, got {list(q.shape)}")
+        raise SparsemocapError(
+            f"{what} must have shape [T, {skeleton.n_nodes}, 4] for skeleton "
+            f"{skeleton.name!r}, got {list(q.shape)}"
+        )
     if not np.all(np.isfinite(q)):
         raise SparsemocapError(f"{what} contain NaN or infinite values")
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
@@ -166,8 +169,9 @@ def check_rotations(rotations: np.ndarray, skeleton: Skeleton, what: str = "rota
     return q / norm
 
 
-def _heading_frame_pose(skeleton: Skeleton, rotations: np.ndarray, orientations: bool = True
-                        ) -> tuple[np.ndarray, np.ndarray | None]:
+def _heading_frame_pose(
+    skeleton: Skeleton, rotations: np.ndarray, orientations: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Positions ``[T, J, 3]`` relative to the root and, if asked, global
     orientations ``[T, J, 4]``, both in the heading frame (one FK pass)."""
     pose = forward_kinematics(skeleton, rotations)  # root at the origin
@@ -183,8 +187,9 @@ def _heading_frame_pose(skeleton: Skeleton, rotations: np.ndarray, orientations:
     return positions, ori.reshape(t, j, 4)
 
 
-def heading_frame_positions(skeleton: Skeleton, rotations: np.ndarray,
-                            nodes: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+def heading_frame_positions(
+    skeleton: Skeleton, rotations: np.ndarray, nodes: Sequence[int] | np.ndarray | None = None
+) -> np.ndarray:
     """Node positions relative to the root in the root's heading frame.
 
     Forward kinematics of ``rotations`` (``[T, J, 4]`` local x-first
@@ -261,7 +266,7 @@ def jitter(positions: np.ndarray, fps: float) -> float:
         raise SparsemocapError(f"frame rate must be positive, got {fps}")
     if p.shape[0] < 4 or p.shape[1] == 0:
         return float("nan")
-    return float(np.mean(np.linalg.norm(np.diff(p, n=3, axis=0), axis=-1)) * fps ** 3)
+    return float(np.mean(np.linalg.norm(np.diff(p, n=3, axis=0), axis=-1)) * fps**3)
 
 
 # --------------------------------------------------------------------------- one take
@@ -329,20 +334,27 @@ class TakeMetrics:
 
     def to_dict(self, per_frame: bool = False) -> dict:
         """JSON-serialisable summary; ``per_frame`` adds the per-frame arrays."""
-        d = {"name": self.name, "fps": self.fps, "n_frames": self.n_frames,
-             "rms_cm": self.rms_cm, "rms_reduced_cm": self.rms_reduced_cm,
-             "angle_error_deg": self.angle_error_deg,
-             "global_angle_error_deg": self.global_angle_error_deg,
-             "jitter_reconstructed": self.jitter_reconstructed, "jitter_truth": self.jitter_truth,
-             "per_joint_cm": dict(zip(self.joint_names, self.per_joint_cm.tolist()))}
+        d = {
+            "name": self.name,
+            "fps": self.fps,
+            "n_frames": self.n_frames,
+            "rms_cm": self.rms_cm,
+            "rms_reduced_cm": self.rms_reduced_cm,
+            "angle_error_deg": self.angle_error_deg,
+            "global_angle_error_deg": self.global_angle_error_deg,
+            "jitter_reconstructed": self.jitter_reconstructed,
+            "jitter_truth": self.jitter_truth,
+            "per_joint_cm": dict(zip(self.joint_names, self.per_joint_cm.tolist())),
+        }
         if per_frame:
             d["per_frame_rms_cm"] = self.per_frame_rms_cm.tolist()
             d["per_frame_rms_reduced_cm"] = self.per_frame_rms_reduced_cm.tolist()
         return d
 
 
-def evaluate_take(truth: Motion, reconstructed_rotations: np.ndarray | Motion,
-                  name: str | None = None) -> TakeMetrics:
+def evaluate_take(
+    truth: Motion, reconstructed_rotations: np.ndarray | Motion, name: str | None = None
+) -> TakeMetrics:
     """All metrics of a reconstruction of the take ``truth``.
 
     Args:
@@ -366,15 +378,18 @@ def evaluate_take(truth: Motion, reconstructed_rotations: np.ndarray | Motion,
     skeleton = truth.skeleton
     if isinstance(reconstructed_rotations, Motion):
         if not reconstructed_rotations.skeleton.same_topology(skeleton):
-            raise SparsemocapError(f"reconstruction skeleton {reconstructed_rotations.skeleton.name!r} "
-                                   f"does not have the topology of {skeleton.name!r}")
+            raise SparsemocapError(
+                f"reconstruction skeleton {reconstructed_rotations.skeleton.name!r} "
+                f"does not have the topology of {skeleton.name!r}"
+            )
         reconstructed_rotations = reconstructed_rotations.rotations
     rec = check_rotations(reconstructed_rotations, skeleton, "reconstructed rotations")
     true = check_rotations(truth.rotations, skeleton, "true rotations")
     if rec.shape[0] != true.shape[0]:
         raise SparsemocapError(
             f"reconstruction has {rec.shape[0]} frames, the truth {truth.name!r} {true.shape[0]} "
-            f"(at {truth.fps:g} fps); resample the truth to the reconstruction's rate first")
+            f"(at {truth.fps:g} fps); resample the truth to the reconstruction's rate first"
+        )
     if rec.shape[0] == 0:
         raise SparsemocapError(f"take {truth.name!r} has no frames to evaluate")
     nodes = evaluated_nodes(skeleton)
@@ -384,7 +399,7 @@ def evaluate_take(truth: Motion, reconstructed_rotations: np.ndarray | Motion,
     pos_rec, ori_rec = _heading_frame_pose(skeleton, rec)
     p_true, p_rec = pos_true[:, nodes], pos_rec[:, nodes]
     dist = joint_distances(p_rec, p_true)  # metres
-    per_frame = np.sqrt(np.mean(dist ** 2, axis=1)) * 100.0
+    per_frame = np.sqrt(np.mean(dist**2, axis=1)) * 100.0
     per_frame_reduced = np.sqrt(np.mean(dist[:, in_reduced] ** 2, axis=1)) * 100.0
 
     local_nodes = rotating_nodes(skeleton)
@@ -437,9 +452,19 @@ class Summary:
 
     def to_dict(self, per_take: bool = False) -> dict:
         """JSON-serialisable form (without per-take details unless asked)."""
-        d = {k: getattr(self, k) for k in ("n_takes", "n_frames", "rms_cm", "rms_reduced_cm",
-                                           "angle_error_deg", "global_angle_error_deg",
-                                           "jitter_reconstructed", "jitter_truth")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "n_takes",
+                "n_frames",
+                "rms_cm",
+                "rms_reduced_cm",
+                "angle_error_deg",
+                "global_angle_error_deg",
+                "jitter_reconstructed",
+                "jitter_truth",
+            )
+        }
         d["per_joint_cm"] = dict(zip(self.joint_names, self.per_joint_cm.tolist()))
         if per_take:
             d["takes"] = [t.to_dict() for t in self.takes]

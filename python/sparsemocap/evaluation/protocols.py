@@ -17,9 +17,10 @@ take (always) or its performer (unless ``allow_overlap``).
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence, Union
+from typing import Union
 
 import numpy as np
 
@@ -82,13 +83,20 @@ def split_leave_one_performer_out(files: Sequence[MocapFile]) -> list[Fold]:
     if unlabelled:
         raise SparsemocapError(
             f"{len(unlabelled)} take(s) have no performer label (e.g. {unlabelled[0]}); give a "
-            "labels CSV or use leave-one-take-out")
+            "labels CSV or use leave-one-take-out"
+        )
     performers = sorted({f.performer for f in files})
     if len(performers) < 2:
-        raise SparsemocapError(f"leave-one-performer-out needs at least two performers, "
-                               f"found {performers}")
-    return [Fold(p, "performer", tuple(f for f in files if f.performer == p),
-                 tuple(f for f in files if f.performer != p)) for p in performers]
+        raise SparsemocapError(f"leave-one-performer-out needs at least two performers, found {performers}")
+    return [
+        Fold(
+            p,
+            "performer",
+            tuple(f for f in files if f.performer == p),
+            tuple(f for f in files if f.performer != p),
+        )
+        for p in performers
+    ]
 
 
 def split_leave_one_take_out(files: Sequence[MocapFile]) -> list[Fold]:
@@ -104,8 +112,10 @@ def split_leave_one_take_out(files: Sequence[MocapFile]) -> list[Fold]:
     stems = [f.path.stem for f in files]
     dup = sorted({s for s in stems if stems.count(s) > 1})
     if dup:
-        raise SparsemocapError(f"takes share a name, so a test take could not be told from its "
-                               f"namesake in the database: {', '.join(dup[:5])}")
+        raise SparsemocapError(
+            f"takes share a name, so a test take could not be told from its "
+            f"namesake in the database: {', '.join(dup[:5])}"
+        )
     return [Fold(f.path.stem, "take", (f,), tuple(g for g in files if g is not f)) for f in files]
 
 
@@ -136,8 +146,10 @@ def database_mask(db: MotionDatabase, files: Iterable[MocapFile | str | os.PathL
     sources = [_resolved(c.source) for c in db.clips]
     missing = wanted - set(sources)
     if missing:
-        raise DatabaseError(f"{db.path}: {len(missing)} of the fold's takes are not in the database "
-                            f"(e.g. {sorted(missing)[0]})")
+        raise DatabaseError(
+            f"{db.path}: {len(missing)} of the fold's takes are not in the database "
+            f"(e.g. {sorted(missing)[0]})"
+        )
     keep = np.array([s in wanted for s in sources], dtype=bool)
     return keep[np.asarray(db.clip_index)]
 
@@ -153,8 +165,12 @@ def _identity(take: TakeLike) -> tuple[str, str, str]:
     return Path(take).stem, _resolved(take), labels_from_name(take)[0]
 
 
-def check_held_out(db: MotionDatabase, tests: TakeLike | Sequence[TakeLike],
-                   mask: np.ndarray | None = None, allow_overlap: bool = False) -> None:
+def check_held_out(
+    db: MotionDatabase,
+    tests: TakeLike | Sequence[TakeLike],
+    mask: np.ndarray | None = None,
+    allow_overlap: bool = False,
+) -> None:
     """Refuse a database that the test takes are not held out from.
 
     * A test take itself — a database clip with the same source file
@@ -181,29 +197,34 @@ def check_held_out(db: MotionDatabase, tests: TakeLike | Sequence[TakeLike],
         if clip is not None:
             raise SparsemocapError(
                 f"test take {name!r} is itself in the database {db.path} (clip {clip.name!r} from "
-                f"{clip.source}); a test take must never be in the database")
+                f"{clip.source}); a test take must never be in the database"
+            )
         if allow_overlap:
             continue
         if not performer:
             raise SparsemocapError(
                 f"test take {name!r} has no performer label, so it cannot be checked that the database "
-                f"holds none of its performer's frames; label it or pass allow_overlap=True")
+                f"holds none of its performer's frames; label it or pass allow_overlap=True"
+            )
         if "" in performers:
             unlabelled = next(c for c in clips if not c.performer)
             raise SparsemocapError(
                 f"database {db.path} has clips without performer label (e.g. {unlabelled.name!r}), so "
                 f"it cannot be checked that it holds no frame of performer {performer!r}; pass "
-                f"allow_overlap=True for a leave-one-take-out evaluation")
+                f"allow_overlap=True for a leave-one-take-out evaluation"
+            )
         if performer in performers:
             clip = next(c for c in clips if c.performer == performer)
             raise SparsemocapError(
                 f"performer {performer!r} of test take {name!r} is in the database {db.path} (e.g. "
                 f"clip {clip.name!r}); leave-one-performer-out needs a database without them (build it "
-                f"with exclude_performers, or mask it), or pass allow_overlap=True for leave-one-take-out")
+                f"with exclude_performers, or mask it), or pass allow_overlap=True for leave-one-take-out"
+            )
 
 
-def prepare_test_take(take: TakeLike, db: MotionDatabase,
-                      sensors: Sequence[str] | None = None) -> tuple[Motion, SensorSignals]:
+def prepare_test_take(
+    take: TakeLike, db: MotionDatabase, sensors: Sequence[str] | None = None
+) -> tuple[Motion, SensorSignals]:
     """The ground truth and virtual sensor input of a held-out take.
 
     The take is resampled to the database rate (the truth), and its sensor
@@ -222,15 +243,23 @@ def prepare_test_take(take: TakeLike, db: MotionDatabase,
     signals = simulate(motion, sites, fps_out=db.fps, step=db.manifest.get("sensor_step"))
     truth = resample(motion, db.fps)
     if truth.n_frames != signals.n_frames:  # the two resamplers share their output times
-        raise SparsemocapError(f"take {motion.name!r}: {truth.n_frames} truth frames but "
-                               f"{signals.n_frames} sensor frames")
+        raise SparsemocapError(
+            f"take {motion.name!r}: {truth.n_frames} truth frames but {signals.n_frames} sensor frames"
+        )
     return truth, signals
 
 
-def run_baselines(db: MotionDatabase, takes: Sequence[TakeLike], sensors: Sequence[str],
-                  weights: Sequence[float] | None = None, mask: np.ndarray | None = None,
-                  allow_overlap: bool = False, baselines: Sequence[str] = BASELINES,
-                  threads: int = 1, poses_cache: dict | None = None) -> dict[str, Summary]:
+def run_baselines(
+    db: MotionDatabase,
+    takes: Sequence[TakeLike],
+    sensors: Sequence[str],
+    weights: Sequence[float] | None = None,
+    mask: np.ndarray | None = None,
+    allow_overlap: bool = False,
+    baselines: Sequence[str] = BASELINES,
+    threads: int = 1,
+    poses_cache: dict | None = None,
+) -> dict[str, Summary]:
     """Evaluate the baselines on held-out takes against one database.
 
     Args:

@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 
 from .. import __version__
-from .experiments import (BASELINE_METHODS, METHODS, Evaluation, TakeResult, _json_settings,
-                          _stats_totals)
+from .experiments import BASELINE_METHODS, METHODS, Evaluation, TakeResult, _json_settings, _stats_totals
 from .metrics import summarize
 
 __all__ = [
@@ -68,7 +67,8 @@ METRIC_DEFINITION = (
     "on the HDM05/CMU skeleton) of the Euclidean distance between reconstructed and true joint "
     "positions, in cm, then the mean over all test frames; positions relative to the root in each "
     "pose's own heading frame (yaw of the hip-to-hip axis), the reconstructed rotations applied to "
-    "the test performer's own skeleton (docs/evaluation.md)")
+    "the test performer's own skeleton (docs/evaluation.md)"
+)
 
 _HDM05_CLASSES = {
     "depositFloorR": "deposit (floor)",
@@ -163,14 +163,20 @@ def _legend(ax, target=None, **kwargs) -> None:  # noqa: ANN001
         return min((i for text, i in rank.items() if label.startswith(text)), default=99)
 
     pairs = sorted(zip(handles, labels), key=key)
-    (target or ax).legend([h for h, _ in pairs], [lab for _, lab in pairs], frameon=False,
-                          **{"fontsize": 8, **kwargs})
+    (target or ax).legend(
+        [h for h, _ in pairs], [lab for _, lab in pairs], frameon=False, **{"fontsize": 8, **kwargs}
+    )
 
 
-def _grouped_bars(ax, groups: Sequence[str], series: Mapping[str, Sequence[float]],
-                  errors: Mapping[str, Sequence[float]] | None = None,
-                  floor: Sequence[float] | None = None, floor_err: Sequence[float] | None = None,
-                  value_labels: bool = False) -> None:  # noqa: ANN001
+def _grouped_bars(
+    ax,
+    groups: Sequence[str],
+    series: Mapping[str, Sequence[float]],
+    errors: Mapping[str, Sequence[float]] | None = None,
+    floor: Sequence[float] | None = None,
+    floor_err: Sequence[float] | None = None,
+    value_labels: bool = False,
+) -> None:  # noqa: ANN001
     """Bars per group, one per series (coloured by method), with error bars;
     ``floor`` draws the oracle floor of each group as a dashed green tick."""
     n = len(series)
@@ -179,15 +185,21 @@ def _grouped_bars(ax, groups: Sequence[str], series: Mapping[str, Sequence[float
     for i, (method, values) in enumerate(series.items()):
         pos = x - 0.4 + width * (i + 0.5)
         err = None if errors is None else np.asarray(errors[method], dtype=float)
-        bars = ax.bar(pos, values, width * 0.92, color=COLOURS[method], label=LABELS[method],
-                      yerr=err, capsize=2.5 if err is not None else 0,
-                      error_kw={"elinewidth": 0.9, "ecolor": "#333333"})
+        bars = ax.bar(
+            pos,
+            values,
+            width * 0.92,
+            color=COLOURS[method],
+            label=LABELS[method],
+            yerr=err,
+            capsize=2.5 if err is not None else 0,
+            error_kw={"elinewidth": 0.9, "ecolor": "#333333"},
+        )
         if value_labels:
             ax.bar_label(bars, fmt="%.1f", fontsize=7, padding=1)
     if floor is not None:
         for xi, v in zip(x, floor):
-            ax.hlines(v, xi - 0.42, xi + 0.42, colors=COLOURS["oracle_floor"], linestyles="--",
-                      linewidth=1.6)
+            ax.hlines(v, xi - 0.42, xi + 0.42, colors=COLOURS["oracle_floor"], linestyles="--", linewidth=1.6)
         ax.plot([], [], color=COLOURS["oracle_floor"], linestyle="--", label=LABELS["oracle_floor"])
     ax.set_xticks(x)
     ax.set_xticklabels(groups)
@@ -198,12 +210,23 @@ def _grouped_bars(ax, groups: Sequence[str], series: Mapping[str, Sequence[float
 
 def _take_row(r: TakeResult) -> dict:
     m = r.metrics
-    row = {"name": r.name, "class": r.motion_class, "performer": r.performer, "frames": m.n_frames,
-           "mean_rms_cm": m.rms_cm, "mean_rms_reduced_cm": m.rms_reduced_cm,
-           "angle_error_deg": m.angle_error_deg, "jitter_m_s3": m.jitter_reconstructed}
+    row = {
+        "name": r.name,
+        "class": r.motion_class,
+        "performer": r.performer,
+        "frames": m.n_frames,
+        "mean_rms_cm": m.rms_cm,
+        "mean_rms_reduced_cm": m.rms_reduced_cm,
+        "angle_error_deg": m.angle_error_deg,
+        "jitter_m_s3": m.jitter_reconstructed,
+    }
     if r.stats is not None:
-        row.update({k: r.stats.get(k) for k in ("reconstructed_frames", "ratio", "reconstructed_paths",
-                                                  "seconds_per_frame")})
+        row.update(
+            {
+                k: r.stats.get(k)
+                for k in ("reconstructed_frames", "ratio", "reconstructed_paths", "seconds_per_frame")
+            }
+        )
     return row
 
 
@@ -211,14 +234,21 @@ def _method_block(results: Sequence[TakeResult]) -> dict:
     s = summarize([r.metrics for r in results])
     classes = sorted({r.motion_class for r in results})
     per_class = {c: summarize([r.metrics for r in results if r.motion_class == c]) for c in classes}
-    block = {"mean_rms_cm": s.rms_cm, "mean_rms_reduced_cm": s.rms_reduced_cm,
-             "angle_error_deg": s.angle_error_deg, "global_angle_error_deg": s.global_angle_error_deg,
-             "jitter_m_s3": s.jitter_reconstructed, "frames": s.n_frames, "takes": s.n_takes,
-             "per_class": {c: v.rms_cm for c, v in per_class.items()},
-             "per_joint_cm": dict(zip(s.joint_names, s.per_joint_cm.tolist()))}
+    block = {
+        "mean_rms_cm": s.rms_cm,
+        "mean_rms_reduced_cm": s.rms_reduced_cm,
+        "angle_error_deg": s.angle_error_deg,
+        "global_angle_error_deg": s.global_angle_error_deg,
+        "jitter_m_s3": s.jitter_reconstructed,
+        "frames": s.n_frames,
+        "takes": s.n_takes,
+        "per_class": {c: v.rms_cm for c, v in per_class.items()},
+        "per_joint_cm": dict(zip(s.joint_names, s.per_joint_cm.tolist())),
+    }
     if results and results[0].stats is not None:
-        block["reconstruction"] = {k: v for k, v in _stats_totals(results).items()
-                                   if k != "seconds_per_frame"}
+        block["reconstruction"] = {
+            k: v for k, v in _stats_totals(results).items() if k != "seconds_per_frame"
+        }
         block["seconds_per_frame"] = _stats_totals(results)["seconds_per_frame"]
     return block
 
@@ -231,8 +261,9 @@ def metrics_document(ev: Evaluation, command: str | None = None) -> dict:
     classes = sorted({r.motion_class for r in main})
     per_class = {c: summarize([r.metrics for r in main if r.motion_class == c]) for c in classes}
     totals = _stats_totals(main)
-    baselines = {b: summarize([r.metrics for r in ev.results[b]]).rms_cm
-                 for b in BASELINE_METHODS if ev.results.get(b)}
+    baselines = {
+        b: summarize([r.metrics for r in ev.results[b]]).rms_cm for b in BASELINE_METHODS if ev.results.get(b)
+    }
     if ev.results.get(METHODS[1]):
         baselines["olng_no_reconstruction"] = summarize([r.metrics for r in ev.results[METHODS[1]]]).rms_cm
     doc = {
@@ -258,11 +289,22 @@ def metrics_document(ev: Evaluation, command: str | None = None) -> dict:
         "per_class_reduced_cm": {c: v.rms_reduced_cm for c, v in per_class.items()},
         "per_take": [_take_row(r) for r in main],
         "per_joint_cm": dict(zip(s.joint_names, s.per_joint_cm.tolist())),
-        "reconstruction": {k: totals[k] for k in ("reconstructed_frames", "ratio", "reconstructed_paths",
-                                                  "reconstructed_path_edges", "frames_reaching_min_path")},
+        "reconstruction": {
+            k: totals[k]
+            for k in (
+                "reconstructed_frames",
+                "ratio",
+                "reconstructed_paths",
+                "reconstructed_path_edges",
+                "frames_reaching_min_path",
+            )
+        },
         "baselines": baselines,
-        "comparison": ({m: summarize([r.metrics for r in ev.results[m]]).rms_cm for m in METHODS}
-                       if all(ev.results.get(m) for m in METHODS) else None),
+        "comparison": (
+            {m: summarize([r.metrics for r in ev.results[m]]).rms_cm for m in METHODS}
+            if all(ev.results.get(m) for m in METHODS)
+            else None
+        ),
         "methods": {m: _method_block(rs) for m, rs in ev.results.items() if rs},
         "protocol": ev.protocol,
         "noise": ev.noise,
@@ -273,8 +315,9 @@ def metrics_document(ev: Evaluation, command: str | None = None) -> dict:
     return _clean(doc)
 
 
-def plot_per_frame(path: Path, take: str, series: Mapping[str, Sequence[float]], fps: float,
-                   title: str) -> Path:
+def plot_per_frame(
+    path: Path, take: str, series: Mapping[str, Sequence[float]], fps: float, title: str
+) -> Path:
     """Per-frame RMS error of one take, one line per method or baseline
     (keys of ``COLOURS``), in the colours every report uses."""
     fig, ax = _figure(9.0, 4.8)
@@ -282,11 +325,14 @@ def plot_per_frame(path: Path, take: str, series: Mapping[str, Sequence[float]],
     for m in order:
         v = np.asarray(series[m], dtype=float)
         # UR is drawn wide under a narrower R, so that both show where they coincide
-        style = {"oracle_floor": dict(linestyle="--", linewidth=1.3),
-                 "nearest_neighbour": dict(linewidth=0.8, alpha=0.8),
-                 "without_reconstruction": dict(linewidth=2.8, alpha=0.85)}.get(m, dict(linewidth=1.3))
-        ax.plot(np.arange(v.size), v, color=COLOURS[m], label=f"{LABELS[m]}: mean {np.mean(v):.1f} cm",
-                **style)
+        style = {
+            "oracle_floor": dict(linestyle="--", linewidth=1.3),
+            "nearest_neighbour": dict(linewidth=0.8, alpha=0.8),
+            "without_reconstruction": dict(linewidth=2.8, alpha=0.85),
+        }.get(m, dict(linewidth=1.3))
+        ax.plot(
+            np.arange(v.size), v, color=COLOURS[m], label=f"{LABELS[m]}: mean {np.mean(v):.1f} cm", **style
+        )
     _style(ax, f"frame ({fps:g} fps)", "RMS joint error (cm)", title)
     ax.set_xlim(0, max(len(v) for v in series.values()) - 1)
     ax.set_ylim(bottom=0)
@@ -294,9 +340,14 @@ def plot_per_frame(path: Path, take: str, series: Mapping[str, Sequence[float]],
     return _save(fig, path)
 
 
-def _plot_per_class(path: Path, classes: Sequence[str], values: Mapping[str, Sequence[float]],
-                    errors: Mapping[str, Sequence[float]] | None, floor: Sequence[float] | None,
-                    title: str) -> Path:
+def _plot_per_class(
+    path: Path,
+    classes: Sequence[str],
+    values: Mapping[str, Sequence[float]],
+    errors: Mapping[str, Sequence[float]] | None,
+    floor: Sequence[float] | None,
+    title: str,
+) -> Path:
     fig, ax = _figure(10.0, 4.8)
     _grouped_bars(ax, [class_label(c) for c in classes], values, errors, floor)
     _style(ax, "motion class", "mean RMS joint error (cm)", title)
@@ -308,8 +359,9 @@ def _plot_per_class(path: Path, classes: Sequence[str], values: Mapping[str, Seq
     return _save(fig, path)
 
 
-def _plot_per_joint(path: Path, joints: Sequence[str], values: Mapping[str, Sequence[float]],
-                    title: str) -> Path:
+def _plot_per_joint(
+    path: Path, joints: Sequence[str], values: Mapping[str, Sequence[float]], title: str
+) -> Path:
     fig, ax = _figure(8.0, 0.22 * len(joints) + 1.6)
     y = np.arange(len(joints))
     n = len(values)
@@ -334,8 +386,9 @@ def _plot_per_joint(path: Path, joints: Sequence[str], values: Mapping[str, Sequ
     return _save(fig, path)
 
 
-def write_evaluation(ev: Evaluation, out_dir: str | Path, command: str | None = None,
-                     plot_take: str | None = None) -> dict:
+def write_evaluation(
+    ev: Evaluation, out_dir: str | Path, command: str | None = None, plot_take: str | None = None
+) -> dict:
     """Write ``metrics.json``, ``report.md`` and the plots (``per_frame.png``,
     ``per_class.png``, ``per_joint.png``) into ``out_dir``.
 
@@ -358,22 +411,45 @@ def write_evaluation(ev: Evaluation, out_dir: str | Path, command: str | None = 
         from ..errors import SparsemocapError
 
         raise SparsemocapError(f"--plot-take {plot_take!r} is not one of the test takes")
-    series = {m: next(r for r in ev.results[m] if r.name == plot_take).metrics.per_frame_rms_cm
-              for m in methods if m != "mean_pose"}
-    plot_per_frame(out / "per_frame.png", plot_take, series, take.metrics.fps,
-                    f"Per-frame error of {plot_take} ({len(ev.sensors)} sensors)")
+    series = {
+        m: next(r for r in ev.results[m] if r.name == plot_take).metrics.per_frame_rms_cm
+        for m in methods
+        if m != "mean_pose"
+    }
+    plot_per_frame(
+        out / "per_frame.png",
+        plot_take,
+        series,
+        take.metrics.fps,
+        f"Per-frame error of {plot_take} ({len(ev.sensors)} sensors)",
+    )
     # per-class plot
     classes = list(doc["per_class"])
-    bars = {m: [doc["methods"][m]["per_class"][c] for c in classes]
-            for m in (*METHODS, "nearest_neighbour") if m in doc["methods"]}
-    floor = ([doc["methods"]["oracle_floor"]["per_class"][c] for c in classes]
-             if "oracle_floor" in doc["methods"] else None)
-    _plot_per_class(out / "per_class.png", classes, bars, None, floor,
-                    f"Error per motion class ({len(ev.sensors)} sensors, {doc['frames']} frames)")
+    bars = {
+        m: [doc["methods"][m]["per_class"][c] for c in classes]
+        for m in (*METHODS, "nearest_neighbour")
+        if m in doc["methods"]
+    }
+    floor = (
+        [doc["methods"]["oracle_floor"]["per_class"][c] for c in classes]
+        if "oracle_floor" in doc["methods"]
+        else None
+    )
+    _plot_per_class(
+        out / "per_class.png",
+        classes,
+        bars,
+        None,
+        floor,
+        f"Error per motion class ({len(ev.sensors)} sensors, {doc['frames']} frames)",
+    )
     # per-joint plot
     joints = list(doc["per_joint_cm"])
-    jv = {m: [doc["methods"][m]["per_joint_cm"][j] for j in joints]
-          for m in (*METHODS, "oracle_floor") if m in doc["methods"]}
+    jv = {
+        m: [doc["methods"][m]["per_joint_cm"][j] for j in joints]
+        for m in (*METHODS, "oracle_floor")
+        if m in doc["methods"]
+    }
     _plot_per_joint(out / "per_joint.png", joints, jv, "Mean position error per joint")
     doc["plots"] = ["per_frame.png", "per_class.png", "per_joint.png"]
     doc["per_frame_plot_take"] = plot_take
@@ -387,87 +463,146 @@ def _evaluation_markdown(doc: dict, ev: Evaluation, methods: Sequence[str], plot
     L = ["# Evaluation report", ""]
     if doc.get("command"):
         L += [f"Command: `{doc['command']}`", ""]
-    L += [f"sparsemocap {doc['package_version']}. Database `{p['database']}` ({p['database_frames']} "
-          f"frames, {p['database_clips']} clips, performers {', '.join(p['database_performers']) or '–'}). "
-          f"Test: {doc['takes']} takes, {doc['frames']} frames at {doc['fps']:g} fps "
-          f"(performers {', '.join(p['test_performers']) or '–'}).", "",
-          f"Protocol: **{p['name']}** — {p['description']}.", "",
-          f"Sensors: {', '.join(doc['sensors'])}. Mode: {doc['mode']}. Evaluated method: "
-          f"{SHORT[doc['method']]}. Settings: "
-          + ", ".join(f"{k}={v}" for k, v in doc["settings"].items()) + ".", ""]
+    L += [
+        f"sparsemocap {doc['package_version']}. Database `{p['database']}` ({p['database_frames']} "
+        f"frames, {p['database_clips']} clips, performers {', '.join(p['database_performers']) or '–'}). "
+        f"Test: {doc['takes']} takes, {doc['frames']} frames at {doc['fps']:g} fps "
+        f"(performers {', '.join(p['test_performers']) or '–'}).",
+        "",
+        f"Protocol: **{p['name']}** — {p['description']}.",
+        "",
+        f"Sensors: {', '.join(doc['sensors'])}. Mode: {doc['mode']}. Evaluated method: "
+        f"{SHORT[doc['method']]}. Settings: "
+        + ", ".join(f"{k}={v}" for k, v in doc["settings"].items())
+        + ".",
+        "",
+    ]
     if doc["noise"]:
-        L += [f"Sensor errors on the test signals: {doc['noise']['model']} (seed {doc['noise']['seed']}, "
-              f"mounting error {doc['noise']['misalignment_deg']:g}°).", ""]
-    L += ["Metric: " + METRIC_DEFINITION + ".", "",
-          "## Main result", "",
-          "| method | mean RMS (cm) | reduced set (cm) | local angle (°) | global angle (°) | jitter (m/s³) |",
-          "|---|---|---|---|---|---|"]
+        L += [
+            f"Sensor errors on the test signals: {doc['noise']['model']} (seed {doc['noise']['seed']}, "
+            f"mounting error {doc['noise']['misalignment_deg']:g}°).",
+            "",
+        ]
+    L += [
+        "Metric: " + METRIC_DEFINITION + ".",
+        "",
+        "## Main result",
+        "",
+        "| method | mean RMS (cm) | reduced set (cm) | local angle (°) | global angle (°) | jitter (m/s³) |",
+        "|---|---|---|---|---|---|",
+    ]
     for m in methods:
         b = doc["methods"][m]
-        L.append(f"| {SHORT[m]} | {_f(b['mean_rms_cm'])} | {_f(b['mean_rms_reduced_cm'])} | "
-                 f"{_f(b['angle_error_deg'], 1)} | {_f(b['global_angle_error_deg'], 1)} | "
-                 f"{_f(b['jitter_m_s3'], 0)} |")
-    L += ["", f"The truth's own jitter is {_f(doc['jitter_truth_m_s3'], 0)} m/s³. The reduced set leaves "
-          "out hands, fingers, thumbs and toes. The oracle floor picks, per frame, the database pose "
-          "closest to the truth: no method that outputs one database pose per frame can go below it.", ""]
+        L.append(
+            f"| {SHORT[m]} | {_f(b['mean_rms_cm'])} | {_f(b['mean_rms_reduced_cm'])} | "
+            f"{_f(b['angle_error_deg'], 1)} | {_f(b['global_angle_error_deg'], 1)} | "
+            f"{_f(b['jitter_m_s3'], 0)} |"
+        )
+    L += [
+        "",
+        f"The truth's own jitter is {_f(doc['jitter_truth_m_s3'], 0)} m/s³. The reduced set leaves "
+        "out hands, fingers, thumbs and toes. The oracle floor picks, per frame, the database pose "
+        "closest to the truth: no method that outputs one database pose per frame can go below it.",
+        "",
+    ]
     # classes
     classes = list(doc["per_class"])
     cols = [m for m in (*METHODS, "nearest_neighbour", "oracle_floor") if m in doc["methods"]]
-    L += ["## Error per motion class", "",
-          "![Mean RMS joint error per motion class](per_class.png)", "",
-          "*Mean RMS joint error (cm) per motion class; dashed green: the oracle floor of the class.*", "",
-          "| class | takes | frames | " + " | ".join(SHORT[m].split(":")[0].strip("*") for m in cols) + " |",
-          "|---|---|---|" + "---|" * len(cols)]
+    L += [
+        "## Error per motion class",
+        "",
+        "![Mean RMS joint error per motion class](per_class.png)",
+        "",
+        "*Mean RMS joint error (cm) per motion class; dashed green: the oracle floor of the class.*",
+        "",
+        "| class | takes | frames | " + " | ".join(SHORT[m].split(":")[0].strip("*") for m in cols) + " |",
+        "|---|---|---|" + "---|" * len(cols),
+    ]
     for c in classes:
         takes = sum(1 for r in ev.main if r.motion_class == c)
-        L.append(f"| {c or '(none)'} | {takes} | {doc['per_class_frames'][c]} | "
-                 + " | ".join(_f(doc["methods"][m]["per_class"][c]) for m in cols) + " |")
+        L.append(
+            f"| {c or '(none)'} | {takes} | {doc['per_class_frames'][c]} | "
+            + " | ".join(_f(doc["methods"][m]["per_class"][c]) for m in cols)
+            + " |"
+        )
     L += ["", "The frame-weighted mean of the per-class values is the overall mean.", ""]
     # stats
     rec_methods = [METHODS[0]] if METHODS[0] in doc["methods"] else []
-    L += ["## Reconstruction statistics per class", "",
-          "As the paper's Table 1: total frames, frames where acceleration reconstruction was needed "
-          "(no path of M nodes after temporal linking), their ratio, and the frames whose best path "
-          "holds a reconstruction edge (\"reconstructed paths\"); *path edges* counts the "
-          "reconstruction edges on the best path summed over frames (about w times the frames that "
-          "introduced them, the count comparable to the paper's column).", ""]
+    L += [
+        "## Reconstruction statistics per class",
+        "",
+        "As the paper's Table 1: total frames, frames where acceleration reconstruction was needed "
+        "(no path of M nodes after temporal linking), their ratio, and the frames whose best path "
+        'holds a reconstruction edge ("reconstructed paths"); *path edges* counts the '
+        "reconstruction edges on the best path summed over frames (about w times the frames that "
+        "introduced them, the count comparable to the paper's column).",
+        "",
+    ]
     for m in rec_methods:
         rs = ev.results[m]
-        L += [f"{SHORT[m]}:", "",
-              "| class | total frames | reconstructed frames | ratio (%) | reconstructed paths | path edges |",
-              "|---|---|---|---|---|---|"]
+        L += [
+            f"{SHORT[m]}:",
+            "",
+            "| class | total frames | reconstructed frames | ratio (%) | reconstructed paths | path edges |",
+            "|---|---|---|---|---|---|",
+        ]
         for c in classes + [None]:
             sub = [r for r in rs if c is None or r.motion_class == c]
             t = _stats_totals(sub)
-            L.append(f"| {'**all**' if c is None else (c or '(none)')} | {t['frames']} | "
-                     f"{t['reconstructed_frames']} | {100 * t['ratio']:.1f} | {t['reconstructed_paths']} | "
-                     f"{t['reconstructed_path_edges']} |")
+            L.append(
+                f"| {'**all**' if c is None else (c or '(none)')} | {t['frames']} | "
+                f"{t['reconstructed_frames']} | {100 * t['ratio']:.1f} | {t['reconstructed_paths']} | "
+                f"{t['reconstructed_path_edges']} |"
+            )
         L.append("")
     # per frame
-    L += ["## Per-frame error", "", f"![Per-frame RMS joint error of {plot_take}](per_frame.png)", "",
-          f"*Per-frame RMS joint error (cm) of take {plot_take}, with and without acceleration "
-          "reconstruction, with the nearest-neighbour baseline and the oracle floor.*", ""]
+    L += [
+        "## Per-frame error",
+        "",
+        f"![Per-frame RMS joint error of {plot_take}](per_frame.png)",
+        "",
+        f"*Per-frame RMS joint error (cm) of take {plot_take}, with and without acceleration "
+        "reconstruction, with the nearest-neighbour baseline and the oracle floor.*",
+        "",
+    ]
     # per joint
     jcols = [m for m in (*METHODS, "nearest_neighbour", "oracle_floor") if m in doc["methods"]]
-    L += ["## Error per joint", "", "![Mean position error per joint](per_joint.png)", "",
-          "*Mean over frames of each bone end's position error (cm).*", "",
-          "| joint | " + " | ".join(SHORT[m].split(":")[0].strip("*") for m in jcols) + " |",
-          "|---|" + "---|" * len(jcols)]
+    L += [
+        "## Error per joint",
+        "",
+        "![Mean position error per joint](per_joint.png)",
+        "",
+        "*Mean over frames of each bone end's position error (cm).*",
+        "",
+        "| joint | " + " | ".join(SHORT[m].split(":")[0].strip("*") for m in jcols) + " |",
+        "|---|" + "---|" * len(jcols),
+    ]
     for j in doc["per_joint_cm"]:
         L.append(f"| {j} | " + " | ".join(_f(doc["methods"][m]["per_joint_cm"][j]) for m in jcols) + " |")
     # per take
-    L += ["", "## Per take", "",
-          "| take | class | frames | RMS (cm) | reduced (cm) | angle (°) | reconstructed frames | ratio | ms/frame |",
-          "|---|---|---|---|---|---|---|---|---|"]
+    L += [
+        "",
+        "## Per take",
+        "",
+        "| take | class | frames | RMS (cm) | reduced (cm) | angle (°) | reconstructed frames | ratio | ms/frame |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for t in doc["per_take"]:
         spf = t.get("seconds_per_frame")
-        L.append(f"| {t['name']} | {t['class']} | {t['frames']} | {_f(t['mean_rms_cm'])} | "
-                 f"{_f(t['mean_rms_reduced_cm'])} | {_f(t['angle_error_deg'], 1)} | "
-                 f"{t.get('reconstructed_frames', '–')} | {_f(t.get('ratio'), 3)} | "
-                 f"{_f(None if spf is None else 1000 * spf, 2)} |")
-    L += ["", "## Timing", "",
-          f"Reconstruction: {1000 * doc['seconds_per_frame']:.2f} ms per frame (search, graph and pose "
-          f"synthesis, {doc['method']}). Whole evaluation: {doc['wall_seconds']:.1f} s wall.", ""]
+        L.append(
+            f"| {t['name']} | {t['class']} | {t['frames']} | {_f(t['mean_rms_cm'])} | "
+            f"{_f(t['mean_rms_reduced_cm'])} | {_f(t['angle_error_deg'], 1)} | "
+            f"{t.get('reconstructed_frames', '–')} | {_f(t.get('ratio'), 3)} | "
+            f"{_f(None if spf is None else 1000 * spf, 2)} |"
+        )
+    L += [
+        "",
+        "## Timing",
+        "",
+        f"Reconstruction: {1000 * doc['seconds_per_frame']:.2f} ms per frame (search, graph and pose "
+        f"synthesis, {doc['method']}). Whole evaluation: {doc['wall_seconds']:.1f} s wall.",
+        "",
+    ]
     return "\n".join(L)
 
 
@@ -497,72 +632,126 @@ def write_experiments(doc: Mapping, out_dir: str | Path, command: str | None = N
     L = [f"# The paper's experiments ({proto})", ""]
     if command:
         L += [f"Command: `{command}`", ""]
-    L += [f"sparsemocap {doc['package_version']}; data {', '.join(doc['data'])}. Settings (the "
-          "Reconstructor's defaults unless given): "
-          + ", ".join(f"{k}={v}" for k, v in doc["settings"].items()) + ".", "",
-          "Metric: " + METRIC_DEFINITION + ". *All frames* pools every test frame of every fold; "
-          "*mean ± SD* is over the per-performer folds (SD with n − 1).", "",
-          "| fold (test performer) | test takes | test frames | database frames | database |",
-          "|---|---|---|---|---|"]
+    L += [
+        f"sparsemocap {doc['package_version']}; data {', '.join(doc['data'])}. Settings (the "
+        "Reconstructor's defaults unless given): "
+        + ", ".join(f"{k}={v}" for k, v in doc["settings"].items())
+        + ".",
+        "",
+        "Metric: " + METRIC_DEFINITION + ". *All frames* pools every test frame of every fold; "
+        "*mean ± SD* is over the per-performer folds (SD with n − 1).",
+        "",
+        "| fold (test performer) | test takes | test frames | database frames | database |",
+        "|---|---|---|---|---|",
+    ]
     for name, f in doc.get("folds", {}).items():
-        L.append(f"| {name} | {f['test_takes']} | {f['test_frames']} | {f['database_frames']} | "
-                 f"{f['database_note']} ({', '.join(f['database_performers'])}) |")
+        L.append(
+            f"| {name} | {f['test_takes']} | {f['test_frames']} | {f['database_frames']} | "
+            f"{f['database_note']} ({', '.join(f['database_performers'])}) |"
+        )
     L.append("")
     plots = []
 
     def method_rows(blocks: Mapping[str, Mapping], methods: Sequence[str]) -> list[str]:
-        rows = ["| method | all frames (cm) | mean ± SD of folds (cm) | " + " | ".join(folds)
-                + " | reduced set, all frames (cm) |", "|---|---|---|" + "---|" * len(folds) + "---|"]
+        rows = [
+            "| method | all frames (cm) | mean ± SD of folds (cm) | "
+            + " | ".join(folds)
+            + " | reduced set, all frames (cm) |",
+            "|---|---|---|" + "---|" * len(folds) + "---|",
+        ]
         for m in methods:
             b = blocks[m]
-            rows.append(f"| {SHORT[m]} | {_f(b['mean_rms_cm'])} | {_f(b['across_folds']['mean'])} ± "
-                        f"{_f(_sd(b))} | {_fold_cells(b, folds)} | {_f(b['mean_rms_reduced_cm'])} |")
+            rows.append(
+                f"| {SHORT[m]} | {_f(b['mean_rms_cm'])} | {_f(b['across_folds']['mean'])} ± "
+                f"{_f(_sd(b))} | {_fold_cells(b, folds)} | {_f(b['mean_rms_reduced_cm'])} |"
+            )
         return rows
 
     if "sensors" in ex:
         e = ex["sensors"]
         rows = e["rows"]
         ns = list(rows)
-        L += ["## 1. Error versus number of sensors (paper Fig. 3)", "",
-              "![Error versus number of sensors](fig3_sensors.png)", "",
-              "*Mean RMS joint error over all test frames with (R) and without (UR) acceleration "
-              "reconstruction, per number of sensors; error bars: SD over the performer folds; grey "
-              "line: single-frame nearest neighbour; dashed green: oracle floor.*", "",
-              "| sensors | placement | R all frames | R mean ± SD | UR all frames | UR mean ± SD | "
-              "R − UR | nearest neighbour | oracle floor | mean pose | reconstructed-frame ratio |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+        L += [
+            "## 1. Error versus number of sensors (paper Fig. 3)",
+            "",
+            "![Error versus number of sensors](fig3_sensors.png)",
+            "",
+            "*Mean RMS joint error over all test frames with (R) and without (UR) acceleration "
+            "reconstruction, per number of sensors; error bars: SD over the performer folds; grey "
+            "line: single-frame nearest neighbour; dashed green: oracle floor.*",
+            "",
+            "| sensors | placement | R all frames | R mean ± SD | UR all frames | UR mean ± SD | "
+            "R − UR | nearest neighbour | oracle floor | mean pose | reconstructed-frame ratio |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for n in ns:
             r = rows[n]
             R, U = r[METHODS[0]], r[METHODS[1]]
-            L.append(f"| {n} | {', '.join(r['sensors'])} | {_f(R['mean_rms_cm'])} | "
-                     f"{_f(R['across_folds']['mean'])} ± {_f(_sd(R))} | {_f(U['mean_rms_cm'])} | "
-                     f"{_f(U['across_folds']['mean'])} ± {_f(_sd(U))} | "
-                     f"{R['mean_rms_cm'] - U['mean_rms_cm']:+.2f} | {_f(r['nearest_neighbour']['mean_rms_cm'])} | "
-                     f"{_f(r['oracle_floor']['mean_rms_cm'])} | {_f(r['mean_pose']['mean_rms_cm'])} | "
-                     f"{r['reconstruction']['ratio']:.3f} |")
-        L += ["", "Per fold (cm):", "",
-              "| sensors | " + " | ".join(f"R {f}" for f in folds) + " | "
-              + " | ".join(f"UR {f}" for f in folds) + " |", "|---|" + "---|" * (2 * len(folds))]
+            L.append(
+                f"| {n} | {', '.join(r['sensors'])} | {_f(R['mean_rms_cm'])} | "
+                f"{_f(R['across_folds']['mean'])} ± {_f(_sd(R))} | {_f(U['mean_rms_cm'])} | "
+                f"{_f(U['across_folds']['mean'])} ± {_f(_sd(U))} | "
+                f"{R['mean_rms_cm'] - U['mean_rms_cm']:+.2f} | {_f(r['nearest_neighbour']['mean_rms_cm'])} | "
+                f"{_f(r['oracle_floor']['mean_rms_cm'])} | {_f(r['mean_pose']['mean_rms_cm'])} | "
+                f"{r['reconstruction']['ratio']:.3f} |"
+            )
+        L += [
+            "",
+            "Per fold (cm):",
+            "",
+            "| sensors | "
+            + " | ".join(f"R {f}" for f in folds)
+            + " | "
+            + " | ".join(f"UR {f}" for f in folds)
+            + " |",
+            "|---|" + "---|" * (2 * len(folds)),
+        ]
         for n in ns:
             r = rows[n]
             L.append(f"| {n} | {_fold_cells(r[METHODS[0]], folds)} | {_fold_cells(r[METHODS[1]], folds)} |")
-        L += ["", f"Run time of the sweep: {e['wall_seconds']:.0f} s wall, "
-              f"{e.get('cpu_seconds', float('nan')):.0f} s CPU in the worker processes (both "
-              "variants, the nearest neighbour, and the oracle floor and mean pose once; databases "
-              "cached; 0 when an earlier experiment of the run computed it).", ""]
+        L += [
+            "",
+            f"Run time of the sweep: {e['wall_seconds']:.0f} s wall, "
+            f"{e.get('cpu_seconds', float('nan')):.0f} s CPU in the worker processes (both "
+            "variants, the nearest neighbour, and the oracle floor and mean pose once; databases "
+            "cached; 0 when an earlier experiment of the run computed it).",
+            "",
+        ]
         fig, ax = _figure(8.5, 4.6)
-        _grouped_bars(ax, [f"{n}" for n in ns],
-                      {m: [rows[n][m]["mean_rms_cm"] for n in ns] for m in METHODS},
-                      {m: [_sd(rows[n][m]) for n in ns] for m in METHODS}, value_labels=True)
+        _grouped_bars(
+            ax,
+            [f"{n}" for n in ns],
+            {m: [rows[n][m]["mean_rms_cm"] for n in ns] for m in METHODS},
+            {m: [_sd(rows[n][m]) for n in ns] for m in METHODS},
+            value_labels=True,
+        )
         x = np.arange(len(ns))
-        ax.plot(x, [rows[n]["nearest_neighbour"]["mean_rms_cm"] for n in ns], color=COLOURS["nearest_neighbour"],
-                marker="o", markersize=4, linewidth=1.2, label=LABELS["nearest_neighbour"])
-        ax.plot(x, [rows[n]["oracle_floor"]["mean_rms_cm"] for n in ns], color=COLOURS["oracle_floor"],
-                linestyle="--", linewidth=1.5, label=LABELS["oracle_floor"])
-        ax.set_xticklabels([f"{n}\n{'+'.join(_abbrev(s) for s in rows[n]['sensors'])}" for n in ns],
-                           fontsize=8)
-        _style(ax, "number of sensors (placement)", "mean RMS joint error (cm)",
-               f"Error versus number of sensors ({proto})")
+        ax.plot(
+            x,
+            [rows[n]["nearest_neighbour"]["mean_rms_cm"] for n in ns],
+            color=COLOURS["nearest_neighbour"],
+            marker="o",
+            markersize=4,
+            linewidth=1.2,
+            label=LABELS["nearest_neighbour"],
+        )
+        ax.plot(
+            x,
+            [rows[n]["oracle_floor"]["mean_rms_cm"] for n in ns],
+            color=COLOURS["oracle_floor"],
+            linestyle="--",
+            linewidth=1.5,
+            label=LABELS["oracle_floor"],
+        )
+        ax.set_xticklabels(
+            [f"{n}\n{'+'.join(_abbrev(s) for s in rows[n]['sensors'])}" for n in ns], fontsize=8
+        )
+        _style(
+            ax,
+            "number of sensors (placement)",
+            "mean RMS joint error (cm)",
+            f"Error versus number of sensors ({proto})",
+        )
         ax.set_ylim(0, ax.get_ylim()[1] * 1.15)
         _legend(ax, loc="upper right")
         plots.append(_save(fig, out / "fig3_sensors.png").name)
@@ -571,108 +760,176 @@ def write_experiments(doc: Mapping, out_dir: str | Path, command: str | None = N
         e = ex["classes"]
         R = e[METHODS[0]]
         classes = list(R["groups"])
-        L += ["## 2. Error per motion class (paper Fig. 4)", "",
-              "![Error per motion class](fig4_classes.png)", "",
-              f"*Mean RMS joint error per motion class, {len(e['sensors'])} sensors "
-              f"({', '.join(e['sensors'])}); error bars: SD over the performer folds; dashed green: "
-              "the class's oracle floor.*", "",
-              "| class | frames | R all frames | R mean ± SD | UR all frames | UR mean ± SD | R − UR | "
-              "nearest neighbour | oracle floor |", "|---|---|---|---|---|---|---|---|---|"]
+        L += [
+            "## 2. Error per motion class (paper Fig. 4)",
+            "",
+            "![Error per motion class](fig4_classes.png)",
+            "",
+            f"*Mean RMS joint error per motion class, {len(e['sensors'])} sensors "
+            f"({', '.join(e['sensors'])}); error bars: SD over the performer folds; dashed green: "
+            "the class's oracle floor.*",
+            "",
+            "| class | frames | R all frames | R mean ± SD | UR all frames | UR mean ± SD | R − UR | "
+            "nearest neighbour | oracle floor |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for c in classes + [None]:
             g = {m: (e[m] if c is None else e[m]["groups"][c]) for m in (*METHODS, *BASELINE_METHODS)}
-            L.append(f"| {'**all**' if c is None else c} | {g[METHODS[0]]['frames']} | "
-                     f"{_f(g[METHODS[0]]['mean_rms_cm'])} | {_f(g[METHODS[0]]['across_folds']['mean'])} ± "
-                     f"{_f(_sd(g[METHODS[0]]))} | {_f(g[METHODS[1]]['mean_rms_cm'])} | "
-                     f"{_f(g[METHODS[1]]['across_folds']['mean'])} ± {_f(_sd(g[METHODS[1]]))} | "
-                     f"{g[METHODS[0]]['mean_rms_cm'] - g[METHODS[1]]['mean_rms_cm']:+.2f} | "
-                     f"{_f(g['nearest_neighbour']['mean_rms_cm'])} | {_f(g['oracle_floor']['mean_rms_cm'])} |")
+            L.append(
+                f"| {'**all**' if c is None else c} | {g[METHODS[0]]['frames']} | "
+                f"{_f(g[METHODS[0]]['mean_rms_cm'])} | {_f(g[METHODS[0]]['across_folds']['mean'])} ± "
+                f"{_f(_sd(g[METHODS[0]]))} | {_f(g[METHODS[1]]['mean_rms_cm'])} | "
+                f"{_f(g[METHODS[1]]['across_folds']['mean'])} ± {_f(_sd(g[METHODS[1]]))} | "
+                f"{g[METHODS[0]]['mean_rms_cm'] - g[METHODS[1]]['mean_rms_cm']:+.2f} | "
+                f"{_f(g['nearest_neighbour']['mean_rms_cm'])} | {_f(g['oracle_floor']['mean_rms_cm'])} |"
+            )
         L += ["", "Overall, per method:", ""] + method_rows(e, (*METHODS, *BASELINE_METHODS)) + [""]
-        plots.append(_plot_per_class(
-            out / "fig4_classes.png", classes,
-            {m: [R["groups"][c]["mean_rms_cm"] if m == METHODS[0] else e[m]["groups"][c]["mean_rms_cm"]
-                 for c in classes] for m in METHODS},
-            {m: [_sd(e[m]["groups"][c]) for c in classes] for m in METHODS},
-            [e["oracle_floor"]["groups"][c]["mean_rms_cm"] for c in classes],
-            f"Error per motion class, {len(e['sensors'])} sensors ({proto})").name)
+        plots.append(
+            _plot_per_class(
+                out / "fig4_classes.png",
+                classes,
+                {
+                    m: [
+                        R["groups"][c]["mean_rms_cm"] if m == METHODS[0] else e[m]["groups"][c]["mean_rms_cm"]
+                        for c in classes
+                    ]
+                    for m in METHODS
+                },
+                {m: [_sd(e[m]["groups"][c]) for c in classes] for m in METHODS},
+                [e["oracle_floor"]["groups"][c]["mean_rms_cm"] for c in classes],
+                f"Error per motion class, {len(e['sensors'])} sensors ({proto})",
+            ).name
+        )
 
     if "stats" in ex:
         e = ex["stats"]
-        L += ["## 3. Reconstruction statistics per class (paper Table 1)", "",
-              f"{len(e['sensors'])} sensors, with acceleration reconstruction, summed over the folds. "
-              "*Reconstructed frames*: frames at which acceleration reconstruction was needed (after "
-              "temporal linking no path had M nodes); *ratio* = reconstructed / total frames; "
-              "*reconstructed paths*: frames whose best path holds a reconstruction edge; *path edges*: "
-              "reconstruction edges on the best path summed over frames (an edge stays in the window up "
-              "to w − 1 frames; the count comparable to the paper's column, which is about 8× its "
-              "reconstructed frames).", "",
-              "| class | total frames | reconstructed frames | ratio (%) | ratio over folds (%) | "
-              "reconstructed paths | path edges | frames with a path of M nodes |",
-              "|---|---|---|---|---|---|---|---|"]
+        L += [
+            "## 3. Reconstruction statistics per class (paper Table 1)",
+            "",
+            f"{len(e['sensors'])} sensors, with acceleration reconstruction, summed over the folds. "
+            "*Reconstructed frames*: frames at which acceleration reconstruction was needed (after "
+            "temporal linking no path had M nodes); *ratio* = reconstructed / total frames; "
+            "*reconstructed paths*: frames whose best path holds a reconstruction edge; *path edges*: "
+            "reconstruction edges on the best path summed over frames (an edge stays in the window up "
+            "to w − 1 frames; the count comparable to the paper's column, which is about 8× its "
+            "reconstructed frames).",
+            "",
+            "| class | total frames | reconstructed frames | ratio (%) | ratio over folds (%) | "
+            "reconstructed paths | path edges | frames with a path of M nodes |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for c, t in list(e["per_class"].items()) + [("**all**", e["total"])]:
             rf = t.get("ratio_across_folds")
             spread = f"{100 * rf['mean']:.1f} ± {100 * rf['sd']:.1f}" if rf else "–"
-            L.append(f"| {c} | {t['frames']} | {t['reconstructed_frames']} | {100 * t['ratio']:.1f} | {spread} | "
-                     f"{t['reconstructed_paths']} | {t['reconstructed_path_edges']} | "
-                     f"{t['frames_reaching_min_path']} |")
-        L += ["", f"Mean reconstruction time: {1000 * e['total']['seconds_per_frame']:.2f} ms per frame "
-              "(search, graph and pose synthesis).", ""]
+            L.append(
+                f"| {c} | {t['frames']} | {t['reconstructed_frames']} | {100 * t['ratio']:.1f} | {spread} | "
+                f"{t['reconstructed_paths']} | {t['reconstructed_path_edges']} | "
+                f"{t['frames_reaching_min_path']} |"
+            )
+        L += [
+            "",
+            f"Mean reconstruction time: {1000 * e['total']['seconds_per_frame']:.2f} ms per frame "
+            "(search, graph and pose synthesis).",
+            "",
+        ]
 
     if "per-frame" in ex:
         e = ex["per-frame"]
-        L += ["## 4. Per-frame error of one take (paper Fig. 5)", "",
-              f"![Per-frame error of {e['take']}](fig5_per_frame.png)", "",
-              f"*Per-frame RMS joint error of take {e['take']} (class {e['motion_class']}, performer "
-              f"{e['performer']}, {e['frames']} frames; the longest test take unless chosen with "
-              f"--take), {len(e['sensors'])} sensors.*", "",
-              "| series | mean RMS (cm) |", "|---|---|"]
+        L += [
+            "## 4. Per-frame error of one take (paper Fig. 5)",
+            "",
+            f"![Per-frame error of {e['take']}](fig5_per_frame.png)",
+            "",
+            f"*Per-frame RMS joint error of take {e['take']} (class {e['motion_class']}, performer "
+            f"{e['performer']}, {e['frames']} frames; the longest test take unless chosen with "
+            f"--take), {len(e['sensors'])} sensors.*",
+            "",
+            "| series | mean RMS (cm) |",
+            "|---|---|",
+        ]
         for m, s in e["series"].items():
             L.append(f"| {SHORT[m]} | {_f(s['mean_rms_cm'])} |")
         rc = e["reconstruction"]
-        L += ["", f"With reconstruction: {rc['reconstructed_frames']} reconstructed frames "
-              f"(ratio {_f(rc['ratio'], 3)}), {rc['reconstructed_paths']} reconstructed paths.", ""]
-        plots.append(plot_per_frame(out / "fig5_per_frame.png", e["take"],
-                                     {m: s["per_frame_rms_cm"] for m, s in e["series"].items()}, e["fps"],
-                                     f"Per-frame error of {e['take']} ({proto})").name)
+        L += [
+            "",
+            f"With reconstruction: {rc['reconstructed_frames']} reconstructed frames "
+            f"(ratio {_f(rc['ratio'], 3)}), {rc['reconstructed_paths']} reconstructed paths.",
+            "",
+        ]
+        plots.append(
+            plot_per_frame(
+                out / "fig5_per_frame.png",
+                e["take"],
+                {m: s["per_frame_rms_cm"] for m, s in e["series"].items()},
+                e["fps"],
+                f"Per-frame error of {e['take']} ({proto})",
+            ).name
+        )
 
     if "robustness" in ex:
         e = ex["robustness"]
         rows = e["rows"]
         ps = list(rows)
-        L += ["## 5. Robustness to sensor errors", "",
-              "![Robustness](robustness.png)", "",
-              f"*Mean RMS joint error with ideal simulated sensors, with the error models of two "
-              f"accelerometers (datasheet presets of `sparsemocap.sensors.noise`) and with every sensor "
-              f"mounted 15° off (a random axis per sensor and take, seed {e['seed']}), applied to the "
-              "test signals only; error bars: SD over the folds.*", "",
-              "| sensor errors | R all frames | R mean ± SD | UR all frames | UR mean ± SD | nearest neighbour | "
-              "reconstructed-frame ratio |", "|---|---|---|---|---|---|---|"]
+        L += [
+            "## 5. Robustness to sensor errors",
+            "",
+            "![Robustness](robustness.png)",
+            "",
+            f"*Mean RMS joint error with ideal simulated sensors, with the error models of two "
+            f"accelerometers (datasheet presets of `sparsemocap.sensors.noise`) and with every sensor "
+            f"mounted 15° off (a random axis per sensor and take, seed {e['seed']}), applied to the "
+            "test signals only; error bars: SD over the folds.*",
+            "",
+            "| sensor errors | R all frames | R mean ± SD | UR all frames | UR mean ± SD | nearest neighbour | "
+            "reconstructed-frame ratio |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for p in ps:
             r = rows[p]
-            L.append(f"| {p} | {_f(r[METHODS[0]]['mean_rms_cm'])} | {_f(r[METHODS[0]]['across_folds']['mean'])} ± "
-                     f"{_f(_sd(r[METHODS[0]]))} | {_f(r[METHODS[1]]['mean_rms_cm'])} | "
-                     f"{_f(r[METHODS[1]]['across_folds']['mean'])} ± {_f(_sd(r[METHODS[1]]))} | "
-                     f"{_f(r['nearest_neighbour']['mean_rms_cm'])} | {r['reconstruction']['ratio']:.3f} |")
-        L += ["", f"Oracle floor (independent of the sensors): {_f(e['oracle_floor']['mean_rms_cm'])} cm; "
-              f"mean pose {_f(e['mean_pose']['mean_rms_cm'])} cm.", ""]
+            L.append(
+                f"| {p} | {_f(r[METHODS[0]]['mean_rms_cm'])} | {_f(r[METHODS[0]]['across_folds']['mean'])} ± "
+                f"{_f(_sd(r[METHODS[0]]))} | {_f(r[METHODS[1]]['mean_rms_cm'])} | "
+                f"{_f(r[METHODS[1]]['across_folds']['mean'])} ± {_f(_sd(r[METHODS[1]]))} | "
+                f"{_f(r['nearest_neighbour']['mean_rms_cm'])} | {r['reconstruction']['ratio']:.3f} |"
+            )
+        L += [
+            "",
+            f"Oracle floor (independent of the sensors): {_f(e['oracle_floor']['mean_rms_cm'])} cm; "
+            f"mean pose {_f(e['mean_pose']['mean_rms_cm'])} cm.",
+            "",
+        ]
         fig, ax = _figure(8.5, 4.4)
-        _grouped_bars(ax, ps, {m: [rows[p][m]["mean_rms_cm"] for p in ps] for m in (*METHODS, "nearest_neighbour")},
-                      {m: [_sd(rows[p][m]) for p in ps] for m in (*METHODS, "nearest_neighbour")},
-                      floor=[e["oracle_floor"]["mean_rms_cm"]] * len(ps), value_labels=True)
-        _style(ax, "sensor errors on the test signals", "mean RMS joint error (cm)",
-               f"Robustness, {len(e['sensors'])} sensors ({proto})")
+        _grouped_bars(
+            ax,
+            ps,
+            {m: [rows[p][m]["mean_rms_cm"] for p in ps] for m in (*METHODS, "nearest_neighbour")},
+            {m: [_sd(rows[p][m]) for p in ps] for m in (*METHODS, "nearest_neighbour")},
+            floor=[e["oracle_floor"]["mean_rms_cm"]] * len(ps),
+            value_labels=True,
+        )
+        _style(
+            ax,
+            "sensor errors on the test signals",
+            "mean RMS joint error (cm)",
+            f"Robustness, {len(e['sensors'])} sensors ({proto})",
+        )
         ax.set_ylim(0, ax.get_ylim()[1] * 1.2)
         _legend(ax, loc="upper left", ncols=2)
         plots.append(_save(fig, out / "robustness.png").name)
 
     t = doc.get("timing", {})
-    L += ["## Run time", "",
-          f"Whole run: {t.get('wall_seconds', float('nan')):.0f} s wall on {doc['jobs']} process(es), "
-          f"of which {t.get('database_build_seconds', 0):.0f} s building fold databases (0 when cached); "
-          f"{t.get('task_cpu_seconds', float('nan')):.0f} s CPU in the worker processes. Load average "
-          f"(1, 5, 15 min) at the start {t.get('load_average_start')}, at the end "
-          f"{t.get('load_average_end')} on {t.get('cpu_count')} cores: a load above the number of "
-          "processes means other work shared the cores and the wall times are longer than on an "
-          "idle machine.", ""]
+    L += [
+        "## Run time",
+        "",
+        f"Whole run: {t.get('wall_seconds', float('nan')):.0f} s wall on {doc['jobs']} process(es), "
+        f"of which {t.get('database_build_seconds', 0):.0f} s building fold databases (0 when cached); "
+        f"{t.get('task_cpu_seconds', float('nan')):.0f} s CPU in the worker processes. Load average "
+        f"(1, 5, 15 min) at the start {t.get('load_average_start')}, at the end "
+        f"{t.get('load_average_end')} on {t.get('cpu_count')} cores: a load above the number of "
+        "processes means other work shared the cores and the wall times are longer than on an "
+        "idle machine.",
+        "",
+    ]
     doc["plots"] = plots
     (out / "report.md").write_text("\n".join(L), encoding="utf-8")
     write_json(out / "results.json", doc)
@@ -680,5 +937,12 @@ def write_experiments(doc: Mapping, out_dir: str | Path, command: str | None = N
 
 
 def _abbrev(site: str) -> str:
-    return {"lwrist": "LW", "rwrist": "RW", "lankle": "LA", "rankle": "RA", "head": "H",
-            "chest": "C", "pelvis": "P"}.get(site, site)
+    return {
+        "lwrist": "LW",
+        "rwrist": "RW",
+        "lankle": "LA",
+        "rankle": "RA",
+        "head": "H",
+        "chest": "C",
+        "pelvis": "P",
+    }.get(site, site)

@@ -31,8 +31,8 @@ output; the ``ideal`` preset returns the input unchanged.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import Mapping
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -81,8 +81,13 @@ class SensorErrorModel:
         if len(bias) != 3 or any(not np.isfinite(b) or b < 0 for b in bias):
             raise SensorError(f"error model {self.name!r}: bias_mg must be 3 non-negative numbers")
         object.__setattr__(self, "bias_mg", bias)
-        for attr in ("noise_density_ug", "bias_random_walk_ug", "scale_error", "cross_axis",
-                     "misalignment_deg"):
+        for attr in (
+            "noise_density_ug",
+            "bias_random_walk_ug",
+            "scale_error",
+            "cross_axis",
+            "misalignment_deg",
+        ):
             value = getattr(self, attr)
             if not (np.isfinite(value) and value >= 0):
                 raise SensorError(f"error model {self.name!r}: {attr} must be ≥ 0, got {value}")
@@ -101,7 +106,7 @@ class SensorErrorModel:
         """Quantisation step, m/s² (``None`` without quantisation)."""
         if self.bits is None or self.range_g is None:
             return None
-        return 2.0 * self.range_g * G_UNIT / 2 ** self.bits
+        return 2.0 * self.range_g * G_UNIT / 2**self.bits
 
     def is_ideal(self) -> bool:
         """True when the model changes nothing."""
@@ -122,8 +127,14 @@ PRESETS: Mapping[str, SensorErrorModel] = {
     # arm swings.  The datasheet gives no bias random walk (only zero-g change
     # with temperature, ±35/±60 mg over 0–70 °C, not modelled): 0 here.
     "mpu6050": SensorErrorModel(
-        name="mpu6050", bias_mg=(50.0, 50.0, 80.0), noise_density_ug=400.0,
-        scale_error=0.03, cross_axis=0.02, range_g=8.0, bits=16),
+        name="mpu6050",
+        bias_mg=(50.0, 50.0, 80.0),
+        noise_density_ug=400.0,
+        scale_error=0.03,
+        cross_axis=0.02,
+        range_g=8.0,
+        bits=16,
+    ),
     # Xsens "MTi 1-series Datasheet", document MT0512P (rev. 2019.A),
     # accelerometer specifications (typical values): standard full range
     # ±16 g, noise density 120 µg/√Hz, in-run bias stability 0.03 mg, -3 dB
@@ -134,8 +145,7 @@ PRESETS: Mapping[str, SensorErrorModel] = {
     # in-run bias stability (a flicker floor of 30 µg) is negligible next to
     # the white noise and not modelled.  The MTi-600 series has a lower
     # density; the 1-series figure is the conservative choice for "MTi-class".
-    "xsens-mti": SensorErrorModel(
-        name="xsens-mti", noise_density_ug=120.0, range_g=16.0),
+    "xsens-mti": SensorErrorModel(name="xsens-mti", noise_density_ug=120.0, range_g=16.0),
 }
 
 
@@ -144,8 +154,7 @@ def get_preset(name: str) -> SensorErrorModel:
     try:
         return PRESETS[name]
     except KeyError:
-        raise SensorError(f"unknown sensor noise preset {name!r}; "
-                          f"known: {', '.join(PRESETS)}") from None
+        raise SensorError(f"unknown sensor noise preset {name!r}; known: {', '.join(PRESETS)}") from None
 
 
 def white_noise_sigma(model: SensorErrorModel, fs: float) -> float:
@@ -160,8 +169,7 @@ def _random_rotation(rng: np.random.Generator, angle_deg: float) -> Rotation:
     return Rotation.from_rotvec(np.deg2rad(angle_deg) * axis)
 
 
-def _one_site(values: np.ndarray, model: SensorErrorModel, fs: float,
-              rng: np.random.Generator) -> np.ndarray:
+def _one_site(values: np.ndarray, model: SensorErrorModel, fs: float, rng: np.random.Generator) -> np.ndarray:
     """Apply the model to the ``[T, 3]`` readings of one sensor."""
     t = values.shape[0]
     # Draw order is fixed (per-site constants, then per-sample series) so a
