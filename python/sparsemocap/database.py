@@ -10,12 +10,14 @@ file's own rate and then resampled (DESIGN.md 1.2).
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
+import re
 import shutil
-import tempfile
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -24,6 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import __version__
+from .atomic import atomic_write_text, file_mode, make_temporary_dir, sweep_temporaries
 from .errors import DatabaseError, SparsemocapError
 from .forward_kinematics import heading_rotation, motion_positions, to_heading_frame
 from .mocap_files import MocapFile, discover, load_motion
@@ -39,6 +42,9 @@ __all__ = [
     "ClipArrays",
     "MotionDatabase",
     "clip_arrays",
+    "ClipShard",
+    "TakeFailure",
+    "check_output",
     "build_database",
     "write_database",
     "verify_database",
@@ -174,28 +180,188 @@ def _sites_json(sites: Sequence[SensorSite]) -> list[dict]:
     ]
 
 
-def write_database(
-    out_dir: str | Path,
-    clips: Sequence[ClipArrays],
-    fps: float,
-    sensor_step: int | None = None,
-    overwrite: bool = False,
-) -> Path:
-    """Write clips (from :func:`clip_arrays`) as a database directory, atomically.
+# --------------------------------------------------------------------------- per-take shards
 
-    The directory is assembled under a temporary name beside ``out_dir`` and
-    renamed into place; the manifest is written last.  All clips must share
-    the node names and parents of the first clip's skeleton.
+#: Arrays a take's shard holds (``clip_index`` is the clip's position, set by the merge).
+_SHARD_ARRAYS = tuple(n for n in ARRAY_SPECS if n != "clip_index")
+_SHARD_ALIGN = 64
+
+
+@dataclass
+class ClipShard:
+    """One take computed by a worker: its labels and skeleton, and its
+    arrays in a shard file (raw little-endian blocks, 64-byte aligned) that
+    the parent memory-maps to merge; ``arrays`` maps them on access."""
+
+    info: ClipInfo
+    skeleton: Skeleton
+    sites: list[SensorSite]
+    path: str
+    layout: dict[str, tuple[int, tuple[int, ...]]]
+
+    def open(self) -> dict[str, np.ndarray]:
+        """The shard's arrays, memory-mapped (one mapping of the file)."""
+        size = os.path.getsize(self.path)
+        raw = np.memmap(self.path, dtype=np.uint8, mode="r") if size else np.zeros(0, np.uint8)
+        out = {}
+        for name, (off, shape) in self.layout.items():
+            dt = np.dtype(ARRAY_SPECS[name][0])
+            count = int(np.prod(shape))
+            out[name] = raw[off : off + count * dt.itemsize].view(dt).reshape(shape)
+        return out
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        return self.open()
+
+
+@dataclass(frozen=True)
+class TakeFailure:
+    """A take that could not be read or simulated: its file and the error."""
+
+    file: str
+    error: str
+
+
+def write_shard(clip: ClipArrays, path: str | Path) -> ClipShard:
+    """Write one clip's arrays to a shard file (what a worker sends back
+    instead of the arrays themselves: a path and a layout)."""
+    layout: dict[str, tuple[int, tuple[int, ...]]] = {}
+    offset = 0
+    with open(path, "wb") as fh:
+        for name in _SHARD_ARRAYS:
+            a = np.ascontiguousarray(clip.arrays[name], dtype=ARRAY_SPECS[name][0])
+            pad = -offset % _SHARD_ALIGN
+            fh.write(b"\0" * pad)
+            offset += pad
+            layout[name] = (offset, tuple(a.shape))
+            fh.write(memoryview(a).cast("B") if a.size else b"")
+            offset += a.nbytes
+    return ClipShard(clip.info, clip.skeleton, clip.sites, str(path), layout)
+
+
+def compute_take_shard(
+    index: int, entry: MocapFile, fps: float, step: int | None, units: str | float, staging: str
+) -> ClipShard | TakeFailure:
+    """Worker task: read and simulate take ``index`` and write its shard
+    ``staging/take-INDEX.bin``.  A file that cannot be read gives a
+    :class:`TakeFailure` (the other takes go on); a bug still raises."""
+    try:
+        clip = _load_and_compute(entry, fps, step, units)
+    except (SparsemocapError, OSError, ValueError) as exc:
+        return TakeFailure(str(entry.path), f"{type(exc).__name__}: {exc}")
+    path = Path(staging) / f"take-{index:07d}.bin"
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    shard = write_shard(clip, tmp)
+    os.replace(tmp, path)  # a retried task (worker lost after writing) overwrites the same name
+    shard.path = str(path)
+    return shard
+
+
+# --------------------------------------------------------------------------- output checks
+
+
+def _is_database_dir(path: Path) -> bool:
+    """Whether ``path`` is a directory whose manifest says it is a sparsemocap database."""
+    try:
+        manifest = json.loads((path / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(manifest, dict) and manifest.get("format") == FORMAT_NAME
+
+
+def check_output(
+    out_dir: str | Path, overwrite: bool = False, inputs: Sequence[str | Path] = ()
+) -> Path | None:
+    """Check that a database can be written to ``out_dir`` *before* any work.
+
+    Refused: an existing ``out_dir`` without ``overwrite``; with it, anything
+    but a sparsemocap database directory (its manifest says so) — a folder of
+    the user's, a file, a link to a file; an ``out_dir`` that contains, or is
+    inside, one of ``inputs``; a parent folder that cannot be written.
+
+    Returns:
+        the existing database directory (resolved) to rebuild in place, or
+        ``None`` for a new one.
 
     Raises:
-        DatabaseError: no clips, mismatched skeletons, or ``out_dir`` exists
-            and ``overwrite`` is false.
+        DatabaseError: naming the path and the reason.
     """
-    out_dir = Path(out_dir)
-    if not clips:
-        raise DatabaseError(f"{out_dir}: no clips to write")
-    if out_dir.exists() and not overwrite:
-        raise DatabaseError(f"{out_dir}: already exists (use overwrite / --force)")
+    out = Path(out_dir)
+    resolved = out.resolve()
+    for inp in inputs:
+        p = Path(inp).resolve()
+        if p == resolved or resolved in p.parents:
+            raise DatabaseError(f"{out}: contains the input {inp}; write the database elsewhere")
+        if p in resolved.parents:
+            raise DatabaseError(f"{out}: is inside the input folder {inp}; write the database elsewhere")
+    if out.exists() or out.is_symlink():
+        if not overwrite:
+            raise DatabaseError(f"{out}: already exists (use overwrite / --force to replace a database)")
+        if not resolved.is_dir():
+            raise DatabaseError(f"{out}: exists and is not a database directory; it will not be replaced")
+        if not _is_database_dir(resolved):
+            raise DatabaseError(
+                f"{out}: is not a sparsemocap database (no manifest.json saying so); --force replaces "
+                "only a database, so it is left alone"
+            )
+        if not os.access(resolved, os.W_OK | os.X_OK):
+            raise DatabaseError(f"{out}: cannot write in this database directory (permission denied)")
+        return resolved
+    parent = resolved.parent
+    existing = next((a for a in (parent, *parent.parents) if a.exists()), None)
+    if existing is None or not existing.is_dir():
+        raise DatabaseError(f"{out}: its parent {existing} is not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise DatabaseError(f"{out}: cannot create it, {existing} is not writable (permission denied)")
+    return None
+
+
+# --------------------------------------------------------------------------- writing
+
+#: Seconds the files of a replaced generation stay after the manifest swap, so
+#: that a reader that read the old manifest just before still opens its arrays.
+OLD_GENERATION_GRACE = 1.0
+_GEN_FILE_RE = re.compile(r"^(?P<name>[a-z_]+)(?:\.(?P<gen>g[0-9a-f]+))?\.npy$")
+
+
+def _new_generation() -> str:
+    return f"g{time.time_ns():x}"
+
+
+@contextmanager
+def _locked(directory: Path) -> Iterator[None]:
+    """An exclusive lock on a database directory for one build (flock on the
+    directory itself: no lock file, released if the process dies)."""
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        try:
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise DatabaseError(f"{directory}: another build is writing this database") from None
+        except ImportError:  # pragma: no cover - not POSIX
+            pass
+        yield
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some file systems refuse
+        pass
+    finally:
+        os.close(fd)
+
+
+def _check_clips(clips: Sequence[ClipArrays | ClipShard]) -> Skeleton:
     reference = clips[0].skeleton
     for c in clips:
         if not c.skeleton.same_topology(reference):
@@ -203,37 +369,141 @@ def write_database(
                 f"clip {c.info.name!r} ({c.info.source}) has skeleton {c.skeleton.name!r} whose "
                 f"joints differ from {reference.name!r}; one database holds one skeleton layout"
             )
-    n_total = sum(c.info.length for c in clips)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    try:
-        table = _write_arrays(tmp, clips, n_total, reference)
-        manifest = {
-            "format": FORMAT_NAME,
-            "schema_version": SCHEMA_VERSION,
-            "package_version": __version__,
-            "created": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "fps": float(fps),
-            "n_frames": n_total,
-            "sensor_step": sensor_step,
-            "gravity": list(GRAVITY),
-            "skeleton": reference.to_dict(),
-            "sites": _sites_json(clips[0].sites),
-            "clips": [asdict(c) for c in _clip_table(clips)],
-            "arrays": table,
-        }
-        with (tmp / "manifest.json").open("w", encoding="utf-8") as fh:
-            json.dump(manifest, fh, indent=1)
-            fh.flush()
-            os.fsync(fh.fileno())
-        _replace_dir(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    return reference
+
+
+def write_database(
+    out_dir: str | Path,
+    clips: Sequence[ClipArrays | ClipShard],
+    fps: float,
+    sensor_step: int | None = None,
+    overwrite: bool = False,
+    inputs: Sequence[str | Path] = (),
+    grace: float | None = None,
+) -> Path:
+    """Write clips (from :func:`clip_arrays`, or shards) as a database directory, atomically.
+
+    A new database is assembled under ``.NAME.tmp-PID-…`` beside ``out_dir``
+    and renamed into place.  An existing one (``overwrite``; it must be a
+    sparsemocap database, see :func:`check_output`) is rebuilt *in place*:
+    the new arrays are written under new file names (``NAME.GEN.npy``) beside
+    the old ones and the manifest — which names the files — is replaced by
+    one rename, so a reader sees the old database or the new one, never a
+    mix; the old generation's files are removed ``grace`` seconds later
+    (:data:`OLD_GENERATION_GRACE`).  All clips must share the node names and
+    parents of the first clip's skeleton.
+
+    Raises:
+        DatabaseError: no clips, mismatched skeletons, or an output refused by
+            :func:`check_output`.
+    """
+    out_dir = Path(out_dir)
+    if not clips:
+        raise DatabaseError(f"{out_dir}: no clips to write")
+    existing = check_output(out_dir, overwrite, inputs)
+    reference = _check_clips(clips)
+    if existing is None:
+        _write_new(out_dir, clips, fps, sensor_step, reference)
+    else:
+        _rebuild_in_place(existing, clips, fps, sensor_step, reference, grace)
     return out_dir
 
 
-def _clip_table(clips: Sequence[ClipArrays]) -> list[ClipInfo]:
+def _manifest(
+    clips: Sequence[ClipArrays | ClipShard], fps: float, sensor_step: int | None, skeleton: Skeleton, table
+) -> dict:
+    return {
+        "format": FORMAT_NAME,
+        "schema_version": SCHEMA_VERSION,
+        "package_version": __version__,
+        "created": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "fps": float(fps),
+        "n_frames": sum(c.info.length for c in clips),
+        "sensor_step": sensor_step,
+        "gravity": list(GRAVITY),
+        "skeleton": skeleton.to_dict(),
+        "sites": _sites_json(clips[0].sites),
+        "clips": [asdict(c) for c in _clip_table(clips)],
+        "arrays": table,
+    }
+
+
+def _write_new(
+    out_dir: Path, clips: Sequence, fps: float, sensor_step: int | None, skeleton: Skeleton
+) -> None:
+    sweep_temporaries(out_dir, also=(".old-",))
+    tmp = make_temporary_dir(out_dir)
+    try:
+        table = _write_arrays(tmp, clips, sum(c.info.length for c in clips), skeleton)
+        atomic_write_text(
+            tmp / "manifest.json", json.dumps(_manifest(clips, fps, sensor_step, skeleton, table), indent=1)
+        )
+        _fsync_dir(tmp)
+        try:
+            os.rename(tmp, out_dir)
+        except OSError as exc:
+            raise DatabaseError(f"{out_dir}: appeared while the database was built ({exc.strerror})") from exc
+        _fsync_dir(out_dir.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _generation_files(directory: Path) -> dict[str, list[Path]]:
+    """Array files of any generation in a database directory, by array name."""
+    found: dict[str, list[Path]] = {}
+    for p in directory.iterdir():
+        m = _GEN_FILE_RE.match(p.name)
+        if m and m["name"] in ARRAY_SPECS:
+            found.setdefault(m["name"], []).append(p)
+    return found
+
+
+def _referenced(directory: Path) -> set[str]:
+    try:
+        manifest = json.loads((directory / "manifest.json").read_text(encoding="utf-8"))
+        return {str(a["file"]) for a in manifest["arrays"].values()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return set()
+
+
+def _remove_unreferenced(directory: Path, keep: set[str]) -> None:
+    """Remove array files of other generations (a killed build's, a replaced
+    one's) and stale manifest temporaries; only names of this format."""
+    sweep_temporaries(directory / "manifest.json")
+    for files in _generation_files(directory).values():
+        for p in files:
+            if p.name not in keep:
+                p.unlink(missing_ok=True)
+
+
+def _rebuild_in_place(
+    directory: Path,
+    clips: Sequence,
+    fps: float,
+    sensor_step: int | None,
+    skeleton: Skeleton,
+    grace: float | None,
+) -> None:
+    with _locked(directory):
+        old = _referenced(directory)
+        _remove_unreferenced(directory, old)  # a killed build's generation
+        gen = _new_generation()
+        try:
+            table = _write_arrays(directory, clips, sum(c.info.length for c in clips), skeleton, gen)
+            manifest = _manifest(clips, fps, sensor_step, skeleton, table)
+            _fsync_dir(directory)
+            atomic_write_text(directory / "manifest.json", json.dumps(manifest, indent=1))  # the swap
+            _fsync_dir(directory)
+        except BaseException:
+            _remove_unreferenced(directory, old)
+            raise
+        new = {e["file"] for e in table.values()}
+        time.sleep(OLD_GENERATION_GRACE if grace is None else grace)
+        _remove_unreferenced(directory, new)
+
+
+def _clip_table(clips: Sequence[ClipArrays | ClipShard]) -> list[ClipInfo]:
     table, start = [], 0
     for c in clips:
         info = c.info
@@ -246,39 +516,70 @@ def _clip_table(clips: Sequence[ClipArrays]) -> list[ClipInfo]:
     return table
 
 
+def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
+    )
+    return buf.getvalue()
+
+
 def _write_arrays(
-    tmp: Path, clips: Sequence[ClipArrays], n_total: int, skeleton: Skeleton
+    directory: Path,
+    clips: Sequence[ClipArrays | ClipShard],
+    n_total: int,
+    skeleton: Skeleton,
+    generation: str | None = None,
 ) -> dict[str, dict]:
-    """Write every array into ``tmp`` clip by clip (no concatenated copy in memory)."""
+    """Write every array into ``directory`` clip by clip, in clip order (each
+    shard mapped once, no concatenated copy in memory), hashing the bytes as
+    they are written.  Files are ``NAME.npy``, or ``NAME.GENERATION.npy`` for
+    an in-place rebuild."""
     n_sites, n_nodes = len(clips[0].sites), skeleton.n_nodes
-    table: dict[str, dict] = {}
-    for name, (dtype, code) in ARRAY_SPECS.items():
-        shape = (n_total, *_trailing(code, n_sites, n_nodes))
-        path = tmp / f"{name}.npy"
-        out = np.lib.format.open_memmap(path, mode="w+", dtype=np.dtype(dtype), shape=shape)
-        row = 0
+    specs = {
+        name: (np.dtype(dtype), _trailing(code, n_sites, n_nodes))
+        for name, (dtype, code) in ARRAY_SPECS.items()
+    }
+    names = {n: f"{n}.npy" if generation is None else f"{n}.{generation}.npy" for n in specs}
+    digests = {n: hashlib.sha256() for n in specs}
+    with ExitStack() as stack:
+        files = {n: stack.enter_context(open(directory / names[n], "wb")) for n in specs}
+
+        def put(name: str, data) -> None:  # type: ignore[no-untyped-def]
+            files[name].write(data)
+            digests[name].update(data)
+
+        for n, (dt, trailing) in specs.items():
+            put(n, _npy_header(dt, (n_total, *trailing)))
         for index, c in enumerate(clips):
+            arrays = c.open() if isinstance(c, ClipShard) else c.arrays
             n = c.info.length
-            if name == "clip_index":
-                out[row : row + n] = index
-            else:
-                out[row : row + n] = c.arrays[name]
-            row += n
-        out.flush()
-        del out
-        table[name] = {"file": path.name, "dtype": dtype, "shape": list(shape), "sha256": _sha256(path)}
+            for name, (dt, trailing) in specs.items():
+                if name == "clip_index":
+                    block = np.full(n, index, dtype=dt)
+                else:
+                    block = np.ascontiguousarray(arrays[name], dtype=dt)
+                if block.shape != (n, *trailing):
+                    raise DatabaseError(
+                        f"clip {c.info.name!r}: array {name!r} has shape {list(block.shape)}, "
+                        f"expected {[n, *trailing]}"
+                    )
+                if block.size:
+                    put(name, memoryview(block).cast("B"))
+            del arrays
+        for fh in files.values():
+            fh.flush()
+            os.fsync(fh.fileno())
+    table: dict[str, dict] = {}
+    for name, (_dt, trailing) in specs.items():
+        os.chmod(directory / names[name], file_mode())
+        table[name] = {
+            "file": names[name],
+            "dtype": ARRAY_SPECS[name][0],
+            "shape": [n_total, *trailing],
+            "sha256": digests[name].hexdigest(),
+        }
     return table
-
-
-def _replace_dir(tmp: Path, out_dir: Path) -> None:
-    """Rename ``tmp`` to ``out_dir``; an existing ``out_dir`` is removed only after."""
-    if out_dir.exists():
-        old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-        os.replace(out_dir, old)
-        os.replace(tmp, out_dir)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out_dir)
 
 
 def build_database(
@@ -293,8 +594,18 @@ def build_database(
     jobs: int = 1,
     overwrite: bool = False,
     progress: ProgressCallback | None = None,
+    scheduler: str | None = None,
+    dask_local: int | None = None,
+    skip_errors: bool = False,
+    report: dict | None = None,
 ) -> MotionDatabase:
     """Build a database from mocap files and folders and open it.
+
+    Takes are computed in parallel (``jobs`` local processes with joblib,
+    or Dask workers), each written by its worker to a shard file in a
+    staging folder beside ``out_dir``; the shards are merged in the order of
+    the inputs, so the arrays are byte-identical whatever the number or kind
+    of workers.
 
     Args:
         inputs: ``.amc``/``.bvh`` files or folders searched recursively.
@@ -306,10 +617,25 @@ def build_database(
         step: central-difference half-width in source frames (default
             :func:`default_step` of each file's rate).
         units: length unit of BVH files (ASF states its own).
-        jobs: worker processes for reading and simulating.
-        overwrite: replace an existing database.
+        jobs: local worker processes for reading and simulating.
+        overwrite: replace an existing database (only a database, see
+            :func:`check_output`).
         progress: ``progress(done, total, what)`` callback.
+        scheduler: address of a Dask scheduler to run the takes on (the
+            staging folder beside ``out_dir`` must be shared with the workers).
+        dask_local: start a local Dask cluster of this many worker processes.
+        skip_errors: build from the readable takes when some cannot be read
+            (they are listed in ``report["failed"]``); otherwise every failed
+            take is named in the error and nothing is written.
+        report: a dict that receives ``failed`` (list of ``{file, error}``).
+
+    Raises:
+        DatabaseError: an output refused before any work, no takes, or
+            takes that failed (unless ``skip_errors``).
     """
+    from .parallel import Runner
+
+    check_output(out_dir, overwrite, inputs)
     excluded = set(exclude_performers)
     entries = [e for e in discover(inputs, asf=asf, labels=labels) if e.performer not in excluded]
     if not entries:
@@ -317,8 +643,26 @@ def build_database(
             "no mocap files found in the inputs"
             + (" after excluding " + ", ".join(sorted(excluded)) if excluded else "")
         )
-    clips = _compute_clips(entries, fps, step, units, jobs, progress)
-    write_database(out_dir, clips, fps, sensor_step=step, overwrite=overwrite)
+    out_dir = Path(out_dir)
+    sweep_temporaries(out_dir, also=(".old-",))
+    sweep_temporaries(out_dir.resolve().parent / f"{out_dir.name}.shards")
+    staging = make_temporary_dir(out_dir.resolve().parent / f"{out_dir.name}.shards")
+    try:
+        with Runner(jobs=jobs, scheduler=scheduler, dask_local=dask_local) as runner:
+            clips, failed = _compute_clips(entries, fps, step, units, runner, progress, staging)
+        if report is not None:
+            report["failed"] = [asdict(f) for f in failed]
+        if failed and not skip_errors:
+            lines = "\n".join(f"  {f.file}: {f.error}" for f in failed)
+            raise DatabaseError(
+                f"{len(failed)} of {len(entries)} takes could not be read (nothing written; "
+                f"--skip-errors builds from the others):\n{lines}"
+            )
+        if not clips:
+            raise DatabaseError("no take could be read; nothing written")
+        write_database(out_dir, clips, fps, sensor_step=step, overwrite=overwrite, inputs=inputs)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return MotionDatabase.open(out_dir, verify=False)
 
 
@@ -327,25 +671,20 @@ def _compute_clips(
     fps: float,
     step: int | None,
     units: str | float,
-    jobs: int,
+    runner,
     progress: ProgressCallback | None,
-) -> list[ClipArrays]:
-    total = len(entries)
-    if jobs <= 1:
-        clips = []
-        for done, entry in enumerate(entries, 1):
-            clips.append(_load_and_compute(entry, fps, step, units))
-            if progress:
-                progress(done, total, entry.path.name)
-        return clips
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(_load_and_compute, e, fps, step, units) for e in entries]
-        clips = []
-        for done, (entry, fut) in enumerate(zip(entries, futures), 1):
-            clips.append(fut.result())
-            if progress:
-                progress(done, total, entry.path.name)
-        return clips
+    staging: Path,
+) -> tuple[list[ClipShard], list[TakeFailure]]:
+    """Every take's shard (in input order) and the takes that failed."""
+    tasks = [(i, e, fps, step, units, str(staging)) for i, e in enumerate(entries)]
+    results: list = [None] * len(tasks)
+    for done, (i, result) in enumerate(runner.map(compute_take_shard, tasks), 1):
+        results[i] = result
+        if progress:
+            progress(done, len(tasks), entries[i].path.name)
+    clips = [r for r in results if isinstance(r, ClipShard)]
+    failed = [r for r in results if isinstance(r, TakeFailure)]
+    return clips, failed
 
 
 class MotionDatabase:

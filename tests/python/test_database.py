@@ -177,7 +177,7 @@ def test_interrupted_build_leaves_nothing(
     def boom(*args, **kwargs):  # noqa: ANN001, ANN002, ANN003
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(database, "_sha256", boom)
+    monkeypatch.setattr(database, "_npy_header", boom)  # interrupted while writing the arrays
     with pytest.raises(KeyboardInterrupt):
         build_database([corpus], tmp_path / "db")
     assert list(tmp_path.iterdir()) == []
