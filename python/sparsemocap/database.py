@@ -114,8 +114,8 @@ def clip_arrays(motion: Motion, fps: float = 30.0, step: int | None = None) -> C
     step = default_step(motion.fps) if step is None else step
     left, right = hip_nodes(motion.skeleton)
 
-    pos_src, ori_src = site_kinematics(motion, sites)
-    pose_src = motion_positions(motion)
+    pose_src = motion_positions(motion)  # computed once, shared with the sites' kinematics
+    pos_src, ori_src = site_kinematics(motion, sites, pose_src)
     heading_src = heading_rotation(pose_src.positions[:, left], pose_src.positions[:, right])
     acc_src = specific_force(pos_src, ori_src, motion.fps, step)
     free_src = free_acceleration(pos_src, heading_src, motion.fps, step)
@@ -128,7 +128,7 @@ def clip_arrays(motion: Motion, fps: float = 30.0, step: int | None = None) -> C
     pose = motion_positions(clip)
     root = clip.root_translation
     heading = heading_rotation(pose.positions[:, left], pose.positions[:, right])
-    site_pos, site_ori = site_kinematics(clip, sites)
+    site_pos, site_ori = site_kinematics(clip, sites, pose)
     inv_heading = heading.inv()
     site_ori_h = np.stack(
         [(inv_heading * Rotation.from_quat(site_ori[:, s])).as_quat() for s in range(len(sites))], axis=1

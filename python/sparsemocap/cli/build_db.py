@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 
@@ -53,11 +54,47 @@ def register(sub: argparse._SubParsersAction) -> None:
         "accelerations (default: about 1/30 s at each file's rate)",
     )
     p.add_argument(
-        "--jobs", "-j", type=int, default=1, help="worker processes for reading files (default: 1)"
+        "--jobs",
+        "-j",
+        type=int,
+        default=1,
+        help="local worker processes reading and simulating the takes (default: 1); the arrays are "
+        "identical whatever the number",
     )
-    p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
+    add_dask_arguments(p)
+    p.add_argument(
+        "--skip-errors",
+        action="store_true",
+        help="build from the readable takes when some cannot be read (they are listed in the summary); "
+        "by default every unreadable take is named and nothing is written",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace OUT_DIR if it is a sparsemocap database (in place, atomically for readers); "
+        "anything else is never replaced",
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)
+
+
+def add_dask_arguments(p: argparse.ArgumentParser) -> None:
+    """``--scheduler`` / ``--dask-local`` (shared with ``evaluate``)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run the per-take work on the Dask workers of this scheduler (tcp://host:8786); needs "
+        "sparsemocap[dask] and a folder shared with the workers (OUT_DIR's)",
+    )
+    g.add_argument(
+        "--dask-local",
+        metavar="N",
+        type=int,
+        default=None,
+        help="start a local Dask cluster of N worker processes (loopback only) for the per-take work",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
 
     progress, close = tqdm_progress("build-db", args.quiet)
     t0 = time.perf_counter()
+    report: dict = {}
     try:
         db = build_database(
             args.inputs,
@@ -79,11 +117,18 @@ def run(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             overwrite=args.force,
             progress=progress,
+            scheduler=args.scheduler,
+            dask_local=args.dask_local,
+            skip_errors=args.skip_errors,
+            report=report,
         )
     finally:
         close()
+    for f in report.get("failed", []):
+        print(f"sparsemocap build-db: skipped {f['file']}: {f['error']}", file=sys.stderr)
     if not args.quiet:
         summary = db.summary()
         summary["build_seconds"] = round(time.perf_counter() - t0, 2)
+        summary["skipped"] = report.get("failed", [])
         print(json.dumps(summary, indent=2))
     return 0

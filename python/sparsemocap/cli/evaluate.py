@@ -144,8 +144,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-j",
         type=int,
         default=None,
-        help="worker processes for the experiments (default: all cores)",
+        help="worker processes: for --db, one test take per task (default: 1); for the "
+        "experiments (default: all cores)",
     )
+    from .build_db import add_dask_arguments
+
+    add_dask_arguments(exp)
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=run)
 
@@ -193,6 +197,8 @@ _OPTIONS = (
     ("--plot-take", "plot_take"),
     ("--take", "take"),
     ("--jobs", "jobs"),
+    ("--scheduler", "scheduler"),
+    ("--dask-local", "dask_local"),
 )
 _DEFAULTS = {"protocol": "lopo", "seed": 0, "sensors": "lwrist,rwrist,lankle,rankle"}
 
@@ -245,7 +251,10 @@ def _run_evaluation(args: argparse.Namespace) -> int:
         from ..errors import SparsemocapError
 
         raise SparsemocapError(f"no mocap files in {', '.join(args.inputs)}")
+    from ..parallel import Runner
+
     progress, close = tqdm_progress("evaluate", args.quiet)
+    runner = Runner(jobs=args.jobs or 1, scheduler=args.scheduler, dask_local=args.dask_local)
     try:
         ev = evaluate_database(
             db,
@@ -260,9 +269,13 @@ def _run_evaluation(args: argparse.Namespace) -> int:
             seed=args.seed,
             compare=not args.no_compare,
             progress=progress,
+            runner=runner,
         )
     finally:
+        runner.close()
         close()
+    for f in ev.failed:
+        print(f"sparsemocap evaluate: skipped {f['file']}: {f['error']}", file=sys.stderr)
     doc = write_evaluation(ev, args.out, command=_command(args), plot_take=args.plot_take)
     if not args.quiet:
         summary = {
@@ -307,8 +320,13 @@ def _run_experiments(args: argparse.Namespace) -> int:
         if args.quiet
         else (lambda msg: print(f"sparsemocap evaluate: {msg}", file=sys.stderr, flush=True))
     )
+    from ..parallel import Runner
+
     progress, close = tqdm_progress("experiments", args.quiet)
     t0 = time.perf_counter()
+    workers = Runner(
+        jobs=args.jobs or os.cpu_count() or 1, scheduler=args.scheduler, dask_local=args.dask_local
+    )
     try:
         runner = ExperimentRunner(
             args.data,
@@ -320,9 +338,11 @@ def _run_experiments(args: argparse.Namespace) -> int:
             labels=args.labels,
             log=log,
             progress=progress,
+            runner=workers,
         )
         doc = run_experiments(runner, names, take=args.take)
     finally:
+        workers.close()
         close()
     write_experiments(doc, args.out, command=_command(args))
     if not args.quiet:

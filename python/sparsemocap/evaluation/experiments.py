@@ -41,9 +41,7 @@ import time
 import warnings
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, replace
-from multiprocessing import get_all_start_methods, get_context
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -53,6 +51,7 @@ from .. import __version__
 from ..database import MotionDatabase, build_database
 from ..errors import SparsemocapError
 from ..mocap_files import MocapFile, discover, load_motion
+from ..parallel import Runner, describe
 from ..progress import ProgressCallback
 from ..reconstruction import MODES, Reconstructor
 from ..sensors.noise import SensorErrorModel, get_preset
@@ -466,11 +465,14 @@ def _run_takes(
     allow_overlap: bool,
     shared: _Baselines | None = None,
     progress: Callable[[], None] | None = None,
+    reconstructors: dict[str, Reconstructor] | None = None,
 ) -> list[TakeResult]:
-    """Every requested method and baseline on every take against ``db``."""
+    """Every requested method and baseline on every take against ``db``
+    (``reconstructors``: one per method, kept by the caller across calls with
+    the same database, sensors and settings)."""
     shared = shared or _Baselines(db)
     out: list[TakeResult] = []
-    reconstructors: dict[str, Reconstructor] = {}
+    reconstructors = {} if reconstructors is None else reconstructors
     for take in takes:
         signals = perturb_signals(take.signals, model, seed, take.name).select(list(sensors))
         fold_db, mask = without_take(db, take) if leave_take_out else (db, None)
@@ -574,6 +576,8 @@ class Evaluation:
     protocol: dict
     noise: dict | None
     wall_seconds: float
+    failed: list[dict] = field(default_factory=list)
+    workers: str = "this process"
 
     @property
     def main(self) -> list[TakeResult]:
@@ -597,6 +601,7 @@ def evaluate_database(
     compare: bool = True,
     baselines: Sequence[str] = BASELINE_METHODS,
     progress: ProgressCallback | None = None,
+    runner: Runner | None = None,
 ) -> Evaluation:
     """Evaluate the reconstruction (and the baselines) on held-out takes.
 
@@ -614,6 +619,11 @@ def evaluate_database(
         seed: base seed of the sensor errors (per take, see :func:`perturb_signals`).
         compare: also run the other variant (without / with reconstruction).
         baselines: which of :data:`BASELINE_METHODS` to run.
+        runner: run the takes on local worker processes or Dask workers
+            (:class:`~sparsemocap.parallel.Runner`; the database must be a
+            directory they can open).  The numbers are those of a run in this
+            process; a take that cannot be read is listed in ``failed`` and
+            the others go on.
 
     Raises:
         SparsemocapError: a test take (or, under ``lopo`` without
@@ -631,10 +641,43 @@ def evaluate_database(
     loto = protocol == "loto"
     if not loto:
         check_held_out(db, files, allow_overlap=allow_overlap)
-    takes = prepare_takes(files, db, sensors)
     model = perturbation_model(noise, misalignment_deg)
     main = METHODS[0] if reconstruct else METHODS[1]
     methods = [main] + ([m for m in METHODS if m != main] if compare else [])
+    if runner is not None and (runner.uses_dask or runner.jobs > 1):
+        results, performers, failed = _evaluate_on_workers(
+            runner,
+            db,
+            files,
+            sensors,
+            settings,
+            methods,
+            list(baselines),
+            model,
+            seed,
+            loto,
+            allow_overlap or loto,
+            progress,
+        )
+        return _evaluation(
+            db,
+            main,
+            methods,
+            baselines,
+            results,
+            sensors,
+            settings,
+            protocol,
+            loto,
+            allow_overlap,
+            performers,
+            model,
+            seed,
+            t_start,
+            failed,
+            runner,
+        )
+    takes = prepare_takes(files, db, sensors)
     done = [0]
 
     def tick() -> None:
@@ -660,6 +703,42 @@ def evaluate_database(
         _Baselines(db),
         tick,
     )
+    return _evaluation(
+        db,
+        main,
+        methods,
+        baselines,
+        results,
+        sensors,
+        settings,
+        protocol,
+        loto,
+        allow_overlap,
+        sorted({t.performer for t in takes}),
+        model,
+        seed,
+        t_start,
+    )
+
+
+def _evaluation(
+    db: MotionDatabase,
+    main: str,
+    methods: Sequence[str],
+    baselines: Sequence[str],
+    results: Sequence[TakeResult],
+    sensors: tuple[str, ...],
+    settings: dict,
+    protocol: str,
+    loto: bool,
+    allow_overlap: bool,
+    test_performers: list[str],
+    model: SensorErrorModel | None,
+    seed: int,
+    t_start: float,
+    failed: list[dict] | None = None,
+    runner: Runner | None = None,
+) -> Evaluation:
     by_method = {m: [r for r in results if r.method == m] for m in [*methods, *baselines]}
     proto = {
         "name": protocol,
@@ -676,14 +755,107 @@ def evaluate_database(
         "database_frames": db.n_frames,
         "database_clips": len(db.clips),
         "database_performers": db.performers,
-        "test_performers": sorted({t.performer for t in takes}),
+        "test_performers": test_performers,
     }
     noise_info = (
         None
         if model is None
         else {"model": model.name, "seed": int(seed), "misalignment_deg": model.misalignment_deg}
     )
-    return Evaluation(main, by_method, sensors, settings, proto, noise_info, time.perf_counter() - t_start)
+    where = "this process" if runner is None else describe(runner.jobs, runner.scheduler, runner.dask_local)
+    return Evaluation(
+        main,
+        by_method,
+        sensors,
+        settings,
+        proto,
+        noise_info,
+        time.perf_counter() - t_start,
+        list(failed or []),
+        where,
+    )
+
+
+def _evaluate_on_workers(
+    runner: Runner,
+    db: MotionDatabase,
+    files: Sequence[MocapFile],
+    sensors: tuple[str, ...],
+    settings: dict,
+    methods: Sequence[str],
+    baselines: Sequence[str],
+    model: SensorErrorModel | None,
+    seed: int,
+    loto: bool,
+    allow_overlap: bool,
+    progress: ProgressCallback | None,
+) -> tuple[list[TakeResult], list[str], list[dict]]:
+    """Every take as one task (``_evaluate_take``); results in the order of ``files``."""
+    if db.manifest.get("subset_of") or not (Path(db.path) / "manifest.json").is_file():
+        raise SparsemocapError(f"{db.path}: workers need a database directory, not an in-memory subset")
+    db_path = str(Path(db.path).resolve())
+    frozen = tuple(sorted(settings.items()))
+    tasks = [
+        (db_path, f, sensors, frozen, tuple(methods), tuple(baselines), model, seed, loto, allow_overlap)
+        for f in files
+    ]
+    out: list = [None] * len(tasks)
+    for n, (i, result) in enumerate(runner.map(_evaluate_take, tasks), 1):
+        out[i] = result
+        if progress:
+            progress(n, len(tasks), Path(files[i].path if isinstance(files[i], MocapFile) else files[i]).name)
+    results = [r for o in out if not isinstance(o, dict) for r in o[0]]
+    performers = sorted({o[1] for o in out if not isinstance(o, dict)})
+    failed = [o for o in out if isinstance(o, dict)]
+    if not results:
+        lines = "; ".join(f"{f['file']}: {f['error']}" for f in failed[:5])
+        raise SparsemocapError(f"no test take could be evaluated ({lines})")
+    return results, performers, failed
+
+
+def _evaluate_take(
+    db_path: str,
+    file: MocapFile,
+    sensors: tuple[str, ...],
+    settings: tuple[tuple[str, object], ...],
+    methods: tuple[str, ...],
+    baselines: tuple[str, ...],
+    model: SensorErrorModel | None,
+    seed: int,
+    loto: bool,
+    allow_overlap: bool,
+) -> tuple[list[TakeResult], str] | dict:
+    """Worker task: one test take, every method and baseline (the database,
+    its baselines' caches and one reconstructor per method kept per process,
+    as a run in one process keeps them).  An unreadable take gives
+    ``{"file", "error"}``."""
+    db = _worker_db(db_path)
+    path = file.path if isinstance(file, MocapFile) else Path(file)
+    try:
+        take = prepare_takes([file], db, sensors)[0]
+    except (SparsemocapError, OSError, ValueError) as exc:
+        return {"file": str(path), "error": f"{type(exc).__name__}: {exc}"}
+    if loto:
+        _, mask = without_take(db, take)
+        check_held_out(db, take.truth, mask=mask, allow_overlap=True)
+    shared = _WORKER["baselines"].setdefault(db_path, _Baselines(db))
+    recs = _WORKER.setdefault("reconstructors", {}).setdefault((db_path, sensors, repr(settings)), {})
+    results = _run_takes(
+        db,
+        [take],
+        sensors,
+        dict(settings),
+        methods,
+        baselines,
+        model,
+        seed,
+        loto,
+        allow_overlap,
+        shared,
+        None,
+        recs,
+    )
+    return results, take.performer
 
 
 # --------------------------------------------------------------------------- experiments
@@ -710,9 +882,17 @@ _WORKER: dict = {"db": {}, "takes": {}, "baselines": {}}
 
 
 def _worker_db(path: str) -> MotionDatabase:
-    if path not in _WORKER["db"]:
-        _WORKER["db"][path] = MotionDatabase.open(path, verify=False)
-    return _WORKER["db"][path]
+    """The database at ``path``, opened once per worker process (again when
+    it was rebuilt since: a worker outlives one run)."""
+    st = (Path(path) / "manifest.json").stat()
+    stamp = (st.st_ino, st.st_mtime_ns)
+    cached = _WORKER["db"].get(path)
+    if cached is None or cached[0] != stamp:
+        for cache in (_WORKER["takes"], _WORKER["baselines"], _WORKER.get("reconstructors", {})):
+            for key in [k for k in cache if k == path or (isinstance(k, tuple) and k[0] == path)]:
+                del cache[key]
+        cached = _WORKER["db"][path] = (stamp, MotionDatabase.open(path, verify=False))
+    return cached[1]
 
 
 def _run_task(task: _Task) -> tuple[_Task, list[TakeResult], float]:
@@ -791,6 +971,7 @@ class ExperimentRunner:
         labels: str | os.PathLike | None = None,
         log: Callable[[str], None] | None = None,
         progress: ProgressCallback | None = None,
+        runner: Runner | None = None,
     ) -> None:
         if protocol not in PROTOCOL_NAMES:
             raise SparsemocapError(
@@ -802,6 +983,7 @@ class ExperimentRunner:
         self.settings = reconstructor_settings(**(settings or {}))
         self.seed = int(seed)
         self.jobs = max(1, int(jobs))
+        self.runner = runner or Runner(jobs=self.jobs)
         self.labels = labels
         self.log = log or (lambda _msg: None)
         self.progress = progress
@@ -822,7 +1004,13 @@ class ExperimentRunner:
             t0 = time.perf_counter()
             self.log(f"building database {path.name} from {len(files)} takes")
             build_database(
-                [str(f.path) for f in files], path, labels=self.labels, jobs=self.jobs, overwrite=True
+                [str(f.path) for f in files],
+                path,
+                labels=self.labels,
+                jobs=self.runner.jobs,
+                scheduler=self.runner.scheduler,
+                dask_local=self.runner.dask_local,
+                overwrite=path.exists(),
             )
             self.timings["database_seconds"] += time.perf_counter() - t0
         return str(path)
@@ -862,7 +1050,8 @@ class ExperimentRunner:
             return 0.0
         # longest first, so that two workers finish together
         tasks.sort(key=lambda t: -sum(f.path.stat().st_size for f in t.files) * (len(t.methods) + 0.3))
-        self.log(f"{what or 'runs'}: {len(tasks)} tasks on {min(self.jobs, len(tasks))} process(es)")
+        where = describe(min(self.jobs, len(tasks)), self.runner.scheduler, self.runner.dask_local)
+        self.log(f"{what or 'runs'}: {len(tasks)} tasks on {where}")
         collected: dict[tuple, list[TakeResult]] = {}
         for n, (task, results, seconds) in enumerate(self._execute(tasks), 1):
             key = (
@@ -905,18 +1094,9 @@ class ExperimentRunner:
         )
 
     def _execute(self, tasks: Sequence[_Task]):
-        if self.jobs == 1 or len(tasks) == 1:
-            for t in tasks:
-                yield _run_task(t)
-            return
-        # fork where there is fork (no re-import of the caller's main module)
-        method = "fork" if "fork" in get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(
-            max_workers=min(self.jobs, len(tasks)), mp_context=get_context(method)
-        ) as pool:
-            futures = [pool.submit(_run_task, t) for t in tasks]
-            for fut in as_completed(futures):
-                yield fut.result()
+        """``_run_task`` of every task, as they finish (local processes or Dask workers)."""
+        for _, result in self.runner.map(_run_task, [(t,) for t in tasks]):
+            yield result
 
     def results(self, sensors: Sequence[str], perturbation: str = "ideal") -> dict[str, list[TakeResult]]:
         """``{method: [TakeResult]}`` of a run (computed if needed), with the

@@ -288,6 +288,7 @@ def metrics_document(ev: Evaluation, command: str | None = None) -> dict:
         "per_class_frames": {c: v.n_frames for c, v in per_class.items()},
         "per_class_reduced_cm": {c: v.rms_reduced_cm for c, v in per_class.items()},
         "per_take": [_take_row(r) for r in main],
+        "failed_takes": list(getattr(ev, "failed", [])),
         "per_joint_cm": dict(zip(s.joint_names, s.per_joint_cm.tolist())),
         "reconstruction": {
             k: totals[k]
