@@ -131,17 +131,6 @@ def test_dask_build_and_evaluation_match_a_single_process(
     assert _compute_clips  # the merge is the one of every build
 
 
-def _dask_worker_pids() -> list[int]:
-    import psutil
-
-    me = psutil.Process()
-    return [
-        p.pid
-        for p in me.children(recursive=True)
-        if p.ppid() != me.pid and any("spawn_main" in a for a in p.cmdline())
-    ]
-
-
 @pytest.mark.slow
 def test_worker_killed_during_a_build_does_not_corrupt_it(
     serial_db: MotionDatabase, subset: list[str], tmp_path: Path
@@ -150,20 +139,19 @@ def test_worker_killed_during_a_build_does_not_corrupt_it(
     out = tmp_path / "db"
     killed: list[int] = []
 
-    def kill_one_worker_after_the_first_shard() -> None:
+    def kill_one_worker_after_the_first_shard(pid: int) -> None:
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline:
             if any(tmp_path.glob(".db.shards.tmp-*/take-*.bin")):
-                pids = _dask_worker_pids()
-                if pids:
-                    os.kill(pids[0], 9)
-                    killed.append(pids[0])
-                    return
-            time.sleep(0.05)
+                os.kill(pid, 9)  # SIGKILL: the worker dies mid-build, its tasks are lost
+                killed.append(pid)
+                return
+            time.sleep(0.02)
 
     with Runner(dask_local=2) as runner:
         runner.client().wait_for_workers(2)
-        watcher = threading.Thread(target=kill_one_worker_after_the_first_shard, daemon=True)
+        pids = sorted(runner.client().run(os.getpid).values())
+        watcher = threading.Thread(target=kill_one_worker_after_the_first_shard, args=(pids[0],), daemon=True)
         watcher.start()
         db = build_database(subset, out, scheduler=runner.client().scheduler.address)
         watcher.join(timeout=5)
