@@ -35,9 +35,7 @@ last frame row still looks complete.
 from __future__ import annotations
 
 import math
-import os
 import re
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from itertools import chain
@@ -47,6 +45,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .atomic import atomic_path
 from .errors import MocapFormatError, SparsemocapError
 from .skeleton import Motion, Skeleton
 
@@ -635,16 +634,6 @@ def write_bvh(
     # Rounding first and adding 0.0 avoids writing "-0.000000".
     data = np.round(np.hstack(blocks), int(precision)) + 0.0
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="latin-1", newline="\n") as fh:
-            fh.write("\n".join(lines) + "\n")
-            np.savetxt(fh, data, fmt=f"%.{int(precision)}f", delimiter=" ")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="latin-1", newline="\n") as fh:
+        fh.write("\n".join(lines) + "\n")
+        np.savetxt(fh, data, fmt=f"%.{int(precision)}f", delimiter=" ")

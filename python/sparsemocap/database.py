@@ -627,7 +627,8 @@ def build_database(
         skip_errors: build from the readable takes when some cannot be read
             (they are listed in ``report["failed"]``); otherwise every failed
             take is named in the error and nothing is written.
-        report: a dict that receives ``failed`` (list of ``{file, error}``).
+        report: a dict that receives ``failed`` (list of ``{file, error}``)
+            and ``seconds`` (wall time of ``discover``, ``takes``, ``merge``).
 
     Raises:
         DatabaseError: an output refused before any work, no takes, or
@@ -636,6 +637,8 @@ def build_database(
     from .parallel import Runner
 
     check_output(out_dir, overwrite, inputs)
+    report = {} if report is None else report
+    clock = time.perf_counter()
     excluded = set(exclude_performers)
     entries = [e for e in discover(inputs, asf=asf, labels=labels) if e.performer not in excluded]
     if not entries:
@@ -648,10 +651,12 @@ def build_database(
     sweep_temporaries(out_dir.resolve().parent / f"{out_dir.name}.shards")
     staging = make_temporary_dir(out_dir.resolve().parent / f"{out_dir.name}.shards")
     try:
+        seconds = report["seconds"] = {"discover": time.perf_counter() - clock}
+        clock = time.perf_counter()
         with Runner(jobs=jobs, scheduler=scheduler, dask_local=dask_local) as runner:
             clips, failed = _compute_clips(entries, fps, step, units, runner, progress, staging)
-        if report is not None:
-            report["failed"] = [asdict(f) for f in failed]
+        seconds["takes"] = time.perf_counter() - clock
+        report["failed"] = [asdict(f) for f in failed]
         if failed and not skip_errors:
             lines = "\n".join(f"  {f.file}: {f.error}" for f in failed)
             raise DatabaseError(
@@ -660,7 +665,9 @@ def build_database(
             )
         if not clips:
             raise DatabaseError("no take could be read; nothing written")
+        clock = time.perf_counter()
         write_database(out_dir, clips, fps, sensor_step=step, overwrite=overwrite, inputs=inputs)
+        seconds["merge"] = time.perf_counter() - clock
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return MotionDatabase.open(out_dir, verify=False)

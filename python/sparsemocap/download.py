@@ -82,6 +82,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
+from .atomic import atomic_write_bytes, atomic_write_text, file_mode
 from .errors import MocapFormatError, SparsemocapError
 from .progress import ProgressCallback
 
@@ -365,23 +366,13 @@ def load_registry(dest: str | os.PathLike[str]) -> dict:
 
 def _save_registry(dest: Path, registry: dict) -> None:
     dest.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX, suffix=".json", dir=dest)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(registry, fh, indent=1, sort_keys=True)
-            fh.write("\n")
-        _publish(tmp, dest / REGISTRY_NAME)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(dest / REGISTRY_NAME, json.dumps(registry, indent=1, sort_keys=True) + "\n")
 
 
 def _publish(tmp: str | Path, target: Path) -> None:
     """Rename a finished temporary file into place with the usual permissions
     (``mkstemp`` creates files readable by their owner only)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    os.chmod(tmp, file_mode())
     os.replace(tmp, target)
 
 
@@ -500,14 +491,7 @@ def _extract_zip(path: Path, f: RemoteFile, dest: Path) -> list[Path]:
             if info.is_dir() or not info.filename.lower().endswith(".amc"):
                 continue
             target = folder / Path(info.filename).name  # flat: no path from the archive is trusted
-            fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX, dir=folder)
-            try:
-                with os.fdopen(fd, "wb") as fh:
-                    fh.write(zf.read(info))
-                _publish(tmp, target)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
+            atomic_write_bytes(target, zf.read(info))
             out.append(target)
     return out
 

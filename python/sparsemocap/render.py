@@ -51,7 +51,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +58,7 @@ from typing import Any, Union
 
 import numpy as np
 
+from .atomic import atomic_path
 from .errors import SparsemocapError
 from .progress import ProgressCallback
 from .skeleton import Motion
@@ -365,18 +365,10 @@ def _check_suffix(path: Path, suffixes: tuple[str, ...], what: str) -> None:
 
 
 def _atomic_write(path: Path, write) -> None:  # type: ignore[no-untyped-def]
+    """``write(tmp)`` then rename onto ``path`` (:func:`sparsemocap.atomic.atomic_path`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        write(tmp)
 
 
 # --------------------------------------------------------------------------- GIF

@@ -130,5 +130,6 @@ def run(args: argparse.Namespace) -> int:
         summary = db.summary()
         summary["build_seconds"] = round(time.perf_counter() - t0, 2)
         summary["skipped"] = report.get("failed", [])
+        summary["phase_seconds"] = {k: round(v, 2) for k, v in report.get("seconds", {}).items()}
         print(json.dumps(summary, indent=2))
     return 0
