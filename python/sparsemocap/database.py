@@ -30,6 +30,7 @@ from .atomic import atomic_write_text, file_mode, make_temporary_dir, sweep_temp
 from .errors import DatabaseError, SparsemocapError
 from .forward_kinematics import heading_rotation, motion_positions, to_heading_frame
 from .mocap_files import MocapFile, discover, load_motion
+from .parallel import Runner
 from .progress import ProgressCallback
 from .resample import resample, resample_vectors
 from .sites import CANONICAL_SITES, SensorSite, default_sites, hip_nodes
@@ -598,6 +599,7 @@ def build_database(
     dask_local: int | None = None,
     skip_errors: bool = False,
     report: dict | None = None,
+    runner: Runner | None = None,
 ) -> MotionDatabase:
     """Build a database from mocap files and folders and open it.
 
@@ -627,6 +629,9 @@ def build_database(
         skip_errors: build from the readable takes when some cannot be read
             (they are listed in ``report["failed"]``); otherwise every failed
             take is named in the error and nothing is written.
+        runner: run the takes with this :class:`~sparsemocap.parallel.Runner`
+            (kept open: e.g. one Dask cluster for several builds) instead of
+            one made from ``jobs``, ``scheduler`` and ``dask_local``.
         report: a dict that receives ``failed`` (list of ``{file, error}``)
             and ``seconds`` (wall time of ``discover``, ``takes``, ``merge``).
 
@@ -634,8 +639,6 @@ def build_database(
         DatabaseError: an output refused before any work, no takes, or
             takes that failed (unless ``skip_errors``).
     """
-    from .parallel import Runner
-
     check_output(out_dir, overwrite, inputs)
     report = {} if report is None else report
     clock = time.perf_counter()
@@ -653,7 +656,9 @@ def build_database(
     try:
         seconds = report["seconds"] = {"discover": time.perf_counter() - clock}
         clock = time.perf_counter()
-        with Runner(jobs=jobs, scheduler=scheduler, dask_local=dask_local) as runner:
+        with ExitStack() as stack:
+            if runner is None:
+                runner = stack.enter_context(Runner(jobs=jobs, scheduler=scheduler, dask_local=dask_local))
             clips, failed = _compute_clips(entries, fps, step, units, runner, progress, staging)
         seconds["takes"] = time.perf_counter() - clock
         report["failed"] = [asdict(f) for f in failed]
@@ -678,7 +683,7 @@ def _compute_clips(
     fps: float,
     step: int | None,
     units: str | float,
-    runner,
+    runner: Runner,
     progress: ProgressCallback | None,
     staging: Path,
 ) -> tuple[list[ClipShard], list[TakeFailure]]:

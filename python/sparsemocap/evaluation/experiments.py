@@ -1007,9 +1007,7 @@ class ExperimentRunner:
                 [str(f.path) for f in files],
                 path,
                 labels=self.labels,
-                jobs=self.runner.jobs,
-                scheduler=self.runner.scheduler,
-                dask_local=self.runner.dask_local,
+                runner=self.runner,
                 overwrite=path.exists(),
             )
             self.timings["database_seconds"] += time.perf_counter() - t0
