@@ -158,3 +158,27 @@ def test_worker_killed_during_a_build_does_not_corrupt_it(
     assert killed, "no worker was killed"
     _same_database(serial_db, db)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["db"]
+
+
+def test_unreadable_test_take_is_listed_in_metrics_json(
+    serial_db: MotionDatabase, test_takes: list[str], tmp_path: Path
+) -> None:
+    from sparsemocap.evaluation.experiments import evaluate_database
+    from sparsemocap.evaluation.report import write_evaluation
+
+    bad = tmp_path / "broken.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n")
+    with Runner(jobs=2) as runner:
+        ev = evaluate_database(
+            serial_db,
+            discover([test_takes[0], str(bad)]),
+            ("lwrist", "rwrist"),
+            allow_overlap=True,
+            compare=False,
+            runner=runner,
+        )
+    write_evaluation(ev, tmp_path / "ev")
+    doc = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert doc["takes"] == 1
+    assert [f["file"] for f in doc["failed_takes"]] == [str(bad)]
+    assert doc["failed_takes"][0]["error"].startswith(("MocapFormatError", "SparsemocapError"))
