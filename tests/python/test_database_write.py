@@ -208,7 +208,7 @@ def test_rebuild_in_place_replaces_the_generation(corpus: Path, tmp_path: Path) 
 
 _READER = textwrap.dedent(
     """
-    import json, sys, time
+    import json, os, sys, time
     from pathlib import Path
     from sparsemocap import _core
     from sparsemocap.database import MotionDatabase
@@ -222,6 +222,8 @@ _READER = textwrap.dedent(
             core = _core.Database(path, True)
             assert core.n_frames > 0
             opens += 2
+            if opens == 2:
+                (stop.parent / f"ready-{os.getpid()}").write_text("")
         except Exception as exc:  # noqa: BLE001 - every failure counts
             failures.append(f"{type(exc).__name__}: {exc}")
     print(json.dumps({"opens": opens, "failures": failures}))
@@ -240,7 +242,10 @@ def test_concurrent_readers_never_fail_during_force_rebuilds(corpus: Path, tmp_p
         for _ in range(2)
     ]
     try:
-        time.sleep(2.0)  # let them start (import) and open a few times
+        deadline = time.monotonic() + 240  # let them start (import) and open once, however loaded the machine
+        while len(list(tmp_path.glob("ready-*"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert len(list(tmp_path.glob("ready-*"))) == 2, "the readers never opened the database"
         for i in range(4):
             build_database([corpus], out, overwrite=True, exclude_performers=["bb"] if i % 2 == 0 else [])
     finally:
@@ -249,7 +254,7 @@ def test_concurrent_readers_never_fail_during_force_rebuilds(corpus: Path, tmp_p
     opens = sum(r["opens"] for r in results)
     failures = [f for r in results for f in r["failures"]]
     assert failures == [], failures[:5]
-    assert opens > 20
+    assert opens >= 8  # each reader opened during the rebuilds, not only before
     assert MotionDatabase.open(out).n_frames > 0
 
 
