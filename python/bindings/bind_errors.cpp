@@ -1,5 +1,7 @@
 // C++ exceptions -> Python exceptions, with the C++ message:
 //   sparsemocap::DatabaseError    -> sparsemocap.errors.DatabaseError
+//   sparsemocap::SensorError      -> sparsemocap.errors.SensorError
+//   sparsemocap::ReconstructionError -> sparsemocap.errors.ReconstructionError
 //   sparsemocap::InvalidArgument  -> sparsemocap._core.InvalidArgumentError
 //                                    (subclass of SparsemocapError and ValueError)
 //   sparsemocap::FormatError,
@@ -24,12 +26,16 @@ namespace {
 PyObject* g_base = nullptr;
 PyObject* g_database = nullptr;
 PyObject* g_invalid = nullptr;
+PyObject* g_sensor = nullptr;
+PyObject* g_reconstruction = nullptr;
 }  // namespace
 
 void bind_errors(py::module_& m) {
   py::module_ errors = py::module_::import("sparsemocap.errors");
   py::object base = errors.attr("SparsemocapError");
   py::object database = errors.attr("DatabaseError");
+  py::object sensor = errors.attr("SensorError");
+  py::object reconstruction = errors.attr("ReconstructionError");
   py::object type = py::reinterpret_borrow<py::object>(reinterpret_cast<PyObject*>(&PyType_Type));
   py::dict ns;
   ns["__module__"] = "sparsemocap._core";
@@ -45,6 +51,8 @@ void bind_errors(py::module_& m) {
   g_base = base.release().ptr();
   g_database = database.release().ptr();
   g_invalid = invalid.release().ptr();
+  g_sensor = sensor.release().ptr();
+  g_reconstruction = reconstruction.release().ptr();
 
   py::register_exception_translator([](std::exception_ptr p) {
     if (!p) return;
@@ -52,6 +60,10 @@ void bind_errors(py::module_& m) {
       std::rethrow_exception(p);
     } catch (const DatabaseError& e) {
       PyErr_SetString(g_database, e.what());
+    } catch (const SensorError& e) {
+      PyErr_SetString(g_sensor, e.what());
+    } catch (const ReconstructionError& e) {
+      PyErr_SetString(g_reconstruction, e.what());
     } catch (const InvalidArgument& e) {
       PyErr_SetString(g_invalid, e.what());
     } catch (const Error& e) {

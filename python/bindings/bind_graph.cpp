@@ -18,6 +18,7 @@
 #include <utility>
 #include <vector>
 
+#include "array_helpers.hpp"
 #include "bindings.hpp"
 #include "sparsemocap/errors.hpp"
 #include "sparsemocap/graph.hpp"
@@ -28,10 +29,6 @@ using namespace pybind11::literals;
 namespace sparsemocap::bindings {
 
 namespace {
-
-using FloatArray = py::array_t<float, py::array::c_style | py::array::forcecast>;
-using Int32Array = py::array_t<std::int32_t, py::array::c_style | py::array::forcecast>;
-using Int64Array = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
 
 /// The graph, the arrays its kinematics view points into, and a lock.
 struct PyGraph {
@@ -60,46 +57,6 @@ std::unique_lock<std::mutex> lock_graph(PyGraph& g) {
   return lock;
 }
 
-std::string shape_of(const py::array& a) {
-  std::string s = "(";
-  for (py::ssize_t d = 0; d < a.ndim(); ++d) s += (d ? ", " : "") + std::to_string(a.shape(d));
-  return s + (a.ndim() == 1 ? ",)" : ")");
-}
-
-void check_shape(const py::array& a, const char* name, std::initializer_list<py::ssize_t> shape) {
-  bool ok = a.ndim() == static_cast<py::ssize_t>(shape.size());
-  py::ssize_t d = 0;
-  std::string want = "(";
-  for (py::ssize_t n : shape) {
-    if (ok && n >= 0 && a.shape(d) != n) ok = false;
-    want += (d ? ", " : "") + (n >= 0 ? std::to_string(n) : std::string("*"));
-    ++d;
-  }
-  want += shape.size() == 1 ? ",)" : ")";
-  if (!ok)
-    throw InvalidArgument(std::string("NeighbourhoodGraph: ") + name + " must have shape " + want +
-                          ", got " + shape_of(a));
-}
-
-ReconstructionTrigger parse_trigger(const std::string& s) {
-  if (s == "no_path_reaches_min") return ReconstructionTrigger::kNoPathReachesMin;
-  if (s == "always") return ReconstructionTrigger::kAlways;
-  throw InvalidArgument("NeighbourhoodGraph: trigger must be 'no_path_reaches_min' or 'always', got '" +
-                        s + "'");
-}
-
-AccelStencil parse_stencil(const std::string& s) {
-  if (s == "central") return AccelStencil::kCentral;
-  if (s == "backward") return AccelStencil::kBackward;
-  throw InvalidArgument("NeighbourhoodGraph: stencil must be 'central' or 'backward', got '" + s + "'");
-}
-
-const char* trigger_name(ReconstructionTrigger t) {
-  return t == ReconstructionTrigger::kAlways ? "always" : "no_path_reaches_min";
-}
-
-const char* stencil_name(AccelStencil s) { return s == AccelStencil::kBackward ? "backward" : "central"; }
-
 std::unique_ptr<PyGraph> make_graph(const py::object& clip_index, const py::object& site_positions,
                                     const py::object& site_orientations, const py::object& root_velocity,
                                     const py::object& root_height, const py::object& root_yaw_rate, double fps,
@@ -116,7 +73,7 @@ std::unique_ptr<PyGraph> make_graph(const py::object& clip_index, const py::obje
   if (clip_index.is_none()) throw InvalidArgument("NeighbourhoodGraph: clip_index is required");
   const Int32Array clips = Int32Array::ensure(clip_index);
   if (!clips) throw py::error_already_set();
-  check_shape(clips, "clip_index", {-1});
+  check_shape(clips, "NeighbourhoodGraph", "clip_index", {-1});
   const py::ssize_t n = clips.shape(0);
   view.n_frames = static_cast<std::size_t>(n);
   view.clip_index = clips.data();
@@ -132,15 +89,15 @@ std::unique_ptr<PyGraph> make_graph(const py::object& clip_index, const py::obje
     FloatArray arr = FloatArray::ensure(*objs[a]);
     if (!arr) throw py::error_already_set();
     if (a == 0) {
-      check_shape(arr, names[a], {n, -1, 3});
+      check_shape(arr, "NeighbourhoodGraph", names[a], {n, -1, 3});
       n_sites = arr.shape(1);
     } else if (a == 1) {
-      check_shape(arr, names[a], {n, n_sites, 4});
+      check_shape(arr, "NeighbourhoodGraph", names[a], {n, n_sites, 4});
       n_sites = arr.shape(1);
     } else if (a == 2) {
-      check_shape(arr, names[a], {n, 3});
+      check_shape(arr, "NeighbourhoodGraph", names[a], {n, 3});
     } else {
-      check_shape(arr, names[a], {n});
+      check_shape(arr, "NeighbourhoodGraph", names[a], {n});
     }
     ptrs[a] = arr.data();
     g->keep_alive.push_back(arr);
@@ -272,7 +229,7 @@ reconstruction edges (Cui et al. 2017). One graph per sensor stream.
 
 NeighbourhoodGraph(clip_index, site_positions, site_orientations,
     root_velocity, root_height, root_yaw_rate, fps, sites, weights=None,
-    window=8, min_path=None, max_step=4, n_paths=8, reconstruct=True,
+    window=8, min_path=None, max_step=2, n_paths=16, reconstruct=True,
     threshold=inf, trigger="no_path_reaches_min", stencil="central",
     reconstruction_cost_weight=0.0)
 
@@ -294,7 +251,7 @@ Raises InvalidArgumentError (a ValueError) on bad shapes or settings.
 )doc")
       .def(py::init(&make_graph), "clip_index"_a, "site_positions"_a, "site_orientations"_a, "root_velocity"_a,
            "root_height"_a, "root_yaw_rate"_a, "fps"_a, "sites"_a, "weights"_a = py::none(), "window"_a = 8,
-           "min_path"_a = py::none(), "max_step"_a = 4, "n_paths"_a = 8, "reconstruct"_a = true,
+           "min_path"_a = py::none(), "max_step"_a = GraphConfig{}.max_step, "n_paths"_a = GraphConfig{}.n_paths, "reconstruct"_a = true,
            "threshold"_a = std::numeric_limits<double>::infinity(), "trigger"_a = "no_path_reaches_min",
            "stencil"_a = "central", "reconstruction_cost_weight"_a = 0.0)
       .def("push", &push, "indices"_a, "distances"_a, "measured"_a = py::none(), R"doc(

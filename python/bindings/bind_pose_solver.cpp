@@ -14,6 +14,7 @@
 #include <utility>
 #include <vector>
 
+#include "array_helpers.hpp"
 #include "bindings.hpp"
 #include "sparsemocap/errors.hpp"
 #include "sparsemocap/pose_solver.hpp"
@@ -25,47 +26,14 @@ namespace sparsemocap::bindings {
 
 namespace {
 
-using DoubleArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
-
 struct PySolver {
   std::unique_ptr<PoseSolver> solver;
   std::mutex mutex;
 };
 
-std::string shape_str(const py::array& a) {
-  std::string s = "(";
-  for (py::ssize_t d = 0; d < a.ndim(); ++d) s += (d ? ", " : "") + std::to_string(a.shape(d));
-  return s + (a.ndim() == 1 ? ",)" : ")");
-}
-
 /// float64 C-contiguous copy of `obj`, checked against `shape` (-1 = any).
 DoubleArray as_doubles(const py::object& obj, const char* name, std::initializer_list<py::ssize_t> shape) {
-  DoubleArray a = DoubleArray::ensure(obj);
-  if (!a) throw py::error_already_set();
-  bool ok = a.ndim() == static_cast<py::ssize_t>(shape.size());
-  std::string want = "(";
-  py::ssize_t d = 0;
-  for (py::ssize_t n : shape) {
-    if (ok && n >= 0 && a.shape(d) != n) ok = false;
-    want += (d ? ", " : "") + (n >= 0 ? std::to_string(n) : std::string("*"));
-    ++d;
-  }
-  want += shape.size() == 1 ? ",)" : ")";
-  if (!ok) throw InvalidArgument(std::string("PoseSolver: ") + name + " must have shape " + want + ", got " + shape_str(a));
-  return a;
-}
-
-AccelStencil parse_stencil(const std::string& s) {
-  if (s == "central") return AccelStencil::kCentral;
-  if (s == "backward") return AccelStencil::kBackward;
-  throw InvalidArgument("PoseSolver: stencil must be 'central' or 'backward', got '" + s + "'");
-}
-
-const char* stencil_name(AccelStencil s) { return s == AccelStencil::kBackward ? "backward" : "central"; }
-
-std::size_t non_negative(std::int64_t v, const char* name) {
-  if (v < 0) throw InvalidArgument(std::string("PoseSolver: ") + name + " must be >= 0, got " + std::to_string(v));
-  return static_cast<std::size_t>(v);
+  return as_array<DoubleArray>(obj, "PoseSolver", name, shape);
 }
 
 std::unique_ptr<PySolver> make_solver(const py::object& parents, const py::object& offsets,
@@ -77,7 +45,7 @@ std::unique_ptr<PySolver> make_solver(const py::object& parents, const py::objec
                                       double tolerance, const std::string& control) {
   const auto par = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>::ensure(parents);
   if (!par) throw py::error_already_set();
-  if (par.ndim() != 1) throw InvalidArgument("PoseSolver: parents must be 1-D, got shape " + shape_str(par));
+  if (par.ndim() != 1) throw InvalidArgument("PoseSolver: parents must be 1-D, got shape " + shape_of(par));
   const py::ssize_t nj = par.shape(0);
   const DoubleArray off = as_doubles(offsets, "offsets", {nj, 3});
   const auto ns = static_cast<py::ssize_t>(site_joints.size());
@@ -101,19 +69,14 @@ std::unique_ptr<PySolver> make_solver(const py::object& parents, const py::objec
   cfg.w_control = w_control;
   cfg.w_prior = w_prior;
   cfg.w_smooth = w_smooth;
-  cfg.iterations = non_negative(iterations, "iterations");
+  cfg.iterations = non_negative(iterations, "PoseSolver", "iterations");
   cfg.damping = damping;
-  cfg.pca_components = non_negative(pca_components, "pca_components");
+  cfg.pca_components = non_negative(pca_components, "PoseSolver", "pca_components");
   cfg.prior_epsilon = prior_epsilon;
   cfg.smooth_order = smooth_order;
   cfg.stencil = parse_stencil(stencil);
   cfg.tolerance = tolerance;
-  if (control == "sequence")
-    cfg.control_source = ControlSource::kOutputSequence;
-  else if (control == "given")
-    cfg.control_source = ControlSource::kGiven;
-  else
-    throw InvalidArgument("PoseSolver: control must be 'sequence' or 'given', got '" + control + "'");
+  cfg.control_source = parse_control(control);
   std::vector<std::size_t> used(sites.size());
   for (std::size_t s = 0; s < used.size(); ++s) used[s] = s;
   auto out = std::make_unique<PySolver>();
@@ -145,7 +108,7 @@ py::tuple solve(PySolver& s, const py::object& candidates, const py::object& can
   if (cand.ndim() == 2) cand = as_doubles(cand.attr("reshape")(1, cand.shape(0), cand.shape(1)), "candidates", {1, nj, 4});
   cand = as_doubles(cand, "candidates", {-1, nj, 4});
   const py::ssize_t k = cand.shape(0);
-  if (k == 0) throw InvalidArgument("PoseSolver: no candidate poses given (candidates has shape " + shape_str(cand) + ")");
+  if (k == 0) throw InvalidArgument("PoseSolver: no candidate poses given (candidates has shape " + shape_of(cand) + ")");
   std::optional<DoubleArray> cw, prev;
   if (!candidate_weights.is_none()) cw = as_doubles(candidate_weights, "candidate_weights", {k});
   if (!previous.is_none()) prev = as_doubles(previous, "previous", {2, nj, 4});
@@ -155,7 +118,7 @@ py::tuple solve(PySolver& s, const py::object& candidates, const py::object& can
   if (!(meas.ndim() == 2 && meas.shape(0) == nsens && meas.shape(1) == 3) &&
       !(meas.ndim() == 1 && meas.shape(0) == 3 * nsens))
     throw InvalidArgument("PoseSolver: measured must have shape (" + std::to_string(nsens) + ", 3) or (" +
-                          std::to_string(3 * nsens) + ",), got " + shape_str(meas));
+                          std::to_string(3 * nsens) + ",), got " + shape_of(meas));
   RootMotion root;
   root.velocity = {vel.data()[0], vel.data()[1], vel.data()[2]};
   root.yaw_rate = yaw_rate;
@@ -171,7 +134,7 @@ py::tuple solve(PySolver& s, const py::object& candidates, const py::object& can
     if (!*sacc) throw py::error_already_set();
     if (sacc->size() != 3 * nsens)
       throw InvalidArgument("PoseSolver: site_accelerations must have shape (" + std::to_string(nsens) +
-                            ", 3), got " + shape_str(*sacc));
+                            ", 3), got " + shape_of(*sacc));
   }
   const double* sap = sacc ? sacc->data() : nullptr;
   py::array_t<double> pose({nj, py::ssize_t{4}});
@@ -274,7 +237,7 @@ Raises InvalidArgumentError (a ValueError) on bad shapes or settings.
            "pca_components"_a = static_cast<std::int64_t>(PoseSolverConfig{}.pca_components),
            "prior_epsilon"_a = PoseSolverConfig{}.prior_epsilon, "smooth_order"_a = PoseSolverConfig{}.smooth_order,
            "stencil"_a = "central", "tolerance"_a = PoseSolverConfig{}.tolerance,
-           "control"_a = PoseSolverConfig{}.control_source == ControlSource::kGiven ? "given" : "sequence")
+           "control"_a = control_name(PoseSolverConfig{}.control_source))
       .def("solve", &solve, "candidates"_a, "candidate_weights"_a, "previous"_a, "root_velocity"_a, "yaw_rate"_a,
            "height"_a, "measured"_a, "root_acceleration"_a = py::none(), "site_accelerations"_a = py::none(), R"doc(
 Solve the pose of frame t and append it to the history.
@@ -332,7 +295,7 @@ frame for a heading-frame root rotation).
                                d["smooth_order"] = c.smooth_order;
                                d["stencil"] = stencil_name(c.stencil);
                                d["tolerance"] = c.tolerance;
-                               d["control"] = c.control_source == ControlSource::kGiven ? "given" : "sequence";
+                               d["control"] = control_name(c.control_source);
                                return d;
                              })
       .def("__repr__", [](const PySolver& s) {

@@ -12,5 +12,6 @@ void bind_knn(pybind11::module_& m);
 void bind_database(pybind11::module_& m);
 void bind_graph(pybind11::module_& m);
 void bind_pose_solver(pybind11::module_& m);
+void bind_reconstructor(pybind11::module_& m);
 
 }  // namespace sparsemocap::bindings

@@ -10,4 +10,5 @@ PYBIND11_MODULE(_core, m) {
   sparsemocap::bindings::bind_database(m);
   sparsemocap::bindings::bind_graph(m);
   sparsemocap::bindings::bind_pose_solver(m);
+  sparsemocap::bindings::bind_reconstructor(m);
 }

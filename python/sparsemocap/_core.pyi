@@ -7,6 +7,8 @@ import numpy as np
 import numpy.typing as npt
 
 from .errors import DatabaseError as DatabaseError
+from .errors import ReconstructionError as ReconstructionError
+from .errors import SensorError as SensorError
 from .errors import SparsemocapError as SparsemocapError
 
 __version__: str
@@ -174,8 +176,8 @@ class NeighbourhoodGraph:
         weights: list[float] | None = None,
         window: int = 8,
         min_path: int | None = None,
-        max_step: int = 4,
-        n_paths: int = 8,
+        max_step: int = 2,
+        n_paths: int = 16,
         reconstruct: bool = True,
         threshold: float = ...,
         trigger: str = "no_path_reaches_min",
@@ -278,3 +280,103 @@ class PoseSolver:
     def weights(self) -> list[float]: ...
     @property
     def config(self) -> dict[str, float | int | str]: ...
+
+# --- Reconstructor and its settings (bind_reconstructor.cpp) ---
+
+DEFAULT_SENSORS: tuple[str, ...]
+
+class GraphConfig:
+    """Settings of the neighbourhood graph (C++ defaults)."""
+
+    window: int
+    min_path: int
+    max_step: int
+    n_paths: int
+    accel_edges: bool
+    threshold: float
+    trigger: str
+    stencil: str
+    reconstruction_cost_weight: float
+    def __init__(self, **fields: object) -> None: ...
+
+class PoseSolverConfig:
+    """Weights and iterations of the pose solver (C++ defaults)."""
+
+    w_control: float
+    w_prior: float
+    w_smooth: float
+    iterations: int
+    damping: float
+    pca_components: int
+    prior_epsilon: float
+    smooth_order: int
+    stencil: str
+    control: str
+    tolerance: float
+    def __init__(self, **fields: object) -> None: ...
+    def validate(self) -> None: ...
+
+class ReconstructorConfig:
+    """Every setting of the Reconstructor, with the one set of defaults."""
+
+    OPTIMISE_CANDIDATES: ClassVar[int]
+    sensors: list[str]
+    weights: list[float]
+    k: int
+    blend: int
+    mode: str
+    smoothing: str
+    smoothing_alpha: float
+    max_gap: int
+    graph: GraphConfig
+    solver: PoseSolverConfig
+    def __init__(self, **fields: object) -> None: ...
+    def validate(self) -> None: ...
+    def effective(self) -> ReconstructorConfig: ...
+
+FrameTuple = tuple[
+    npt.NDArray[np.float64],  # rotations [J, 4]
+    npt.NDArray[np.float64],  # root_translation [3]
+    npt.NDArray[np.float64],  # joint_positions [J, 3]
+    npt.NDArray[np.int64],  # database_frames [P]
+    float,  # cost
+    int,  # path_length
+    bool,  # reconstructed
+    tuple[int, ...],  # active sensors
+    list[tuple[int, int]],  # dropped (sensor, missing)
+    bool,  # held
+]
+
+class Reconstructor:
+    """The online pipeline in C++; not thread-safe (concurrent use raises ReconstructionError)."""
+
+    def __init__(self, database: Database, config: ReconstructorConfig = ...) -> None: ...
+    @staticmethod
+    def from_arrays(
+        path: str,
+        fps: float,
+        node_names: list[str],
+        node_parents: list[int],
+        node_offsets: npt.ArrayLike,
+        sites: list[tuple[str, str, object, object]],
+        arrays: dict[str, npt.ArrayLike],
+        config: ReconstructorConfig = ...,
+    ) -> Reconstructor: ...
+    def push(self, frame: npt.ArrayLike) -> FrameTuple: ...
+    def run(
+        self,
+        readings: npt.ArrayLike,
+        smoothing: str | None = None,
+        on_frame: object | None = None,
+    ) -> dict[str, object]: ...
+    def reset(self) -> None: ...
+    @property
+    def stats(self) -> dict[str, int | float]: ...
+    @property
+    def config(self) -> ReconstructorConfig: ...
+    @property
+    def active_sensors(self) -> list[int]: ...
+    @property
+    def n_nodes(self) -> int: ...
+    @property
+    def database(self) -> Database: ...

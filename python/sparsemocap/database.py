@@ -19,11 +19,12 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Callable, TypeVar
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import __version__
+from . import __version__, _core
 from .errors import DatabaseError, SparsemocapError
 from .forward_kinematics import heading_rotation, motion_positions, to_heading_frame
 from .mocap_files import MocapFile, discover, load_motion
@@ -45,6 +46,7 @@ __all__ = [
 ]
 
 SCHEMA_VERSION = 1
+T = TypeVar("T")
 FORMAT_NAME = "sparsemocap-database"
 GRAVITY = (0.0, -9.81, 0.0)
 
@@ -348,25 +350,96 @@ def _compute_clips(
         return clips
 
 
-class MotionDatabase:
-    """A database directory opened read-only, its arrays memory-mapped.
+def _field(mpath: Path, field: str, make: Callable[[], T]) -> T:
+    """``make()``, its errors turned into DatabaseError naming the manifest field."""
+    try:
+        return make()
+    except DatabaseError:
+        raise
+    except (SparsemocapError, KeyError, TypeError, ValueError, OverflowError) as exc:
+        reason = f"field {exc.args[0]!r} missing" if isinstance(exc, KeyError) else str(exc)
+        raise DatabaseError(f"{mpath}: {field}: {reason}") from None
 
-    Open it with :meth:`open`.  Arrays are exposed as read-only numpy
-    memmaps named as in the format doc (``db.accelerations``, …).
+
+def _skeleton(manifest: dict, mpath: Path) -> Skeleton:
+    """The manifest's skeleton; the optional fields that the C++ reader does
+    not check (``name``, ``bone_axes``, ``dofs``) are checked here."""
+    d = manifest["skeleton"]
+    n = len(d["names"])
+    name = d.get("name", "")
+    if not isinstance(name, str):
+        raise DatabaseError(f"{mpath}: skeleton.name: expected a string, found {type(name).__name__}")
+    axes = d.get("bone_axes")
+    if axes is not None:
+        try:
+            ok = np.asarray(axes, dtype=np.float64).shape == (n, 4)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise DatabaseError(
+                f"{mpath}: skeleton.bone_axes: expected null or {n} quaternions (rows of 4 numbers)"
+            )
+    dofs = d.get("dofs")
+    if dofs is not None and not (
+        isinstance(dofs, list)
+        and len(dofs) == n
+        and all(isinstance(x, list) and all(isinstance(c, str) for c in x) for x in dofs)
+    ):
+        raise DatabaseError(f"{mpath}: skeleton.dofs: expected null or {n} lists of channel names")
+    return Skeleton.from_dict(d)
+
+
+class MotionDatabase:
+    """A database directory opened read-only by the C++ reader.
+
+    Open it with :meth:`open`.  Arrays are read-only zero-copy numpy views of
+    the memory-mapped files (``db.accelerations``, …, named as in the format
+    doc); :attr:`core` is the :class:`sparsemocap._core.Database` they come
+    from, which the C++ pipeline reads.  An in-memory database (e.g. a subset
+    of another's clips) has ``core = None``.
     """
 
-    def __init__(self, path: Path, manifest: dict, arrays: dict[str, np.ndarray]) -> None:
-        self.path = path
+    def __init__(
+        self,
+        path: Path,
+        manifest: dict,
+        arrays: dict[str, np.ndarray],
+        core: _core.Database | None = None,
+    ) -> None:
+        self.path = Path(path)
         self.manifest = manifest
+        self.core = core
         self._arrays = arrays
+        mpath = self.path / "manifest.json"
         self.fps = float(manifest["fps"])
-        self.skeleton = Skeleton.from_dict(manifest["skeleton"])
+        self.skeleton = _field(mpath, "skeleton", lambda: _skeleton(manifest, mpath))
         self.sites = [
-            SensorSite(d["name"], d["joint"], np.asarray(d["offset"], float), np.asarray(d["mount"], float))
-            for d in manifest["sites"]
+            _field(
+                mpath,
+                f"sites[{i}]",
+                lambda d=d: SensorSite(
+                    d["name"], d["joint"], np.asarray(d["offset"], float), np.asarray(d["mount"], float)
+                ),
+            )
+            for i, d in enumerate(manifest["sites"])
         ]
         self.site_names = tuple(s.name for s in self.sites)
-        self.clips = [ClipInfo(**c) for c in manifest["clips"]]
+        self.clips = [
+            _field(
+                mpath,
+                f"clips[{i}]",
+                lambda c=c: ClipInfo(
+                    name=str(c["name"]),
+                    performer=str(c["performer"]),
+                    motion_class=str(c["motion_class"]),
+                    source=str(c.get("source", "")),
+                    source_fps=float(c.get("source_fps", 0.0)),
+                    start=int(c["start"]),
+                    length=int(c["length"]),
+                ),
+            )
+            for i, c in enumerate(manifest["clips"])
+        ]
 
     # -- opening -----------------------------------------------------------
     @classmethod
@@ -375,6 +448,10 @@ class MotionDatabase:
     ) -> MotionDatabase:
         """Open a database; refuse a missing, damaged or mismatched one.
 
+        The C++ reader (``_core.Database``) checks the manifest field by
+        field, every array's header and size and the clip table (see
+        ``cpp/include/sparsemocap/database.hpp``); nothing is read twice.
+
         Args:
             path: the database directory.
             verify: check the SHA-256 of every array (reads every byte).
@@ -382,43 +459,27 @@ class MotionDatabase:
                 same node names and parents.
 
         Raises:
-            DatabaseError: naming the file and the reason.
+            DatabaseError: naming the file, the field and the reason.
         """
         path = Path(path)
-        manifest = _read_manifest(path)
-        arrays = {}
-        n_sites, n_nodes = len(manifest["sites"]), len(manifest["skeleton"]["names"])
-        for name, (dtype, code) in ARRAY_SPECS.items():
-            arrays[name] = _open_array(
-                path,
-                manifest,
-                name,
-                dtype,
-                (manifest["n_frames"], *_trailing(code, n_sites, n_nodes)),
-                verify,
-            )
-        db = cls(path, manifest, arrays)
+        try:
+            core = _core.Database(path, verify)
+        except DatabaseError:
+            raise
+        except SparsemocapError as exc:  # a malformed file the reader did not attribute
+            raise DatabaseError(f"{path}: {exc}") from None
+        try:
+            manifest = json.loads(core.manifest_json)
+        except ValueError as exc:  # the C++ parser accepted what Python's does not
+            raise DatabaseError(f"{path / 'manifest.json'}: unreadable manifest: {exc}") from None
+        arrays = {name: core.array(name) for name in ARRAY_SPECS}
+        db = cls(path, manifest, arrays, core)
         if expect_skeleton is not None and not db.skeleton.same_topology(expect_skeleton):
             raise DatabaseError(
                 f"{path}: database skeleton {db.skeleton.name!r} does not match "
                 f"skeleton {expect_skeleton.name!r} (different joints)"
             )
-        db._check_clip_table()
         return db
-
-    def _check_clip_table(self) -> None:
-        start = 0
-        for i, c in enumerate(self.clips):
-            if c.start != start or c.length < 0:
-                raise DatabaseError(
-                    f"{self.path / 'manifest.json'}: clip {i} ({c.name}) "
-                    f"starts at {c.start}, expected {start}"
-                )
-            start += c.length
-        if start != self.n_frames:
-            raise DatabaseError(
-                f"{self.path / 'manifest.json'}: clips cover {start} frames, n_frames is {self.n_frames}"
-            )
 
     # -- contents ----------------------------------------------------------
     @property
@@ -438,6 +499,11 @@ class MotionDatabase:
     def array(self, name: str) -> np.ndarray:
         """The memory-mapped array ``name`` (see ``ARRAY_SPECS``)."""
         return self._arrays[name]
+
+    @property
+    def gravity(self) -> tuple[float, float, float]:
+        """Gravity of the database's accelerations (the manifest's), m/s², world Y-up."""
+        return tuple(float(g) for g in self.manifest["gravity"])
 
     @property
     def performers(self) -> list[str]:
@@ -491,92 +557,24 @@ class MotionDatabase:
         }
 
 
-def _read_manifest(path: Path) -> dict:
-    mpath = path / "manifest.json"
-    if not path.is_dir():
-        raise DatabaseError(f"{path}: not a database directory (does not exist)")
-    if not mpath.is_file():
-        raise DatabaseError(
-            f"{mpath}: missing; {path} is not a sparsemocap database (or its build was interrupted)"
-        )
-    try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DatabaseError(f"{mpath}: unreadable manifest: {exc}") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
-        raise DatabaseError(
-            f"{mpath}: not a sparsemocap database manifest "
-            f"(format is {manifest.get('format') if isinstance(manifest, dict) else None!r})"
-        )
-    if manifest.get("schema_version") != SCHEMA_VERSION:
-        raise DatabaseError(
-            f"{mpath}: schema version {manifest.get('schema_version')!r}, this "
-            f"sparsemocap {__version__} reads version {SCHEMA_VERSION}; rebuild the database"
-        )
-    for key in ("fps", "n_frames", "skeleton", "sites", "clips", "arrays"):
-        if key not in manifest:
-            raise DatabaseError(f"{mpath}: field {key!r} missing")
-    return manifest
-
-
-def _open_array(
-    path: Path, manifest: dict, name: str, dtype: str, shape: tuple[int, ...], verify: bool
-) -> np.ndarray:
-    entry = manifest["arrays"].get(name)
-    mpath = path / "manifest.json"
-    if entry is None:
-        raise DatabaseError(f"{mpath}: array {name!r} not listed")
-    apath = path / entry["file"]
-    if Path(entry["file"]).name != entry["file"]:
-        raise DatabaseError(f"{mpath}: array file {entry['file']!r} is not a plain file name")
-    if not apath.is_file():
-        raise DatabaseError(f"{apath}: missing")
-    if entry["dtype"] != dtype or tuple(entry["shape"]) != shape:
-        raise DatabaseError(
-            f"{mpath}: array {name!r} is listed as {entry['dtype']} {entry['shape']}, "
-            f"expected {dtype} {list(shape)}"
-        )
-    try:
-        arr = np.load(apath, mmap_mode="r", allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise DatabaseError(f"{apath}: damaged or truncated .npy file ({exc})") from exc
-    if arr.dtype != np.dtype(dtype) or arr.shape != shape or not arr.flags.c_contiguous:
-        raise DatabaseError(
-            f"{apath}: holds {arr.dtype.str} {list(arr.shape)}, manifest says {dtype} {list(shape)}"
-        )
-    if verify and _sha256(apath) != entry["sha256"]:
-        raise DatabaseError(f"{apath}: SHA-256 checksum mismatch (the file was altered or damaged)")
-    return arr
-
-
 def verify_database(path: str | Path) -> list[str]:
     """Check a database completely; returns a list of problems (empty = sound).
 
-    Unlike :meth:`MotionDatabase.open`, it does not stop at the first bad
-    array: every array is checked, so that all damaged files are named.
+    The structure (manifest fields, array headers and sizes, clip table) is
+    checked by the C++ reader; then the SHA-256 of every array is compared
+    with the manifest without stopping at the first mismatch, so that all
+    altered files are named.
     """
     path = Path(path)
     try:
-        manifest = _read_manifest(path)
-    except DatabaseError as exc:
+        core = _core.Database(path, False)
+    except SparsemocapError as exc:
         return [str(exc)]
+    manifest = json.loads(core.manifest_json)
     problems = []
-    n_sites, n_nodes = len(manifest["sites"]), len(manifest["skeleton"]["names"])
-    for name, (dtype, code) in ARRAY_SPECS.items():
-        try:
-            _open_array(
-                path,
-                manifest,
-                name,
-                dtype,
-                (manifest["n_frames"], *_trailing(code, n_sites, n_nodes)),
-                verify=True,
-            )
-        except DatabaseError as exc:
-            problems.append(str(exc))
-    if not problems:
-        try:
-            MotionDatabase.open(path, verify=False)
-        except (DatabaseError, KeyError, TypeError, SparsemocapError) as exc:
-            problems.append(str(exc))
+    for name in ARRAY_SPECS:
+        entry = manifest["arrays"][name]
+        apath = path / entry["file"]
+        if _sha256(apath) != entry.get("sha256"):
+            problems.append(f"{apath}: SHA-256 checksum mismatch (the file was altered or damaged)")
     return problems

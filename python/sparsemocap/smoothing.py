@@ -5,7 +5,9 @@ quaternions per joint, ``q_t = normalise((1 − α)·q_{t−1} + α·q'_t)`` wit
 ``q'_t`` sign-aligned to ``q_{t−1}`` (normalised linear interpolation,
 which follows the great circle for the small steps between frames).
 
-* :class:`CausalRotationFilter` — live use, no look-ahead.  For a steady
+* :class:`CausalRotationFilter` — live use, no look-ahead (the C++
+  ``sparsemocap::Reconstructor`` runs the same filter per frame; this class
+  is for callers that smooth in Python).  For a steady
   rate of rotation its lag is ``(1 − α)/α`` frames (α = 0.4, the default of the Reconstructor → 1.5 frames,
   50 ms at 30 fps).
 * :func:`zero_phase_smooth` — offline: the same filter forwards and then
@@ -17,18 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .rotations import exponential_step as _step
+
 __all__ = ["CausalRotationFilter", "zero_phase_smooth", "causal_lag_frames"]
 
 
 def causal_lag_frames(alpha: float) -> float:
     """Lag in frames of the causal filter with gain ``alpha`` for a steady rotation."""
     return (1.0 - alpha) / alpha
-
-
-def _step(previous: np.ndarray, current: np.ndarray, alpha: float) -> np.ndarray:
-    signs = np.where(np.sum(previous * current, axis=-1, keepdims=True) < 0, -1.0, 1.0)
-    mixed = (1.0 - alpha) * previous + alpha * signs * current
-    return mixed / np.linalg.norm(mixed, axis=-1, keepdims=True)
 
 
 class CausalRotationFilter:

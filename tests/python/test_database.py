@@ -71,7 +71,8 @@ def test_arrays_round_trip(small_db: MotionDatabase) -> None:
         stored = small_db.array(name)[rows]
         assert stored.dtype == np.dtype(ARRAY_SPECS[name][0])
         np.testing.assert_allclose(stored, direct.arrays[name], rtol=0, atol=1e-6, err_msg=name)
-    assert isinstance(small_db.accelerations, np.memmap)
+    # zero-copy views of the C++ reader's mapping, read-only
+    assert np.shares_memory(small_db.accelerations, small_db.core.accelerations)
     assert not small_db.accelerations.flags.writeable
 
 
@@ -118,7 +119,7 @@ def _copy(db: MotionDatabase, tmp_path: Path) -> Path:
 def test_missing_array_refused(small_db: MotionDatabase, tmp_path: Path) -> None:
     path = _copy(small_db, tmp_path)
     (path / "rotations.npy").unlink()
-    with pytest.raises(DatabaseError, match=r"rotations\.npy: missing"):
+    with pytest.raises(DatabaseError, match=r"rotations\.npy: cannot open: No such file"):
         MotionDatabase.open(path)
 
 

@@ -3,7 +3,6 @@ tables and the experiment runner on tiny synthetic folds."""
 
 from __future__ import annotations
 
-import inspect
 import json
 from pathlib import Path
 
@@ -18,7 +17,7 @@ from sparsemocap.errors import SparsemocapError
 from sparsemocap.evaluation import experiments as ex
 from sparsemocap.evaluation.report import write_experiments
 from sparsemocap.mocap_files import discover, load_motion
-from sparsemocap.reconstruction import Reconstructor
+from sparsemocap.reconstruction import default_settings
 from sparsemocap.sensors.noise import PRESETS
 from sparsemocap.sites import SensorSite, default_sites
 from sparsemocap.virtual_sensors import simulate
@@ -37,13 +36,13 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_settings_follow_the_reconstructor() -> None:
-    params = inspect.signature(Reconstructor.__init__).parameters
+    defaults = default_settings()
     s = ex.reconstructor_settings()
     for key in ("k", "window", "min_path", "max_step", "blend", "mode", "smoothing", "smoothing_alpha"):
-        assert s[key] == params[key].default
+        assert s[key] == defaults[key]
     assert s["n_paths"] >= s["blend"]
     s = ex.reconstructor_settings(k=17, window=None, smoothing="zero-phase", blend=20)
-    assert s["k"] == 17 and s["window"] == params["window"].default and s["smoothing"] == "zero-phase"
+    assert s["k"] == 17 and s["window"] == defaults["window"] and s["smoothing"] == "zero-phase"
     assert s["n_paths"] == 20
     with pytest.raises(SparsemocapError, match="unknown reconstruction setting"):
         ex.reconstructor_settings(kk=3)

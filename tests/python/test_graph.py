@@ -66,7 +66,7 @@ def make_graph(kin: dict[str, np.ndarray], **kw: object) -> _core.NeighbourhoodG
 
 def test_replay_follows_temporal_edges() -> None:
     g = make_graph(swing_kinematics())
-    assert (g.window, g.min_path, g.max_step, g.n_paths) == (8, 8, 4, 8)
+    assert (g.window, g.min_path, g.max_step, g.n_paths) == (8, 8, 2, 16)
     assert g.reconstruct and g.trigger == "no_path_reaches_min" and g.stencil == "central"
     for t in range(30):
         paths = g.push(*column(t, t), reading(t))

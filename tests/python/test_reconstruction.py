@@ -165,7 +165,7 @@ def test_reconstruct_cli_writes_bvh(
 def test_quaternion_helpers_match_scipy() -> None:
     from scipy.spatial.transform import Rotation
 
-    from sparsemocap.reconstruction import _yaw_apply, _yaw_quat, quat_multiply
+    from sparsemocap.rotations import quat_multiply, yaw_apply, yaw_quat
 
     rng = np.random.default_rng(1)
     a, b = Rotation.random(50, random_state=2), Rotation.random(50, random_state=3)
@@ -174,8 +174,8 @@ def test_quaternion_helpers_match_scipy() -> None:
     for angle in rng.uniform(-4, 4, 5):
         r = Rotation.from_rotvec([0, angle, 0])
         v = rng.normal(size=3)
-        np.testing.assert_allclose(_yaw_apply(angle, v), r.apply(v), atol=1e-12)
-        np.testing.assert_allclose(Rotation.from_quat(_yaw_quat(angle)).apply(v), r.apply(v), atol=1e-12)
+        np.testing.assert_allclose(yaw_apply(angle, v), r.apply(v), atol=1e-12)
+        np.testing.assert_allclose(Rotation.from_quat(yaw_quat(angle)).apply(v), r.apply(v), atol=1e-12)
 
 
 def test_optimise_mode_replays_a_clip(db: MotionDatabase) -> None:

@@ -34,6 +34,9 @@
 #include <string>
 #include <vector>
 
+#include "sparsemocap/accel_reconstruction.hpp"
+#include "sparsemocap/skeleton_kinematics.hpp"
+
 namespace sparsemocap {
 
 /// One clip of the database: rows start … start + length − 1.
@@ -131,6 +134,18 @@ class Database {
 
   /// Any array by name (one of array_names()); InvalidArgument if unknown.
   ArrayView array(const std::string& name) const;
+
+  /// The per-frame sensor kinematics that NeighbourhoodGraph (and
+  /// AccelReconstructor) read, pointing into this database's mapped arrays:
+  /// valid while a copy of this Database lives.
+  KinematicsView kinematics_view() const noexcept;
+  /// The skeleton (parents, rest offsets) with the given sensor sites, by
+  /// name and in that order (empty = every site of the database), for
+  /// PoseSolver and forward kinematics. Throws InvalidArgument for an
+  /// unknown site name.
+  SkeletonKinematics skeleton_kinematics(const std::vector<std::string>& sites = {}) const;
+  /// Index of the skeleton node `name`; throws InvalidArgument if unknown.
+  std::size_t node_index(const std::string& name) const;
 
  private:
   struct Impl;

@@ -83,8 +83,8 @@ enum class ReconstructionTrigger {
 struct GraphConfig {
   std::size_t window = 8;    ///< w >= 2 columns
   std::size_t min_path = 0;  ///< M in [3, w] (M = 2 when w = 2); 0 means M = w
-  std::size_t max_step = 4;  ///< temporal edge when 1 <= j - i <= max_step (>= 1), database frames
-  std::size_t n_paths = 8;   ///< I >= 1 paths reported per frame
+  std::size_t max_step = 2;  ///< temporal edge when 1 <= j - i <= max_step (>= 1), database frames
+  std::size_t n_paths = 16;  ///< I >= 1 paths reported per frame
   bool reconstruct = true;   ///< false: Tautges 2011 (temporal edges only)
   /// A reconstruction edge is accepted when its distance (m/s^2, the k-NN
   /// metric) is < threshold; +inf accepts the best one always.

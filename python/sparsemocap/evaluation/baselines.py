@@ -28,6 +28,7 @@ from .. import _core
 from ..database import MotionDatabase
 from ..errors import SparsemocapError
 from ..forward_kinematics import forward_kinematics, heading_rotation
+from ..rotations import chordal_mean
 from ..sites import hip_nodes
 from ..skeleton import Motion, Skeleton
 from ..virtual_sensors import SensorSignals
@@ -72,23 +73,6 @@ def _db_rotations(db: MotionDatabase, rows: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- mean pose
-
-
-def chordal_mean(quats: np.ndarray) -> np.ndarray:
-    """Chordal L2 mean of x-first unit quaternions ``[N, 4]`` → ``[4]``.
-
-    The rotation ``q`` minimising ``Σ ‖R(q) − R(q_i)‖²_F`` is the eigenvector
-    of ``M = Σ q_i q_iᵀ`` with the largest eigenvalue; it does not depend on
-    the signs of the ``q_i`` (``q`` and ``−q`` give the same ``q qᵀ``), so no
-    sign alignment is needed.  The result is returned with ``w ≥ 0``.
-    """
-    q = np.asarray(quats, dtype=np.float64)
-    if q.ndim != 2 or q.shape[1] != 4 or q.shape[0] == 0:
-        raise SparsemocapError(f"quaternions must be [N>0, 4], got {list(q.shape)}")
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    _, vectors = np.linalg.eigh(q.T @ q)
-    mean = vectors[:, -1]
-    return mean if mean[3] >= 0 else -mean
 
 
 def _heading_free_root(skeleton: Skeleton, rotations: np.ndarray) -> np.ndarray:

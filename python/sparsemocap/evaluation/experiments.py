@@ -34,7 +34,6 @@ spread across folds" is always over the performers.
 from __future__ import annotations
 
 import hashlib
-import inspect
 import math
 import os
 import time
@@ -54,7 +53,7 @@ from ..database import MotionDatabase, build_database
 from ..errors import SparsemocapError
 from ..mocap_files import MocapFile, discover, load_motion
 from ..progress import ProgressCallback
-from ..reconstruction import MODES, Reconstructor
+from ..reconstruction import MODES, Reconstructor, default_settings
 from ..sensors.noise import SensorErrorModel, get_preset
 from ..sensors.noise import apply as apply_noise
 from ..skeleton import Motion
@@ -149,7 +148,8 @@ _SETTING_KEYS = (
 
 def reconstructor_settings(**overrides: object) -> dict:
     """The Reconstructor keywords of an evaluation: its own defaults
-    (read from its signature, so they follow the method), with ``overrides``
+    (:func:`~sparsemocap.reconstruction.default_settings`, the C++ config's,
+    so they follow the method), with ``overrides``
     (``None`` values keep the default).
 
     ``smoothing`` may also be ``"zero-phase"`` (offline: the live filter is
@@ -160,8 +160,8 @@ def reconstructor_settings(**overrides: object) -> dict:
     Raises:
         SparsemocapError: an unknown keyword or mode.
     """
-    params = inspect.signature(Reconstructor.__init__).parameters
-    settings = {k: params[k].default for k in _SETTING_KEYS}
+    defaults = default_settings()
+    settings = {k: defaults[k] for k in _SETTING_KEYS}
     unknown = sorted(set(overrides) - set(_SETTING_KEYS))
     if unknown:
         raise SparsemocapError(

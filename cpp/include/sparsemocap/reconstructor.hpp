@@ -1,0 +1,242 @@
+// The online pipeline in one object (DESIGN.md 1.4): one sensor frame in,
+// one full-body pose out.
+//
+// Per push, for the active sensors S' (those with a valid or held sample):
+//   1. k-NN search of the reading in the database features (KdTree);
+//   2. the neighbourhood graph links the hits into paths (temporal and
+//      acceleration-reconstruction edges, graph.hpp);
+//   3. pose synthesis from the best paths' newest nodes p = 1..P, weights
+//      w_p = 1 / (cost_p + 1e-6), normalised:
+//        select    per joint the sign-aligned chordal mean of the P poses
+//                  (signs aligned to the best path's quaternion, weighted sum,
+//                  normalised; P = 1 is the best path's pose), joint
+//                  positions the weighted mean of the database's;
+//        optimise  PoseSolver (pose_solver.hpp) over the P poses with weights
+//                  w_p, the weighted root motion, the held readings, the
+//                  weighted mean free acceleration of the root site and of
+//                  each used site; positions by forward kinematics;
+//      the root rotation of every candidate is the root site's stored
+//      orientation times the inverse of its mount: the root's rotation in
+//      the heading frame;
+//   4. causal smoothing (Smoothing::kCausal): per joint q_t = normalise((1 -
+//      alpha) q_{t-1} + alpha q'_t), q' sign-aligned to q_{t-1};
+//   5. the root's dead reckoning: heading yaw += yaw_rate dt, position +=
+//      R_y(yaw) v dt, height from the candidates (the first frame starts at
+//      (0, height, 0) with yaw 0); the root rotation becomes R_y(yaw) q_0.
+//      An estimate: accelerations carry no global position or heading.
+//
+// Gaps. A sensor whose sample is not finite keeps its last good sample for up
+// to max_gap frames; after that it is dropped (reported once in
+// FramePose::dropped) and the search restarts on a fresh window of the
+// remaining sensors; when it delivers again it rejoins (again a fresh
+// window). Trees, graphs and solvers are built per sensor subset on first
+// use and cached. A frame where no sensor is active repeats the previous
+// pose (FramePose::held); before any sensor has delivered it throws
+// SensorError.
+//
+// Threads: one Reconstructor per stream; it is not thread-safe. Concurrent
+// calls on one instance are detected and throw ReconstructionError instead
+// of corrupting the state.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sparsemocap/database.hpp"
+#include "sparsemocap/graph.hpp"
+#include "sparsemocap/pose_solver.hpp"
+
+namespace sparsemocap {
+
+/// How the pose is synthesised from the best paths.
+enum class PoseMode {
+  kSelect,    ///< cost-weighted blend of the best `blend` paths' poses
+  kOptimise,  ///< the PoseSolver's energy minimisation over them
+};
+
+/// Live smoothing of the output rotations.
+enum class Smoothing {
+  kNone,
+  kCausal,  ///< exponential filter, lag (1 - alpha) / alpha frames
+};
+
+/// The sensors of a stream when none are given: lwrist rwrist lankle rankle.
+const std::vector<std::string>& default_sensors();
+
+/// Every setting of the pipeline, with the one set of defaults
+/// (bench/sweep_parameters.py on a held-out HDM05 performer: blend 16,
+/// max_step 2, smoothing gain 0.4, k 256, window 8).
+struct ReconstructorConfig {
+  /// Candidate poses in mode optimise: n_paths and blend are raised to at
+  /// least this (the solver's prior is the distribution of many poses).
+  static constexpr std::size_t kOptimiseCandidates = 32;
+
+  std::vector<std::string> sensors = default_sensors();  ///< rows of a reading, in order
+  std::vector<double> weights;  ///< k-NN weight per sensor (empty = 1 each; finite >= 0)
+  std::size_t k = 256;          ///< nearest neighbours per frame, in [1, database frames]
+  std::size_t blend = 16;       ///< best paths whose poses are blended, in [1, graph.n_paths]
+  PoseMode mode = PoseMode::kSelect;
+  Smoothing smoothing = Smoothing::kCausal;
+  double smoothing_alpha = 0.4;  ///< filter gain in (0, 1]; 1 = no smoothing
+  std::size_t max_gap = 5;       ///< frames a sensor may miss before it is dropped
+  GraphConfig graph{};           ///< the neighbourhood graph (window, max_step, n_paths, ...)
+  PoseSolverConfig solver{};     ///< mode optimise only
+
+  /// Throws ReconstructionError naming the first bad field.
+  void validate() const;
+  /// The config as used: in mode optimise n_paths and blend raised to at
+  /// least kOptimiseCandidates.
+  ReconstructorConfig effective() const;
+};
+
+/// What the Reconstructor reads of a motion database (docs/database-format.md)
+/// as non-owning pointers and metadata: from a Database (motion_view()), or
+/// filled by hand from in-memory arrays (e.g. a subset of a database's
+/// clips). The arrays must outlive every Reconstructor built on the view;
+/// `keep_alive` may own them (motion_view() keeps a copy of the Database).
+struct MotionView {
+  std::string path;  ///< for messages
+  double fps = 0.0;
+  std::size_t n_frames = 0;                ///< N
+  std::vector<std::string> node_names;     ///< [J], node 0 the root
+  std::vector<std::int64_t> node_parents;  ///< [J]
+  std::vector<double> node_offsets;        ///< [J*3] m
+  std::vector<SiteInfo> sites;             ///< [S]
+  const float* accelerations = nullptr;       ///< [N,S,3] specific force, sensor frame
+  const float* free_accelerations = nullptr;  ///< [N,S,3] heading frame
+  const float* site_positions = nullptr;      ///< [N,S,3]
+  const float* site_orientations = nullptr;   ///< [N,S,4]
+  const float* root_velocity = nullptr;       ///< [N,3]
+  const float* root_height = nullptr;         ///< [N]
+  const float* root_yaw_rate = nullptr;       ///< [N]
+  const float* rotations = nullptr;           ///< [N,J,4]
+  const float* joint_positions = nullptr;     ///< [N,J,3]
+  const std::int32_t* clip_index = nullptr;   ///< [N]
+  std::shared_ptr<const void> keep_alive;
+
+  std::size_t n_nodes() const noexcept { return node_names.size(); }
+  std::size_t n_sites() const noexcept { return sites.size(); }
+  /// Position of a site; throws InvalidArgument if unknown.
+  std::size_t site_index(const std::string& name) const;
+  std::vector<std::string> site_names() const;
+  /// Rows [N, 3*|names|] of accelerations, sensors in the given order.
+  std::vector<float> features(const std::vector<std::string>& names) const;
+  KinematicsView kinematics() const noexcept;
+  /// The skeleton with the named sites (in that order), for PoseSolver.
+  SkeletonKinematics skeleton(const std::vector<std::string>& site_names) const;
+  /// Throws InvalidArgument naming the first missing array or bad field.
+  void check() const;
+};
+
+/// The view of a whole Database (it keeps a copy of `db`, so the mapped
+/// arrays live as long as the view).
+MotionView motion_view(const Database& db);
+
+/// A sensor that left the search at a frame.
+struct SensorDrop {
+  std::size_t sensor = 0;   ///< index into config.sensors
+  std::size_t missing = 0;  ///< frames it had been missing
+};
+
+/// The reconstruction of one frame. Owned by the Reconstructor and
+/// overwritten by the next push or reset.
+struct FramePose {
+  std::size_t n_nodes = 0;            ///< J
+  std::vector<double> rotations;      ///< [J*4] local x y z w; the root's carries the estimated heading
+  std::array<double, 3> root_translation{};  ///< estimated root position, m (integrated)
+  std::vector<double> joint_positions;  ///< [J*3] relative to the root, heading frame, m
+  std::vector<std::int64_t> database_frames;  ///< newest database frame of each blended path, best first
+  double cost = 0.0;                  ///< best path's cost (m/s^2)
+  std::size_t path_length = 0;        ///< nodes on the best path
+  bool reconstructed = false;         ///< the best path has a reconstruction edge
+  std::vector<std::size_t> sensors;   ///< active sensors (indices into config.sensors)
+  std::vector<SensorDrop> dropped;    ///< sensors dropped at this push
+  bool held = false;                  ///< no sensor active: the previous pose repeated
+};
+
+/// Counters since construction or reset().
+struct ReconstructorStats {
+  GraphStats graph;            ///< the graphs' counters summed over sensor subsets (Table 1)
+  std::uint64_t frames = 0;    ///< poses synthesised (held frames not counted)
+  double search_seconds = 0.0;  ///< k-NN search, total
+  double graph_seconds = 0.0;   ///< graph pushes, total
+  double pose_seconds = 0.0;    ///< pose synthesis, smoothing and root, total
+  /// graph.reconstructed_frames / frames (0 before the first frame).
+  double ratio() const noexcept {
+    return frames == 0 ? 0.0 : static_cast<double>(graph.reconstructed_frames) / static_cast<double>(frames);
+  }
+};
+
+/// What run() produced: one row per input frame.
+struct RunResult {
+  std::size_t n_frames = 0, n_nodes = 0;
+  std::vector<double> rotations;         ///< [T*J*4]
+  std::vector<double> root_translation;  ///< [T*3]
+  std::vector<double> joint_positions;   ///< [T*J*3]
+  std::vector<std::int64_t> database_frames;  ///< [T] the best path's newest node
+  std::vector<double> costs;             ///< [T]
+  std::vector<std::uint8_t> reconstructed;  ///< [T] 0 / 1
+  struct Drop {
+    std::size_t frame = 0, sensor = 0, missing = 0;
+  };
+  std::vector<Drop> drops;  ///< every sensor drop, in order
+};
+
+class Reconstructor {
+ public:
+  /// Throws ReconstructionError for a bad config (config.validate(), k larger
+  /// than the database, a sensor the database has no site for, no sensor site
+  /// on the root node).
+  explicit Reconstructor(const Database& database, ReconstructorConfig config = {});
+  /// The same over any motion data (see MotionView).
+  explicit Reconstructor(MotionView data, ReconstructorConfig config = {});
+  ~Reconstructor();
+  Reconstructor(Reconstructor&&) noexcept;
+  Reconstructor& operator=(Reconstructor&&) noexcept;
+  Reconstructor(const Reconstructor&) = delete;
+  Reconstructor& operator=(const Reconstructor&) = delete;
+
+  /// Reconstruct one frame: `readings` [S*3] specific force (m/s^2, sensor
+  /// frame) in the order of config().sensors; a non-finite value marks the
+  /// sensor's sample missing.
+  const FramePose& push(const float* readings);
+  const FramePose& push(const double* readings);
+  /// As push(), copying the pose into `out` before the call returns (for
+  /// callers that hand it to another thread or language).
+  void push(const double* readings, FramePose& out);
+
+  /// Called by run() after each frame with its index and pose.
+  using FrameCallback = std::function<void(std::size_t, const FramePose&)>;
+
+  /// A whole recording [T*S*3]. `smoothing`, when given, replaces the live
+  /// smoothing for this run only (a fresh filter; the live filter's state is
+  /// kept for later pushes). An exception thrown by `on_frame` ends the run.
+  RunResult run(const double* readings, std::size_t n_frames, std::optional<Smoothing> smoothing = std::nullopt,
+                const FrameCallback& on_frame = {});
+  RunResult run(const float* readings, std::size_t n_frames, std::optional<Smoothing> smoothing = std::nullopt,
+                const FrameCallback& on_frame = {});
+
+  /// Forget the stream: windows, filter, gap state, root and counters.
+  void reset();
+
+  ReconstructorStats stats() const;
+  /// The effective config (see ReconstructorConfig::effective()).
+  const ReconstructorConfig& config() const noexcept;
+  /// The motion data searched.
+  const MotionView& data() const noexcept;
+  /// The sensors currently searched (indices into config().sensors).
+  std::vector<std::size_t> active_sensors() const;
+  std::size_t n_nodes() const noexcept;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace sparsemocap

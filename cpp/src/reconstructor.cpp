@@ -1,0 +1,655 @@
+// sparsemocap::Reconstructor (reconstructor.hpp): the per-frame pipeline
+// that python/sparsemocap/reconstruction.py ran in Python before (the frozen
+// copy bench/reference_reconstruction.py is the reference it is tested
+// against, tests/python/test_reconstructor_parity.py).
+#include "sparsemocap/reconstructor.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <string>
+#include <utility>
+
+#include "geometry.hpp"
+#include "sparsemocap/errors.hpp"
+#include "sparsemocap/knn.hpp"
+
+namespace sparsemocap {
+
+const std::vector<std::string>& default_sensors() {
+  static const std::vector<std::string> sensors{"lwrist", "rwrist", "lankle", "rankle"};
+  return sensors;
+}
+
+namespace {
+
+[[noreturn]] void bad_field(const std::string& field, const std::string& why) {
+  throw ReconstructionError("ReconstructorConfig." + field + ": " + why);
+}
+
+std::string list_text(const std::vector<std::string>& names) {
+  std::string s = "[";
+  for (std::size_t i = 0; i < names.size(); ++i) s += (i ? ", '" : "'") + names[i] + "'";
+  return s + "]";
+}
+
+void add_stats(GraphStats& total, const GraphStats& s) {
+  total.frames += s.frames;
+  total.reconstructed_frames += s.reconstructed_frames;
+  total.frames_with_reconstructed_edges += s.frames_with_reconstructed_edges;
+  total.reconstructed_edges += s.reconstructed_edges;
+  total.reconstructed_paths += s.reconstructed_paths;
+  total.reconstructed_path_edges += s.reconstructed_path_edges;
+  total.frames_reaching_min_path += s.frames_reaching_min_path;
+}
+
+/// Marks a Reconstructor busy for the length of a call; a second thread
+/// entering meanwhile gets ReconstructionError (the instance is not
+/// thread-safe, and silent corruption would be worse than an error).
+class InUse {
+ public:
+  explicit InUse(std::atomic<bool>& flag) : flag_(flag) {
+    bool expected = false;
+    if (!flag_.compare_exchange_strong(expected, true, std::memory_order_acquire))
+      throw ReconstructionError(
+          "Reconstructor: called from two threads at once; a Reconstructor is not thread-safe "
+          "(use one per stream, or serialise the calls)");
+  }
+  ~InUse() { flag_.store(false, std::memory_order_release); }
+  InUse(const InUse&) = delete;
+  InUse& operator=(const InUse&) = delete;
+
+ private:
+  std::atomic<bool>& flag_;
+};
+
+using Clock = std::chrono::steady_clock;
+double seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
+}  // namespace
+
+std::size_t MotionView::site_index(const std::string& name) const {
+  for (std::size_t s = 0; s < sites.size(); ++s)
+    if (sites[s].name == name) return s;
+  throw InvalidArgument(path + ": no sensor site '" + name + "'");
+}
+
+std::vector<std::string> MotionView::site_names() const {
+  std::vector<std::string> names;
+  for (const SiteInfo& s : sites) names.push_back(s.name);
+  return names;
+}
+
+std::vector<float> MotionView::features(const std::vector<std::string>& names) const {
+  std::vector<std::size_t> index;
+  for (const std::string& n : names) index.push_back(site_index(n));
+  const std::size_t S = n_sites(), D = 3 * index.size();
+  std::vector<float> out(n_frames * D);
+  for (std::size_t r = 0; r < n_frames; ++r)
+    for (std::size_t i = 0; i < index.size(); ++i)
+      for (std::size_t c = 0; c < 3; ++c) out[r * D + 3 * i + c] = accelerations[(r * S + index[i]) * 3 + c];
+  return out;
+}
+
+KinematicsView MotionView::kinematics() const noexcept {
+  KinematicsView v;
+  v.n_frames = n_frames;
+  v.n_sites = n_sites();
+  v.clip_index = clip_index;
+  v.site_positions = site_positions;
+  v.site_orientations = site_orientations;
+  v.root_velocity = root_velocity;
+  v.root_height = root_height;
+  v.root_yaw_rate = root_yaw_rate;
+  v.fps = static_cast<float>(fps);
+  return v;
+}
+
+SkeletonKinematics MotionView::skeleton(const std::vector<std::string>& names) const {
+  std::vector<SiteDefinition> defs;
+  for (const std::string& name : names) {
+    const SiteInfo& s = sites[site_index(name)];
+    std::size_t joint = node_names.size();
+    for (std::size_t j = 0; j < node_names.size(); ++j)
+      if (node_names[j] == s.joint) joint = j;
+    if (joint == node_names.size()) throw InvalidArgument(path + ": site '" + name + "' is on an unknown node '" + s.joint + "'");
+    SiteDefinition d;
+    d.joint = joint;
+    d.offset = {s.offset[0], s.offset[1], s.offset[2]};
+    d.mount = {s.mount[0], s.mount[1], s.mount[2], s.mount[3]};
+    defs.push_back(d);
+  }
+  return SkeletonKinematics(node_parents, node_offsets, std::move(defs));
+}
+
+void MotionView::check() const {
+  auto need = [&](const void* p, const char* name) {
+    if (p == nullptr) throw InvalidArgument(path + ": motion data without " + name);
+  };
+  need(accelerations, "accelerations");
+  need(free_accelerations, "free_accelerations");
+  need(site_positions, "site_positions");
+  need(site_orientations, "site_orientations");
+  need(root_velocity, "root_velocity");
+  need(root_height, "root_height");
+  need(root_yaw_rate, "root_yaw_rate");
+  need(rotations, "rotations");
+  need(joint_positions, "joint_positions");
+  need(clip_index, "clip_index");
+  if (!(fps > 0.0) || !std::isfinite(fps)) throw InvalidArgument(path + ": fps must be > 0");
+  if (n_frames == 0) throw InvalidArgument(path + ": no frames");
+  if (node_names.empty() || node_parents.size() != node_names.size() || node_offsets.size() != 3 * node_names.size())
+    throw InvalidArgument(path + ": skeleton names, parents and offsets disagree in length");
+  if (sites.empty()) throw InvalidArgument(path + ": no sensor sites");
+}
+
+MotionView motion_view(const Database& db) {
+  MotionView v;
+  v.path = db.path();
+  v.fps = db.fps();
+  v.n_frames = db.n_frames();
+  v.node_names = db.node_names();
+  v.node_parents.assign(db.node_parents().begin(), db.node_parents().end());
+  for (const auto& o : db.node_offsets()) v.node_offsets.insert(v.node_offsets.end(), o.begin(), o.end());
+  v.sites = db.sites();
+  v.accelerations = db.accelerations();
+  v.free_accelerations = db.free_accelerations();
+  v.site_positions = db.site_positions();
+  v.site_orientations = db.site_orientations();
+  v.root_velocity = db.root_velocity();
+  v.root_height = db.root_height();
+  v.root_yaw_rate = db.root_yaw_rate();
+  v.rotations = db.rotations();
+  v.joint_positions = db.joint_positions();
+  v.clip_index = db.clip_index();
+  v.keep_alive = std::make_shared<const Database>(db);
+  return v;
+}
+
+void ReconstructorConfig::validate() const {
+  if (sensors.empty()) bad_field("sensors", "must name at least one sensor");
+  for (std::size_t i = 0; i < sensors.size(); ++i) {
+    if (sensors[i].empty()) bad_field("sensors", "sensor " + std::to_string(i) + " has an empty name");
+    for (std::size_t j = 0; j < i; ++j)
+      if (sensors[j] == sensors[i])
+        bad_field("sensors", "must be distinct, '" + sensors[i] + "' is given twice in " + list_text(sensors));
+  }
+  if (!weights.empty() && weights.size() != sensors.size())
+    bad_field("weights", "needs one weight per sensor (" + std::to_string(sensors.size()) + "), got " +
+                             std::to_string(weights.size()));
+  for (std::size_t i = 0; i < weights.size(); ++i)
+    if (!std::isfinite(weights[i]) || weights[i] < 0.0)
+      bad_field("weights", "weight of '" + sensors[i] + "' must be finite and >= 0, got " + std::to_string(weights[i]));
+  if (k < 1) bad_field("k", "k must be >= 1, got 0");
+  if (graph.window < 2) bad_field("graph.window", "must be >= 2, got " + std::to_string(graph.window));
+  if (graph.min_path != 0 && (graph.min_path > graph.window || (graph.min_path < 3 && graph.window > 2)))
+    bad_field("graph.min_path", "must be in [3, window=" + std::to_string(graph.window) + "] (0 = window), got " +
+                                    std::to_string(graph.min_path));
+  if (graph.max_step < 1) bad_field("graph.max_step", "must be >= 1, got 0");
+  if (graph.n_paths < 1) bad_field("graph.n_paths", "must be >= 1, got 0");
+  if (std::isnan(graph.threshold)) bad_field("graph.threshold", "must not be NaN");
+  if (!std::isfinite(graph.reconstruction_cost_weight) || graph.reconstruction_cost_weight < 0.0f)
+    bad_field("graph.reconstruction_cost_weight", "must be finite and >= 0");
+  if (blend < 1 || blend > graph.n_paths)
+    bad_field("blend", "blend must be in [1, n_paths=" + std::to_string(graph.n_paths) + "], got " +
+                           std::to_string(blend));
+  if (mode != PoseMode::kSelect && mode != PoseMode::kOptimise) bad_field("mode", "mode is not select or optimise");
+  if (smoothing != Smoothing::kNone && smoothing != Smoothing::kCausal)
+    bad_field("smoothing", "smoothing is not none or causal");
+  if (!(smoothing_alpha > 0.0 && smoothing_alpha <= 1.0))
+    bad_field("smoothing_alpha", "smoothing_alpha must be in (0, 1], got " + std::to_string(smoothing_alpha));
+  try {
+    solver.validate();
+  } catch (const InvalidArgument& e) {
+    bad_field("solver", e.what());
+  }
+}
+
+ReconstructorConfig ReconstructorConfig::effective() const {
+  ReconstructorConfig c = *this;
+  if (c.mode == PoseMode::kOptimise) {
+    c.graph.n_paths = std::max(c.graph.n_paths, kOptimiseCandidates);
+    c.blend = std::max(c.blend, kOptimiseCandidates);
+  }
+  if (c.weights.empty()) c.weights.assign(c.sensors.size(), 1.0);
+  return c;
+}
+
+/// The tree, graph and (mode optimise) solver of one sensor subset.
+struct Search {
+  std::vector<std::size_t> sites;  // database site of each used sensor
+  KdTree tree;
+  NeighbourhoodGraph graph;
+  std::unique_ptr<PoseSolver> solver;
+};
+
+struct Reconstructor::Impl {
+  using FrameCallback = Reconstructor::FrameCallback;
+  struct SensorState {
+    double last[3] = {0.0, 0.0, 0.0};
+    bool has_last = false;
+    std::size_t missing = 0;
+    bool dropped = false;
+  };
+  struct Filter {
+    bool enabled = false;
+    bool has_state = false;
+    std::vector<double> state;
+  };
+
+  MotionView db;
+  ReconstructorConfig cfg;  // effective
+  std::size_t n_nodes = 0, n_db_sites = 0;
+  std::vector<std::size_t> site_of;  // per sensor: database site index
+  std::size_t root_site = 0;
+  kin::Quat mount_inv{};
+  double dt = 0.0;
+
+  std::map<std::vector<std::size_t>, std::unique_ptr<Search>> searches;
+  std::vector<SensorState> state;
+  std::vector<std::size_t> active;
+  Filter filter;
+  double yaw = 0.0;
+  bool has_root = false;
+  kin::Vec3 root{};
+  FramePose pose;
+  bool has_pose = false;
+  GraphStats graph_totals;  // of the subsets left since reset
+  std::uint64_t frames = 0;
+  double t_search = 0.0, t_graph = 0.0, t_pose = 0.0;
+  mutable std::atomic<bool> busy{false};
+
+  // per-frame scratch (reused: no allocation after warm-up)
+  std::vector<Hit> hits;
+  std::vector<float> query;
+  std::vector<double> measured, weights, candidates, site_acc, local;
+  std::vector<SensorDrop> drops;
+  PoseKinematics fk;
+
+  Impl(MotionView data, const ReconstructorConfig& config) : db(std::move(data)) {
+    config.validate();
+    db.check();
+    cfg = config.effective();
+    n_nodes = db.n_nodes();
+    n_db_sites = db.n_sites();
+    if (cfg.k > db.n_frames)
+      bad_field("k", "k must be in [1, " + std::to_string(db.n_frames) + "] (database frames), got " +
+                         std::to_string(cfg.k));
+    for (const std::string& s : cfg.sensors) {
+      std::size_t index = 0;
+      try {
+        index = db.site_index(s);
+      } catch (const InvalidArgument&) {
+        bad_field("sensors", "the database " + db.path + " has no sensor site '" + s + "' (it has " +
+                                 list_text(db.site_names()) + ")");
+      }
+      site_of.push_back(index);
+    }
+    find_root_site();
+    dt = 1.0 / db.fps;
+    reset();
+  }
+
+  /// The site on the root node without offset: its stored orientation times
+  /// the inverse mount is the root's own rotation in the heading frame.
+  void find_root_site() {
+    const std::string& root_name = db.node_names.at(0);
+    for (std::size_t s = 0; s < db.sites.size(); ++s) {
+      const SiteInfo& site = db.sites[s];
+      if (site.joint == root_name && site.offset[0] == 0.0 && site.offset[1] == 0.0 && site.offset[2] == 0.0) {
+        root_site = s;
+        const kin::Quat m = kin::normalised({site.mount[0], site.mount[1], site.mount[2], site.mount[3]});
+        mount_inv = kin::conjugate(m);
+        return;
+      }
+    }
+    throw ReconstructionError(db.path + ": no sensor site on the root node '" + root_name +
+                              "'; cannot express the root rotation in the heading frame");
+  }
+
+  Search& search(const std::vector<std::size_t>& sensors) {
+    auto found = searches.find(sensors);
+    if (found != searches.end()) return *found->second;
+    std::vector<std::string> names;
+    std::vector<std::size_t> sites;
+    std::vector<float> wf;
+    std::vector<double> wd;
+    for (std::size_t s : sensors) {
+      names.push_back(cfg.sensors[s]);
+      sites.push_back(site_of[s]);
+      wf.push_back(static_cast<float>(cfg.weights[s]));
+      wd.push_back(cfg.weights[s]);
+    }
+    const std::vector<float> features = db.features(names);
+    KdTree tree(features.data(), db.n_frames, 3 * names.size(), wf);
+    NeighbourhoodGraph graph(db.kinematics(), sites, wf, cfg.graph);
+    std::unique_ptr<PoseSolver> solver;
+    if (cfg.mode == PoseMode::kOptimise) {
+      std::vector<std::size_t> used(names.size());
+      for (std::size_t i = 0; i < used.size(); ++i) used[i] = i;
+      solver = std::make_unique<PoseSolver>(db.skeleton(names), std::move(used), std::move(wd), db.fps,
+                                            cfg.solver);
+    }
+    auto made = std::unique_ptr<Search>(new Search{std::move(sites), std::move(tree), std::move(graph), std::move(solver)});
+    Search& ref = *made;
+    searches.emplace(sensors, std::move(made));
+    return ref;
+  }
+
+  void reset() {
+    for (auto& entry : searches) {
+      entry.second->graph.reset();
+      if (entry.second->solver) entry.second->solver->reset();
+    }
+    state.assign(cfg.sensors.size(), SensorState{});
+    active.clear();
+    for (std::size_t s = 0; s < cfg.sensors.size(); ++s) active.push_back(s);
+    filter = Filter{cfg.smoothing == Smoothing::kCausal, false, {}};
+    yaw = 0.0;
+    has_root = false;
+    root = {};
+    has_pose = false;
+    pose = FramePose{};
+    graph_totals = GraphStats{};
+    frames = 0;
+    t_search = t_graph = t_pose = 0.0;
+  }
+
+  /// Start a fresh window on another subset (paths do not carry over).
+  void switch_to(const std::vector<std::size_t>& next) {
+    auto current = searches.find(active);
+    if (current != searches.end()) add_stats(graph_totals, current->second->graph.stats());
+    Search& s = search(next);
+    s.graph.reset();
+    if (s.solver) s.solver->reset();
+    active = next;
+  }
+
+  ReconstructorStats stats() const {
+    ReconstructorStats out;
+    out.graph = graph_totals;
+    auto current = searches.find(active);
+    if (current != searches.end()) add_stats(out.graph, current->second->graph.stats());
+    out.frames = frames;
+    out.search_seconds = t_search;
+    out.graph_seconds = t_graph;
+    out.pose_seconds = t_pose;
+    return out;
+  }
+
+  /// Hold short gaps, drop sensors missing for more than max_gap frames.
+  template <typename T>
+  std::vector<std::size_t> update_gaps(const T* readings) {
+    drops.clear();
+    std::vector<std::size_t> now;
+    for (std::size_t s = 0; s < state.size(); ++s) {
+      SensorState& st = state[s];
+      const T* row = readings + 3 * s;
+      if (std::isfinite(row[0]) && std::isfinite(row[1]) && std::isfinite(row[2])) {
+        for (int c = 0; c < 3; ++c) st.last[c] = static_cast<double>(row[c]);
+        st.has_last = true;
+        st.missing = 0;
+        st.dropped = false;
+      } else {
+        ++st.missing;
+        if (!st.has_last || (st.missing > cfg.max_gap && !st.dropped)) {
+          if (!st.dropped && st.has_last) drops.push_back({s, st.missing});
+          st.dropped = true;
+        }
+      }
+      if (st.has_last && !st.dropped) now.push_back(s);
+    }
+    return now;
+  }
+
+  template <typename T>
+  const FramePose& push(const T* readings) {
+    const std::vector<std::size_t> now = update_gaps(readings);
+    if (now.empty()) {
+      if (!has_pose) throw SensorError("no sensor has delivered a valid sample yet");
+      pose.dropped = drops;
+      pose.held = true;
+      return pose;
+    }
+    if (now != active) switch_to(now);
+    Search& s = search(active);
+    query.resize(3 * active.size());
+    for (std::size_t i = 0; i < active.size(); ++i)
+      for (int c = 0; c < 3; ++c) query[3 * i + c] = static_cast<float>(state[active[i]].last[c]);
+
+    const auto t0 = Clock::now();
+    s.tree.query(query.data(), cfg.k, hits);
+    const auto t1 = Clock::now();
+    const FrameResult& result = s.graph.push(hits.data(), hits.size(), query.data());
+    const auto t2 = Clock::now();
+    synthesise(result, s);
+    const auto t3 = Clock::now();
+    ++frames;
+    t_search += seconds(t0, t1);
+    t_graph += seconds(t1, t2);
+    t_pose += seconds(t2, t3);
+    pose.dropped = drops;
+    pose.held = false;
+    has_pose = true;
+    return pose;
+  }
+
+  void synthesise(const FrameResult& result, Search& s) {
+    if (result.paths.empty()) throw ReconstructionError("the neighbourhood graph returned no path");
+    const std::size_t n_paths = std::min(cfg.blend, result.paths.size());
+    const std::size_t J = n_nodes, S = n_db_sites;
+    pose.database_frames.resize(n_paths);
+    weights.resize(n_paths);
+    double sum = 0.0;
+    for (std::size_t p = 0; p < n_paths; ++p) {
+      pose.database_frames[p] = result.path_nodes(p)[result.paths[p].length - 1];
+      weights[p] = 1.0 / (result.paths[p].cost + 1e-6);
+      sum += weights[p];
+    }
+    for (double& w : weights) w /= sum;
+
+    // Candidate poses, the root's rotation in the heading frame.
+    const float* rotations = db.rotations;
+    const float* site_orientations = db.site_orientations;
+    candidates.resize(n_paths * J * 4);
+    kin::Vec3 velocity{};
+    double yaw_rate = 0.0, height = 0.0;
+    for (std::size_t p = 0; p < n_paths; ++p) {
+      const auto f = static_cast<std::size_t>(pose.database_frames[p]);
+      const float* q = rotations + f * J * 4;
+      double* out = candidates.data() + p * J * 4;
+      for (std::size_t i = 0; i < J * 4; ++i) out[i] = static_cast<double>(q[i]);
+      geometry::store_quat(geometry::load_quat(site_orientations + (f * S + root_site) * 4) * mount_inv, out);
+      const float* v = db.root_velocity + 3 * f;
+      velocity = velocity + weights[p] * kin::Vec3{v[0], v[1], v[2]};
+      yaw_rate += weights[p] * static_cast<double>(db.root_yaw_rate[f]);
+      height += weights[p] * static_cast<double>(db.root_height[f]);
+    }
+
+    local.resize(J * 4);
+    pose.joint_positions.assign(J * 3, 0.0);
+    if (!s.solver) {
+      blend(n_paths);
+      const float* jp = db.joint_positions;
+      for (std::size_t p = 0; p < n_paths; ++p) {
+        const float* src = jp + static_cast<std::size_t>(pose.database_frames[p]) * J * 3;
+        for (std::size_t i = 0; i < J * 3; ++i) pose.joint_positions[i] += weights[p] * static_cast<double>(src[i]);
+      }
+    } else {
+      optimise(n_paths, s, velocity, yaw_rate, height);
+    }
+
+    if (filter.enabled) {
+      if (!filter.has_state) {
+        filter.state = local;
+        geometry::normalise_quats(filter.state.data(), J);
+        filter.has_state = true;
+      } else {
+        geometry::exponential_step(filter.state.data(), local.data(), J, cfg.smoothing_alpha);
+      }
+      local = filter.state;
+    }
+    integrate_root(velocity, yaw_rate, height);
+    pose.n_nodes = J;
+    pose.rotations = local;
+    const GraphPath& best = result.paths[0];
+    pose.cost = best.cost;
+    pose.path_length = best.length;
+    pose.reconstructed = best.n_reconstructed > 0;
+    pose.sensors = active;
+  }
+
+  /// Per joint: the sign-aligned (to the best path) weighted sum, normalised.
+  void blend(std::size_t n_paths) {
+    const std::size_t J = n_nodes;
+    if (n_paths == 1) {
+      std::copy(candidates.begin(), candidates.begin() + static_cast<std::ptrdiff_t>(J * 4), local.begin());
+      return;
+    }
+    for (std::size_t j = 0; j < J; ++j) {
+      const double* ref = candidates.data() + 4 * j;
+      double m[4] = {0.0, 0.0, 0.0, 0.0};
+      for (std::size_t p = 0; p < n_paths; ++p) {
+        const double* q = candidates.data() + (p * J + j) * 4;
+        const double d = q[0] * ref[0] + q[1] * ref[1] + q[2] * ref[2] + q[3] * ref[3];
+        const double w = d < 0.0 ? -weights[p] : weights[p];
+        for (int c = 0; c < 4; ++c) m[c] += w * q[c];
+      }
+      const double norm = std::sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2] + m[3] * m[3]);
+      for (int c = 0; c < 4; ++c) local[4 * j + static_cast<std::size_t>(c)] = m[c] / norm;
+    }
+  }
+
+  /// The solver's pose over the candidates and its forward kinematics.
+  void optimise(std::size_t n_paths, Search& s, kin::Vec3 velocity, double yaw_rate, double height) {
+    const std::size_t S = n_db_sites, n_used = active.size();
+    const float* free = db.free_accelerations;
+    RootMotion root_motion;
+    root_motion.velocity = velocity;
+    root_motion.yaw_rate = yaw_rate;
+    root_motion.height = height;
+    root_motion.has_acceleration = true;
+    site_acc.assign(3 * n_used, 0.0);
+    for (std::size_t p = 0; p < n_paths; ++p) {
+      const float* row = free + static_cast<std::size_t>(pose.database_frames[p]) * S * 3;
+      const float* r = row + 3 * root_site;
+      root_motion.acceleration = root_motion.acceleration + weights[p] * kin::Vec3{r[0], r[1], r[2]};
+      for (std::size_t i = 0; i < n_used; ++i) {
+        const float* a = row + 3 * s.sites[i];
+        for (int c = 0; c < 3; ++c) site_acc[3 * i + static_cast<std::size_t>(c)] += weights[p] * static_cast<double>(a[c]);
+      }
+    }
+    measured.resize(3 * n_used);
+    for (std::size_t i = 0; i < n_used; ++i)
+      for (int c = 0; c < 3; ++c) measured[3 * i + static_cast<std::size_t>(c)] = state[active[i]].last[c];
+    s.solver->solve(candidates.data(), weights.data(), n_paths, nullptr, root_motion, measured.data(), local.data(),
+                    site_acc.data());
+    s.solver->skeleton().forward(local.data(), fk);
+    for (std::size_t j = 0; j < n_nodes; ++j) {
+      pose.joint_positions[3 * j] = fk.positions[j].x;
+      pose.joint_positions[3 * j + 1] = fk.positions[j].y;
+      pose.joint_positions[3 * j + 2] = fk.positions[j].z;
+    }
+  }
+
+  /// Dead-reckon the root: heading from the yaw rates, position from the
+  /// velocities, height from the candidates.
+  void integrate_root(kin::Vec3 velocity, double yaw_rate, double height) {
+    if (!has_root) {
+      root = {0.0, height, 0.0};
+      has_root = true;
+    } else {
+      yaw += yaw_rate * dt;
+      root = root + dt * geometry::yaw_rotate(yaw, velocity);
+      root.y = height;
+    }
+    const kin::Quat q = geometry::yaw_quat(yaw) * geometry::load_quat(local.data());
+    geometry::store_quat(q, local.data());
+    pose.root_translation = {root.x, root.y, root.z};
+  }
+
+  template <typename T>
+  RunResult run(const T* readings, std::size_t n_frames, std::optional<Smoothing> smoothing,
+                const FrameCallback& on_frame) {
+    const std::size_t J = n_nodes, width = 3 * cfg.sensors.size();
+    RunResult out;
+    out.n_frames = n_frames;
+    out.n_nodes = J;
+    out.rotations.reserve(n_frames * J * 4);
+    out.root_translation.reserve(n_frames * 3);
+    out.joint_positions.reserve(n_frames * J * 3);
+    Filter live;
+    if (smoothing) {
+      live = std::move(filter);
+      filter = Filter{*smoothing == Smoothing::kCausal, false, {}};
+    }
+    try {
+      for (std::size_t t = 0; t < n_frames; ++t) {
+        const FramePose& p = push(readings + t * width);
+        out.rotations.insert(out.rotations.end(), p.rotations.begin(), p.rotations.end());
+        out.root_translation.insert(out.root_translation.end(), p.root_translation.begin(), p.root_translation.end());
+        out.joint_positions.insert(out.joint_positions.end(), p.joint_positions.begin(), p.joint_positions.end());
+        out.database_frames.push_back(p.database_frames.at(0));
+        out.costs.push_back(p.cost);
+        out.reconstructed.push_back(p.reconstructed ? 1 : 0);
+        for (const SensorDrop& d : p.dropped) out.drops.push_back({t, d.sensor, d.missing});
+        if (on_frame) on_frame(t, p);
+      }
+    } catch (...) {
+      if (smoothing) filter = std::move(live);
+      throw;
+    }
+    if (smoothing) filter = std::move(live);
+    return out;
+  }
+};
+
+Reconstructor::Reconstructor(const Database& database, ReconstructorConfig config)
+    : Reconstructor(motion_view(database), std::move(config)) {}
+Reconstructor::Reconstructor(MotionView data, ReconstructorConfig config)
+    : impl_(std::make_unique<Impl>(std::move(data), config)) {}
+Reconstructor::~Reconstructor() = default;
+Reconstructor::Reconstructor(Reconstructor&&) noexcept = default;
+Reconstructor& Reconstructor::operator=(Reconstructor&&) noexcept = default;
+
+const FramePose& Reconstructor::push(const float* readings) {
+  InUse guard(impl_->busy);
+  return impl_->push(readings);
+}
+const FramePose& Reconstructor::push(const double* readings) {
+  InUse guard(impl_->busy);
+  return impl_->push(readings);
+}
+void Reconstructor::push(const double* readings, FramePose& out) {
+  InUse guard(impl_->busy);
+  out = impl_->push(readings);
+}
+RunResult Reconstructor::run(const double* readings, std::size_t n_frames, std::optional<Smoothing> smoothing,
+                             const FrameCallback& on_frame) {
+  InUse guard(impl_->busy);
+  return impl_->run(readings, n_frames, smoothing, on_frame);
+}
+RunResult Reconstructor::run(const float* readings, std::size_t n_frames, std::optional<Smoothing> smoothing,
+                             const FrameCallback& on_frame) {
+  InUse guard(impl_->busy);
+  return impl_->run(readings, n_frames, smoothing, on_frame);
+}
+void Reconstructor::reset() {
+  InUse guard(impl_->busy);
+  impl_->reset();
+}
+ReconstructorStats Reconstructor::stats() const {
+  InUse guard(impl_->busy);
+  return impl_->stats();
+}
+const ReconstructorConfig& Reconstructor::config() const noexcept { return impl_->cfg; }
+const MotionView& Reconstructor::data() const noexcept { return impl_->db; }
+std::vector<std::size_t> Reconstructor::active_sensors() const {
+  InUse guard(impl_->busy);
+  return impl_->active;
+}
+std::size_t Reconstructor::n_nodes() const noexcept { return impl_->n_nodes; }
+
+}  // namespace sparsemocap

@@ -1,0 +1,113 @@
+"""Mutated manifests: MotionDatabase.open either opens the database or raises
+DatabaseError naming the field (never TypeError, KeyError, ZeroDivisionError…).
+
+Every field of a small database's manifest (top level, and the first
+element of each list) is deleted or replaced by null, 0, -1, "", [], {} and
+1e308 in turn.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from mocap_fixtures import write_performer
+
+from sparsemocap.database import MotionDatabase, build_database
+from sparsemocap.errors import DatabaseError
+
+DELETE = object()
+MUTATIONS = [DELETE, None, 0, -1, "", [], {}, 1e308]
+
+
+@pytest.fixture(scope="module")
+def db_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("corpus")
+    write_performer(root, "aa", "walk", takes=2, n_frames=60)
+    return build_database([root], tmp_path_factory.mktemp("db") / "db").path
+
+
+def _paths(value: object, prefix: tuple = ()) -> Iterator[tuple]:
+    """Paths of every field (dict keys; index 0 of lists), parents first."""
+    if isinstance(value, dict):
+        for key, child in value.items():
+            yield (*prefix, key)
+            yield from _paths(child, (*prefix, key))
+    elif isinstance(value, list) and value:
+        yield (*prefix, 0)
+        yield from _paths(value[0], (*prefix, 0))
+
+
+def _mutated(manifest: dict, path: tuple, new: object) -> dict:
+    out = copy.deepcopy(manifest)
+    parent = out
+    for key in path[:-1]:
+        parent = parent[key]
+    if new is DELETE:
+        del parent[path[-1]]
+    else:
+        parent[path[-1]] = new
+    return out
+
+
+def _named(message: str, path: tuple) -> bool:
+    """The message names the field: one of the path's keys.  Removing or
+    replacing a list element (a site, a clip, a node) may instead break the
+    agreement with another field, which the message then names."""
+    if any(str(k) in message for k in path if isinstance(k, str)):
+        return True
+    return isinstance(path[-1], int) and re.search(r"manifest\.json: [\w.\[\]]+: ", message) is not None
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # 1e308 overflows while normalising a mount
+def test_every_mutated_field_gives_database_error_naming_it(db_dir: Path, tmp_path: Path) -> None:
+    work = tmp_path / "db"
+    shutil.copytree(db_dir, work)
+    manifest = json.loads((db_dir / "manifest.json").read_text())
+    tried = refused = 0
+    unnamed = []
+    for path in _paths(manifest):
+        for new in MUTATIONS:
+            (work / "manifest.json").write_text(json.dumps(_mutated(manifest, path, new)))
+            tried += 1
+            try:
+                db = MotionDatabase.open(work, verify=False)
+            except DatabaseError as exc:
+                refused += 1
+                if not _named(str(exc), path):
+                    unnamed.append((path, new, str(exc)))
+                continue
+            # accepted: the database must then be usable without surprises
+            db.summary()
+            db.features(list(db.site_names[:1]))
+    assert not unnamed, unnamed[:5]
+    assert tried > 300 and refused > tried // 2
+
+
+def _write(db_dir: Path, tmp_path: Path, edit) -> Path:  # noqa: ANN001
+    work = tmp_path / "db"
+    shutil.copytree(db_dir, work)
+    manifest = json.loads((db_dir / "manifest.json").read_text())
+    edit(manifest)
+    (work / "manifest.json").write_text(json.dumps(manifest))
+    return work
+
+
+def test_negative_fps_refused(db_dir: Path, tmp_path: Path) -> None:
+    work = _write(db_dir, tmp_path, lambda m: m.update(fps=-30))
+    with pytest.raises(DatabaseError, match=r"fps: must be a positive number"):
+        MotionDatabase.open(work, verify=False)
+
+
+def test_negative_clip_length_says_so(db_dir: Path, tmp_path: Path) -> None:
+    def edit(m: dict) -> None:
+        m["clips"][0]["length"] = -5
+
+    work = _write(db_dir, tmp_path, edit)
+    with pytest.raises(DatabaseError, match=r"clips\[0\]\.length: negative clip length"):
+        MotionDatabase.open(work, verify=False)
