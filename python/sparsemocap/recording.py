@@ -18,14 +18,26 @@ CSV (``.csv``)::
   is nominal: real recorders may jitter or drop samples).
 * A missing value is an empty field or ``nan`` and reads as NaN; the time
   column may not be missing.  Blank lines may only end the file.
+* Orientation (optional): the header line ``# orientation: sensor_to_world``
+  and, after the acceleration columns of all sites, ``<site>_qx,<site>_qy,
+  <site>_qz,<site>_qw`` for every site in the same order -- x-first
+  quaternions rotating the sensor frame into the world (Y-up; for real
+  sensors the heading is arbitrary).  Empty fields: orientation unknown.
+* The time column is the truth: ``fps`` must lie within 1–10,000 Hz and
+  agree with the median time step within 5 % (else the file is refused, with
+  both numbers); steps longer than 1.5 frames (dropped samples) are reported
+  by one :class:`RecordingGapWarning`.  Values must be finite and within the
+  float32 range (the reconstruction's type).
 
 NPZ (``.npz``): arrays ``times [T]``, ``values [T, S, 3]``, ``sites`` (str),
 ``fps``, ``kind``, ``units``, ``source``, ``format_version`` (0-d) and
-``metadata`` (0-d str, JSON object).
+``metadata`` (0-d str, JSON object); optionally ``orientations [T, S, 4]``.
 
 Readers are strict: anything else raises :class:`MocapFormatError` naming the
 file (and line, for CSV).  Nothing is read past the end, so a truncated file
-fails instead of hanging.
+fails instead of hanging.  :class:`RecordingWriter` writes a CSV row by row,
+flushed as it goes (what ``sparsemocap record`` uses), so an interrupted
+recording keeps every row written.
 """
 
 from __future__ import annotations
@@ -34,25 +46,48 @@ import io
 import json
 import math
 import re
-import zipfile
-from collections.abc import Sequence
+import warnings
+from collections.abc import Mapping, Sequence
 from os import PathLike
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
 from .errors import MocapFormatError, SensorError
 from .virtual_sensors import KINDS, UNITS, SensorSignals
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "write_recording", "read_recording"]
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "ORIENTATION",
+    "MIN_FPS",
+    "MAX_FPS",
+    "RecordingGapWarning",
+    "RecordingWriter",
+    "write_recording",
+    "read_recording",
+]
 
 FORMAT_NAME = "sparsemocap-recording"
 FORMAT_VERSION = 1
 _AXES = ("x", "y", "z")
+_QAXES = ("qx", "qy", "qz", "qw")
+#: Value of the ``# orientation:`` header line.
+ORIENTATION = "sensor_to_world"
+#: Frame rates a recording may declare, Hz.
+MIN_FPS, MAX_FPS = 1.0, 10_000.0
+_FPS_TOLERANCE = 0.05
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 _KEY = re.compile(r"^[a-z0-9_-]+$")
 _SITE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _REQUIRED = ("fps", "kind", "units")
+_RESERVED = (*_REQUIRED, "source", "orientation")
 _NPZ_KEYS = {"times", "values", "sites", "fps", "kind", "units", "source", "format_version", "metadata"}
+
+
+class RecordingGapWarning(UserWarning):
+    """A recording's time column has gaps (dropped samples); the message says where."""
 
 
 def _suffix(path: Path) -> str:
@@ -62,21 +97,26 @@ def _suffix(path: Path) -> str:
     return suffix
 
 
+def _check_writable(sites: Sequence[str], source: str, metadata: Mapping[str, str]) -> None:
+    for name in sites:
+        if not _SITE.match(name):
+            raise SensorError(f"site name {name!r} cannot be a recording column")
+    for key, value in metadata.items():
+        if not _KEY.match(key) or key in _RESERVED or "\n" in str(value):
+            raise SensorError(f"metadata entry {key!r} cannot be written to a recording")
+    if "\n" in source:
+        raise SensorError("the source of a recording must be one line")
+
+
 def write_recording(path: str | PathLike[str], signals: SensorSignals) -> Path:
     """Write ``signals`` to ``path`` (format by suffix, ``.csv`` or ``.npz``)."""
     path = Path(path)
     suffix = _suffix(path)
-    for name in signals.sites:
-        if not _SITE.match(name):
-            raise SensorError(f"site name {name!r} cannot be a recording column")
-    for key, value in signals.metadata.items():
-        if not _KEY.match(key) or key in (*_REQUIRED, "source") or "\n" in str(value):
-            raise SensorError(f"metadata entry {key!r} cannot be written to a recording")
-    if "\n" in signals.source:
-        raise SensorError("the source of a recording must be one line")
+    _check_writable(signals.sites, signals.source, signals.metadata)
     try:
         if suffix == ".csv":
-            path.write_text(_csv_text(signals), encoding="utf-8", newline="\n")
+            with path.open("w", encoding="utf-8", newline="\n") as fh:
+                _write_csv(fh, signals)
         else:
             _write_npz(path, signals)
     except OSError as exc:
@@ -88,20 +128,130 @@ def _fmt(x: float) -> str:
     return "" if math.isnan(x) else repr(float(x))  # repr: shortest exact round trip
 
 
-def _csv_text(signals: SensorSignals) -> str:
-    out = io.StringIO()
-    out.write(f"# {FORMAT_NAME} {FORMAT_VERSION}\n")
-    fps = str(int(signals.fps)) if signals.fps.is_integer() else repr(signals.fps)  # exact
-    out.write(f"# fps: {fps}\n# kind: {signals.kind}\n# units: {UNITS}\n")
-    if signals.source:
-        out.write(f"# source: {signals.source}\n")
-    for key, value in signals.metadata.items():
-        out.write(f"# {key}: {value}\n")
-    out.write(",".join(["time"] + [f"{s}_{a}" for s in signals.sites for a in _AXES]) + "\n")
-    flat = signals.values.reshape(signals.n_frames, -1)
-    for t, row in zip(signals.times, flat):
-        out.write(",".join([_fmt(t)] + [_fmt(v) for v in row]) + "\n")
-    return out.getvalue()
+def _csv_header(
+    sites: Sequence[str], fps: float, kind: str, source: str, metadata: Mapping[str, str], orientation: bool
+) -> str:
+    fps_text = str(int(fps)) if float(fps).is_integer() else repr(float(fps))  # exact
+    lines = [
+        f"# {FORMAT_NAME} {FORMAT_VERSION}",
+        f"# fps: {fps_text}",
+        f"# kind: {kind}",
+        f"# units: {UNITS}",
+    ]
+    if source:
+        lines.append(f"# source: {source}")
+    if orientation:
+        lines.append(f"# orientation: {ORIENTATION}")
+    lines += [f"# {key}: {value}" for key, value in metadata.items()]
+    cols = ["time"] + [f"{s}_{a}" for s in sites for a in _AXES]
+    if orientation:
+        cols += [f"{s}_{a}" for s in sites for a in _QAXES]
+    return "\n".join(lines) + "\n" + ",".join(cols) + "\n"
+
+
+def _csv_row(t: float, values: np.ndarray, quats: np.ndarray | None) -> str:
+    parts = [_fmt(t)] + [_fmt(v) for v in values.ravel()]
+    if quats is not None:
+        parts += [_fmt(v) for v in quats.ravel()]
+    return ",".join(parts) + "\n"
+
+
+def _write_csv(fh: TextIO, signals: SensorSignals) -> None:
+    quats = signals.orientations
+    fh.write(
+        _csv_header(
+            signals.sites, signals.fps, signals.kind, signals.source, signals.metadata, quats is not None
+        )
+    )
+    for k in range(signals.n_frames):
+        fh.write(_csv_row(signals.times[k], signals.values[k], None if quats is None else quats[k]))
+
+
+class RecordingWriter:
+    """Writes a CSV recording one frame at a time, flushed after every frame.
+
+    ::
+
+        with RecordingWriter("rec.csv", ("lwrist", "rwrist"), fps=30, orientation=True) as out:
+            out.write(0.0, values, quats)        # [S, 3], [S, 4] (NaN = missing)
+
+    Raises:
+        SensorError: bad sites/metadata, a time that does not increase, or a
+            write failure (naming the file).
+    """
+
+    def __init__(
+        self,
+        path: str | PathLike[str],
+        sites: Sequence[str],
+        fps: float,
+        kind: str = "specific_force",
+        source: str = "",
+        metadata: Mapping[str, str] | None = None,
+        orientation: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.suffix.lower() != ".csv":
+            raise SensorError(f"{self.path}: a recording written as it goes must be a .csv file")
+        self.sites = tuple(sites)
+        metadata = dict(metadata or {})
+        _check_writable(self.sites, source, metadata)
+        if not (MIN_FPS <= fps <= MAX_FPS):
+            raise SensorError(f"{self.path}: fps must be within 1–10,000 Hz, got {fps!r}")
+        if kind not in KINDS:
+            raise SensorError(f"unknown signal kind {kind!r}; expected one of {', '.join(KINDS)}")
+        self.orientation = orientation
+        self.frames = 0
+        self._last = -math.inf
+        try:
+            self._fh: TextIO | None = self.path.open("w", encoding="utf-8", newline="\n")
+            self._fh.write(_csv_header(self.sites, fps, kind, source, metadata, orientation))
+            self._fh.flush()
+        except OSError as exc:
+            raise SensorError(f"{self.path}: cannot write recording: {exc.strerror or exc}") from None
+
+    def write(self, time: float, values: np.ndarray, orientations: np.ndarray | None = None) -> None:
+        """Append one frame (``orientations`` ignored unless the writer has orientation columns)."""
+        if self._fh is None:
+            raise SensorError(f"{self.path}: the recording is closed")
+        values = np.asarray(values, dtype=np.float64)
+        n = len(self.sites)
+        if values.shape != (n, 3):
+            raise SensorError(f"{self.path}: frame values must have shape [{n}, 3], got {values.shape}")
+        if not (math.isfinite(time) and time > self._last):
+            raise SensorError(f"{self.path}: time {time!r} does not increase (previous {self._last!r})")
+        quats = None
+        if self.orientation:
+            quats = (
+                np.full((n, 4), np.nan)
+                if orientations is None
+                else np.asarray(orientations, dtype=np.float64)
+            )
+            if quats.shape != (n, 4):
+                raise SensorError(
+                    f"{self.path}: frame orientations must have shape [{n}, 4], got {quats.shape}"
+                )
+        try:
+            self._fh.write(_csv_row(time, values, quats))
+            self._fh.flush()  # an unplugged cable or Ctrl-C loses nothing written
+        except OSError as exc:
+            raise SensorError(f"{self.path}: cannot write recording: {exc.strerror or exc}") from None
+        self._last = time
+        self.frames += 1
+
+    def close(self) -> None:
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            try:
+                fh.close()
+            except OSError as exc:
+                raise SensorError(f"{self.path}: cannot write recording: {exc.strerror or exc}") from None
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _write_npz(path: Path, signals: SensorSignals) -> None:
@@ -117,6 +267,7 @@ def _write_npz(path: Path, signals: SensorSignals) -> None:
             source=np.array(signals.source),
             format_version=np.int64(FORMAT_VERSION),
             metadata=np.array(json.dumps(signals.metadata)),
+            **({} if signals.orientations is None else {"orientations": signals.orientations}),
         )
 
 
@@ -169,22 +320,42 @@ def _parse_header(path: Path, lines: list[str]) -> tuple[dict[str, str], int]:
     return fields, i
 
 
+def _check_fps(path: Path, fps: float, given: object) -> float:
+    if not (math.isfinite(fps) and fps > 0):
+        raise MocapFormatError(f"fps must be a positive number, got {given!r}", path)
+    if not (MIN_FPS <= fps <= MAX_FPS):
+        raise MocapFormatError(f"fps {given!r} is outside the supported 1–10,000 Hz", path)
+    return fps
+
+
 def _check_fields(path: Path, fields: dict[str, str]) -> tuple[float, str]:
     try:
         fps = float(fields["fps"])
     except ValueError:
         fps = float("nan")
-    if not (math.isfinite(fps) and fps > 0):
-        raise MocapFormatError(f"fps must be a positive number, got {fields['fps']!r}", path)
+    _check_fps(path, fps, fields["fps"])
     if fields["kind"] not in KINDS:
         raise MocapFormatError(f"kind must be one of {', '.join(KINDS)}, got {fields['kind']!r}", path)
     if fields["units"] != UNITS:
         raise MocapFormatError(f"units must be {UNITS!r}, got {fields['units']!r}", path)
+    if "orientation" in fields and fields["orientation"] != ORIENTATION:
+        raise MocapFormatError(
+            f"orientation must be {ORIENTATION!r} (sensor -> world quaternions), got {fields['orientation']!r}",
+            path,
+        )
     return fps, fields["kind"]
 
 
-def _parse_columns(path: Path, line: str, lineno: int) -> list[str]:
+def _parse_columns(path: Path, line: str, lineno: int, orientation: bool) -> list[str]:
     cols = [c.strip() for c in line.split(",")]
+    quat_cols: list[str] = []
+    if orientation:
+        first_q = next((k for k, c in enumerate(cols) if c.endswith("_qx")), len(cols))
+        cols, quat_cols = cols[:first_q], cols[first_q:]
+    elif any(c.endswith("_qx") for c in cols):
+        raise MocapFormatError(
+            "quaternion columns need the header line '# orientation: sensor_to_world'", path, lineno
+        )
     if not cols or cols[0] != "time" or (len(cols) - 1) % 3 or len(cols) < 4:
         raise MocapFormatError(
             "column row must be 'time' followed by <site>_x,<site>_y,<site>_z for at least one site",
@@ -204,6 +375,15 @@ def _parse_columns(path: Path, line: str, lineno: int) -> list[str]:
         if site in sites:
             raise MocapFormatError(f"site {site!r} appears twice in the column row", path, lineno)
         sites.append(site)
+    if orientation:
+        expected = [f"{s}_{a}" for s in sites for a in _QAXES]
+        if quat_cols != expected:
+            raise MocapFormatError(
+                "with '# orientation: sensor_to_world' the acceleration columns must be followed by "
+                f"{','.join(expected[:4])},… for every site in the same order",
+                path,
+                lineno,
+            )
     return sites
 
 
@@ -219,6 +399,13 @@ def _value(token: str, path: Path, lineno: int, col: int) -> float:
         raise MocapFormatError(
             f"column {col}: value must be finite (or empty for missing), got {token!r}", path, lineno
         )
+    if abs(value) > _FLOAT32_MAX and col > 1:
+        raise MocapFormatError(
+            f"column {col}: {token} is finite but beyond the float32 range (±3.4e38) that "
+            "reconstruction computes in; it would become infinite",
+            path,
+            lineno,
+        )
     return value
 
 
@@ -232,8 +419,9 @@ def _read_csv(path: Path, raw: bytes) -> SensorSignals:
     fps, kind = _check_fields(path, fields)
     if i >= len(lines):
         raise MocapFormatError("the column row is missing (file truncated?)", path, i + 1)
-    sites = _parse_columns(path, lines[i], i + 1)
-    width = 1 + 3 * len(sites)
+    orientation = "orientation" in fields
+    sites = _parse_columns(path, lines[i], i + 1, orientation)
+    width = 1 + (7 if orientation else 3) * len(sites)
     end = len(lines)
     while end > i + 1 and not lines[end - 1].strip():
         end -= 1  # trailing blank lines are allowed
@@ -261,16 +449,48 @@ def _read_csv(path: Path, raw: bytes) -> SensorSignals:
     if not rows:
         raise MocapFormatError("the recording has no samples", path, i + 2)
     data = np.asarray(rows, dtype=np.float64)
-    meta = {k: v for k, v in fields.items() if k not in (*_REQUIRED, "source")}
+    _check_clock(path, data[:, 0], fps, first_line=i + 2)
+    n_acc = 3 * len(sites)
+    quats = None
+    if orientation:
+        quats = data[:, 1 + n_acc :].reshape(len(rows), len(sites), 4)
+    meta = {k: v for k, v in fields.items() if k not in _RESERVED}
     return SensorSignals(
         data[:, 0],
-        data[:, 1:].reshape(len(rows), len(sites), 3),
+        data[:, 1 : 1 + n_acc].reshape(len(rows), len(sites), 3),
         tuple(sites),
         fps,
         kind,
         source=fields.get("source", ""),
         metadata=meta,
+        orientations=quats,
     )
+
+
+def _check_clock(path: Path, times: np.ndarray, fps: float, first_line: int | None = None) -> None:
+    """The time column is the truth: the header rate must match it; gaps are reported."""
+    if times.shape[0] < 2:
+        return
+    steps = np.diff(times)
+    median = float(np.median(steps))
+    measured = 1.0 / median
+    if abs(median * fps - 1.0) > _FPS_TOLERANCE:
+        raise MocapFormatError(
+            f"header fps {fps:g} disagrees with the time column: its median step is {median:.6g} s "
+            f"({measured:.6g} Hz); fix the '# fps:' line or the times",
+            path,
+        )
+    gaps = np.flatnonzero(steps > 1.5 / fps)
+    if gaps.size:
+        worst = int(gaps[np.argmax(steps[gaps])])
+        where = f"line {first_line + worst + 1}" if first_line is not None else f"sample {worst + 1}"
+        missing = int(np.round(steps[gaps] * fps).sum() - gaps.size)
+        warnings.warn(
+            f"{path}: {gaps.size} gap(s) in the time column, about {missing} sample(s) missing at "
+            f"{fps:g} Hz; the longest is {steps[worst]:.6g} s before {where} (t = {times[worst + 1]:.6g} s)",
+            RecordingGapWarning,
+            stacklevel=3,
+        )
 
 
 # ------------------------------------------------------------------ NPZ reader
@@ -285,24 +505,38 @@ def _scalar(path: Path, arrays: dict[str, np.ndarray], key: str, kind: str) -> o
     return arr.item()
 
 
-def _read_npz(path: Path, raw: bytes) -> SensorSignals:
+def _load_npz(path: Path, raw: bytes) -> dict[str, np.ndarray]:
     try:
         with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
             keys = set(npz.files)
             missing = sorted(_NPZ_KEYS - keys)
             if missing:
                 raise MocapFormatError(f"NPZ recording lacks array(s) {', '.join(missing)}", path)
-            arrays = {k: npz[k] for k in _NPZ_KEYS}
+            wanted = _NPZ_KEYS | ({"orientations"} & keys)
+            return {k: npz[k] for k in wanted}
     except MocapFormatError:
         raise
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
-        raise MocapFormatError(f"not a readable NPZ recording ({exc})", path) from None
+    except MemoryError:
+        raise MocapFormatError(
+            "not a readable NPZ recording (an array is too large for memory)", path
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - numpy/zipfile raise many types on hostile input
+        # object arrays (ValueError), unsupported zip versions or compression
+        # (NotImplementedError), encrypted members (RuntimeError), bad headers …
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MocapFormatError(
+            f"not a readable NPZ recording ({type(exc).__name__}: {reason})", path
+        ) from None
+
+
+def _read_npz(path: Path, raw: bytes) -> SensorSignals:
+    arrays = _load_npz(path, raw)
     version = _scalar(path, arrays, "format_version", "iu")
     if version != FORMAT_VERSION:
         raise MocapFormatError(
             f"unknown recording format version {version!r} (this reader knows {FORMAT_VERSION})", path
         )
-    fps = float(_scalar(path, arrays, "fps", "fiu"))  # type: ignore[arg-type]
+    fps = _check_fps(path, float(_scalar(path, arrays, "fps", "fiu")), arrays["fps"].item())  # type: ignore[arg-type]
     kind = str(_scalar(path, arrays, "kind", "U"))
     units = str(_scalar(path, arrays, "units", "U"))
     source = str(_scalar(path, arrays, "source", "U"))
@@ -321,10 +555,38 @@ def _read_npz(path: Path, raw: bytes) -> SensorSignals:
         raise MocapFormatError(
             f"shapes do not agree: times {times.shape}, values {values.shape}, sites {sites.shape}", path
         )
+    quats = arrays.get("orientations")
+    if quats is not None and (quats.dtype.kind != "f" or quats.shape != (*values.shape[:2], 4)):
+        raise MocapFormatError(
+            f"array 'orientations' must be float [T, S, 4] = {(*values.shape[:2], 4)}, "
+            f"got {quats.dtype} {quats.shape}",
+            path,
+        )
+    for name, arr in (("values", values), ("orientations", quats)):
+        if arr is None:
+            continue
+        if np.isinf(arr).any():
+            raise MocapFormatError(
+                f"array {name!r} holds ±inf; values must be finite (NaN for missing)", path
+            )
+        if arr.size and np.nanmax(np.abs(arr), initial=0.0) > _FLOAT32_MAX:
+            raise MocapFormatError(
+                f"array {name!r} holds values beyond the float32 range (±3.4e38) that reconstruction "
+                "computes in; they would become infinite",
+                path,
+            )
     _check_times(path, times)
+    _check_clock(path, np.asarray(times, dtype=np.float64), fps)
     try:
         return SensorSignals(
-            times, values, tuple(str(s) for s in sites), fps, kind, source=source, metadata=meta
+            times,
+            values,
+            tuple(str(s) for s in sites),
+            fps,
+            kind,
+            source=source,
+            metadata=meta,
+            orientations=quats,
         )
     except SensorError as exc:
         raise MocapFormatError(str(exc), path) from None

@@ -67,6 +67,9 @@ class SensorSignals:
         source: where the signals came from (a mocap file, a device), or ``""``.
         metadata: further ``key → value`` strings kept by recordings
             (e.g. ``step``, ``noise``, ``seed``).
+        orientations: ``[T, S, 4]`` x-first quaternions, sensor -> world
+            (world Y-up; for real sensors the heading is arbitrary), NaN where
+            unknown; None when the source has no orientation.
     """
 
     times: np.ndarray
@@ -76,6 +79,7 @@ class SensorSignals:
     kind: str = "specific_force"
     source: str = ""
     metadata: dict[str, str] = field(default_factory=dict)
+    orientations: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.times = np.asarray(self.times, dtype=np.float64)
@@ -88,6 +92,13 @@ class SensorSignals:
             raise SensorError(
                 f"sensor values must have shape [T={n}, S={len(self.sites)}, 3], got {self.values.shape}"
             )
+        if self.orientations is not None:
+            self.orientations = np.asarray(self.orientations, dtype=np.float64)
+            if self.orientations.shape != (n, len(self.sites), 4):
+                raise SensorError(
+                    f"sensor orientations must have shape [T={n}, S={len(self.sites)}, 4], "
+                    f"got {self.orientations.shape}"
+                )
         if len(set(self.sites)) != len(self.sites):
             raise SensorError(f"sensor site names repeat: {self.sites}")
         if not (np.isfinite(self.fps) and self.fps > 0):
@@ -110,7 +121,11 @@ class SensorSignals:
             )
         idx = [self.sites.index(n) for n in names]
         return replace(
-            self, values=self.values[:, idx].copy(), sites=tuple(names), metadata=dict(self.metadata)
+            self,
+            values=self.values[:, idx].copy(),
+            sites=tuple(names),
+            metadata=dict(self.metadata),
+            orientations=None if self.orientations is None else self.orientations[:, idx].copy(),
         )
 
     def features(self) -> np.ndarray:
@@ -283,6 +298,7 @@ def simulate(
     fps_out: float | None = None,
     step: int | None = None,
     kind: str = "specific_force",
+    orientation: bool = False,
 ) -> SensorSignals:
     """Virtual sensor signals of ``sites`` on ``motion``.
 
@@ -296,6 +312,9 @@ def simulate(
         step: half-width of the difference in source frames;
             :func:`default_step` of the clip's rate when None.
         kind: ``"specific_force"`` or ``"free"``.
+        orientation: also return each sensor's orientation (sensor -> world,
+            ``G_joint · mount``), spherically interpolated to ``fps_out``, in
+            :attr:`SensorSignals.orientations`.
     """
     if kind not in KINDS:
         raise SensorError(f"unknown signal kind {kind!r}; expected one of {', '.join(KINDS)}")
@@ -314,6 +333,9 @@ def simulate(
     if fps_out != motion.fps:
         values = resample_vectors(values, motion.fps, fps_out)
     times = np.arange(values.shape[0]) / fps_out
+    quats = None
+    if orientation:
+        quats = _resample_orientations(orientations, motion.fps, times)
     return SensorSignals(
         times,
         values,
@@ -322,4 +344,23 @@ def simulate(
         kind,
         source=motion.source,
         metadata={"step": str(step), "source_fps": f"{motion.fps:g}"},
+        orientations=quats,
     )
+
+
+def _resample_orientations(quats: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
+    """``[T, S, 4]`` quaternions at ``fps`` -> at ``times`` (seconds), slerp per site."""
+    from scipy.spatial.transform import Slerp
+
+    n = quats.shape[0]
+    src = np.arange(n) / fps
+    out = np.empty((times.shape[0], quats.shape[1], 4))
+    if n == 1:
+        out[:] = quats[0]
+        return out
+    t = np.clip(times, src[0], src[-1])
+    for s in range(quats.shape[1]):
+        out[:, s] = Slerp(src, Rotation.from_quat(quats[:, s]))(t).as_quat()
+    # one sign per quaternion: w ≥ 0, so equal rotations write equal numbers
+    out *= np.where(out[..., 3:4] < 0, -1.0, 1.0)
+    return out

@@ -158,7 +158,8 @@ def test_bvh_with_site_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     [
         (["--sensors", "lwrist,elbow"], "unknown sensor site 'elbow'"),
         (["--step", "0"], "step"),
-        (["--fps", "0"], "--fps must be positive"),
+        (["--fps", "0"], "--fps must be within 1–10,000 Hz"),
+        (["--fps", "1e7"], "--fps must be within 1–10,000 Hz"),
         (["--misalignment", "-1"], "misalignment"),
     ],
 )
@@ -231,3 +232,28 @@ def test_real_hdm05_take(hdm05_dir: Path, tmp_path: Path, capsys: pytest.Capture
     assert sig.fps == 30.0 and len(sig.sites) == 7 and sig.metadata["step"] == "4"
     mag = np.linalg.norm(sig.values, axis=2)
     assert np.isfinite(mag).all() and 9.0 < np.median(mag) < 11.0 and mag.max() < 100
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_orientation_is_written_and_matches_the_specific_force(
+    amc: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], suffix: str
+) -> None:
+    """f = R^T (a - g): rotating the reading back to the world must give a - g."""
+    from scipy.spatial.transform import Rotation
+
+    out = tmp_path / f"rec{suffix}"
+    code, err = run([amc, "--out", out, "--fps", 120, "--orientation", "--sensors", "lwrist,pelvis"], capsys)
+    assert code == 0, err
+    sig = read_recording(out)
+    assert sig.orientations is not None and sig.orientations.shape == (sig.n_frames, 2, 4)
+    np.testing.assert_allclose(np.linalg.norm(sig.orientations, axis=2), 1.0, atol=1e-9)
+    if suffix == ".csv":
+        text = out.read_text()
+        assert "# orientation: sensor_to_world\n" in text
+        assert ",lwrist_qx,lwrist_qy,lwrist_qz,lwrist_qw,pelvis_qx," in text
+    # world-frame specific force = R f; with gravity removed it averages to ~0 over a take
+    world = Rotation.from_quat(sig.orientations.reshape(-1, 4)).apply(sig.values.reshape(-1, 3))
+    mean_up = world.reshape(sig.n_frames, 2, 3)[:, :, 1].mean(axis=0)
+    np.testing.assert_allclose(mean_up, 9.81, atol=0.5)
+    code, err = run([amc, "--out", tmp_path / "plain.csv"], capsys)
+    assert code == 0 and read_recording(tmp_path / "plain.csv").orientations is None

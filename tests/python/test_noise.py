@@ -175,3 +175,17 @@ def test_mpu6050_on_a_resting_sensor() -> None:
 def test_invalid_models(kwargs: dict, match: str) -> None:
     with pytest.raises(SensorError, match=match):
         SensorErrorModel(**kwargs)
+
+
+def test_misalignment_rotates_the_orientation_consistently():
+    """A tilted sensor reads R_mis^T f and its orientation becomes q · R_mis: the world vector is unchanged."""
+    rng = np.random.default_rng(2)
+    values = rng.normal(size=(50, 2, 3)) + [0, 9.81, 0]
+    quats = Rotation.random(100, random_state=3).as_quat().reshape(50, 2, 4)
+    sig = SensorSignals(np.arange(50) / 30, values, ("a", "b"), 30.0, orientations=quats)
+    out = apply(sig, SensorErrorModel(name="tilt", misalignment_deg=10.0), seed=4)
+    before = Rotation.from_quat(quats.reshape(-1, 4)).apply(values.reshape(-1, 3))
+    after = Rotation.from_quat(out.orientations.reshape(-1, 4)).apply(out.values.reshape(-1, 3))
+    np.testing.assert_allclose(after, before, atol=1e-9)
+    angle = (Rotation.from_quat(out.orientations[0, 0]).inv() * Rotation.from_quat(quats[0, 0])).magnitude()
+    assert np.degrees(angle) == pytest.approx(10.0)

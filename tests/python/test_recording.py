@@ -251,3 +251,173 @@ def test_large_recording_reads_quickly(tmp_path: Path) -> None:
     back = read_recording(path)
     assert time.perf_counter() - t0 < 5.0
     assert_same(back, sig)
+
+
+# ------------------------------------------------------------------ orientation columns
+
+
+def with_orientation(n: int = 7) -> SensorSignals:
+    from scipy.spatial.transform import Rotation
+
+    sig = sample(n=n)
+    quats = Rotation.random(n * 2, random_state=1).as_quat().reshape(n, 2, 4)
+    quats[n // 2, 1] = np.nan  # orientation unknown for one sample
+    sig.orientations = quats
+    return sig
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_orientation_round_trip(tmp_path: Path, suffix: str) -> None:
+    sig = with_orientation()
+    back = read_recording(write_recording(tmp_path / f"r{suffix}", sig))
+    assert_same(back, sig)
+    np.testing.assert_array_equal(back.orientations, sig.orientations)
+    assert "orientation" not in back.metadata
+    assert back.select(["rankle"]).orientations.shape == (7, 1, 4)
+
+
+def test_orientation_csv_layout(tmp_path: Path) -> None:
+    lines = write_recording(tmp_path / "r.csv", with_orientation(3)).read_text().splitlines()
+    assert "# orientation: sensor_to_world" in lines
+    cols = next(line for line in lines if line.startswith("time,")).split(",")
+    assert cols[7:] == [f"{s}_{a}" for s in ("lwrist", "rankle") for a in ("qx", "qy", "qz", "qw")]
+
+
+@pytest.mark.parametrize(
+    "header, columns, match",
+    [
+        ("# orientation: world_to_sensor\n", COLUMNS, "orientation must be 'sensor_to_world'"),
+        ("# orientation: sensor_to_world\n", COLUMNS, "followed by a_qx,a_qy,a_qz,a_qw"),
+        ("", "time,a_x,a_y,a_z,a_qx,a_qy,a_qz,a_qw\n", "need the header line"),
+        ("# orientation: sensor_to_world\n", "time,a_x,a_y,a_z,a_qy,a_qx,a_qz,a_qw\n", "followed by"),
+    ],
+)
+def test_orientation_csv_errors(tmp_path: Path, header: str, columns: str, match: str) -> None:
+    with pytest.raises(MocapFormatError, match=match):
+        read_recording(write(tmp_path, HEADER + header + columns + "0,1,2,3,0,0,0,1\n"))
+
+
+def test_orientation_shape_checked(tmp_path: Path) -> None:
+    with pytest.raises(SensorError, match="orientations must have shape"):
+        SensorSignals([0.0], np.zeros((1, 1, 3)), ("a",), 30.0, orientations=np.zeros((1, 2, 4)))
+    path = _npz(tmp_path / "r.npz", orientations=np.zeros((7, 2, 3)))
+    with pytest.raises(MocapFormatError, match="orientations"):
+        read_recording(path)
+
+
+def test_recording_writer_streams_and_flushes(tmp_path: Path) -> None:
+    from sparsemocap.recording import RecordingWriter
+
+    path = tmp_path / "live.csv"
+    out = RecordingWriter(path, ("lwrist", "rankle"), 30, orientation=True, metadata={"device": "rig"})
+    out.write(0.0, np.ones((2, 3)), np.tile([0.0, 0, 0, 1], (2, 1)))
+    out.write(1 / 30, np.full((2, 3), np.nan))  # a frame with nothing known
+    # not closed yet (a process killed now): both rows are already on disk
+    sig = read_recording(path)
+    assert sig.n_frames == 2 and np.isnan(sig.values[1]).all() and np.isnan(sig.orientations[1]).all()
+    np.testing.assert_array_equal(sig.orientations[0, 1], [0, 0, 0, 1])
+    with pytest.raises(SensorError, match="does not increase"):
+        out.write(0.0, np.ones((2, 3)))
+    with pytest.raises(SensorError, match=r"shape \[2, 3\]"):
+        out.write(1.0, np.ones((3, 3)))
+    out.close()
+    with pytest.raises(SensorError, match="closed"):
+        out.write(2.0, np.ones((2, 3)))
+    with pytest.raises(SensorError, match="1–10,000 Hz"):
+        RecordingWriter(tmp_path / "x.csv", ("a",), 0.5)
+
+
+# ------------------------------------------------------------------ issue 13: rates, clocks, NPZ
+
+
+@pytest.mark.parametrize("fps", ["1e-6", "0.05", "1e9", "20000"])
+def test_fps_outside_the_sane_range_is_refused(tmp_path: Path, fps: str) -> None:
+    text = HEADER.replace("# fps: 100", f"# fps: {fps}") + COLUMNS + "0,1,2,3\n"
+    with pytest.raises(MocapFormatError, match="outside the supported 1–10,000 Hz") as info:
+        read_recording(write(tmp_path, text))
+    assert fps in str(info.value) and str(tmp_path) in str(info.value)
+    with pytest.raises(MocapFormatError, match="1–10,000 Hz"):
+        read_recording(_npz(tmp_path / "r.npz", fps=np.float64(float(fps))))
+
+
+def test_header_fps_must_match_the_time_column(tmp_path: Path) -> None:
+    rows = "".join(f"{k / 30!r},1,2,3\n" for k in range(35))
+    with pytest.raises(MocapFormatError, match=r"header fps 100 disagrees.*0.0333333 s \(30 Hz\)"):
+        read_recording(write(tmp_path, HEADER + COLUMNS + rows))
+    sig = sample()
+    sig.fps = 60.0  # NPZ: the same check
+    path = tmp_path / "r.npz"
+    write_recording(path, sig)
+    with pytest.raises(MocapFormatError, match="header fps 60 disagrees"):
+        read_recording(path)
+
+
+def test_jitter_is_accepted_and_gaps_are_reported(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    times = np.arange(40) / 100 + rng.uniform(-0.001, 0.001, 40)
+    rows = "".join(f"{float(t)!r},1,2,3\n" for t in times)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert read_recording(write(tmp_path, HEADER + COLUMNS + rows)).n_frames == 40
+    times[20:] += 1000.0  # a 1,000-second jump
+    rows = "".join(f"{float(t)!r},1,2,3\n" for t in times)
+    from sparsemocap.recording import RecordingGapWarning
+
+    with pytest.warns(RecordingGapWarning, match=r"1 gap.*1000.0\d* s before line 26") as rec:
+        read_recording(write(tmp_path, HEADER + COLUMNS + rows))
+    assert str(tmp_path) in str(rec[0].message)
+
+
+def test_float32_overflow_is_named(tmp_path: Path) -> None:
+    with pytest.raises(MocapFormatError, match=r"1e39 is finite but beyond the float32 range"):
+        read_recording(write(tmp_path, HEADER + COLUMNS + "0,1,1e39,3\n"))
+    values = sample().values
+    values[0, 0, 0] = 1e39
+    with pytest.raises(MocapFormatError, match="beyond the float32 range"):
+        read_recording(_npz(tmp_path / "r.npz", values=values))
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf])
+def test_npz_infinite_values_are_refused(tmp_path: Path, bad: float) -> None:
+    values = sample().values
+    values[1, 1, 2] = bad
+    with pytest.raises(MocapFormatError, match="±inf"):
+        read_recording(_npz(tmp_path / "r.npz", values=values))
+
+
+def _patch_zip(path: Path, edit) -> Path:
+    """Apply ``edit(bytearray, offset of each local header)`` to an NPZ file."""
+    raw = bytearray(path.read_bytes())
+    offsets = [i for i in range(len(raw) - 4) if raw[i : i + 4] == b"PK\x03\x04"]
+    central = [i for i in range(len(raw) - 4) if raw[i : i + 4] == b"PK\x01\x02"]
+    edit(raw, offsets, central)
+    path.write_bytes(bytes(raw))
+    return path
+
+
+def test_npz_unsupported_zip_version_and_encryption(tmp_path: Path) -> None:
+    import struct
+
+    def version(raw, local, central):
+        for c in central:
+            struct.pack_into("<H", raw, c + 6, 99)  # version needed to extract: 9.9
+
+    def method(raw, local, central):
+        for o in local:
+            struct.pack_into("<H", raw, o + 8, 99)  # an unknown compression method
+        for c in central:
+            struct.pack_into("<H", raw, c + 10, 99)
+
+    def encrypted(raw, local, central):
+        for o in local:
+            raw[o + 6] |= 0x01  # general purpose flag bit 0: encrypted
+        for c in central:
+            raw[c + 8] |= 0x01
+
+    for edit in (version, method, encrypted):
+        path = _patch_zip(write_recording(tmp_path / "r.npz", sample()), edit)
+        with pytest.raises(MocapFormatError, match="not a readable NPZ recording") as info:
+            read_recording(path)
+        assert str(info.value).count("\n") == 0 and info.value.path == str(path)

@@ -80,6 +80,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "added to the --noise model (default: the model's, 0 for presets)",
     )
     p.add_argument(
+        "--orientation",
+        action="store_true",
+        help="also write each sensor's orientation (x-first quaternion, sensor -> world, Y-up): "
+        "the <site>_qx..qw columns, or the NPZ array 'orientations', that fused IMUs provide",
+    )
+    p.add_argument(
         "--asf",
         metavar="FILE",
         help="ASF skeleton of an AMC file (default: found by the HDM05/CMU naming convention)",
@@ -112,11 +118,13 @@ def run(args: argparse.Namespace) -> int:
     extra = load_site_file(args.sites) if args.sites else []
     known = list(dict.fromkeys([*CANONICAL_SITES, *(s.name for s in extra)]))
     names = parse_sensor_list(args.sensors, known)
-    if not (args.fps > 0):
-        raise SensorError(f"--fps must be positive, got {args.fps}")
+    if not (1.0 <= args.fps <= 10_000.0):
+        raise SensorError(f"--fps must be within 1–10,000 Hz, got {args.fps:g}")
     motion = load_motion(args.mocap, asf=args.asf, units=args.units)
     sites = resolve_sites(motion.skeleton, names, extra)
-    signals = simulate(motion, sites, fps_out=args.fps, step=args.step, kind=args.kind)
+    signals = simulate(
+        motion, sites, fps_out=args.fps, step=args.step, kind=args.kind, orientation=args.orientation
+    )
     model = get_preset(args.noise)
     if args.misalignment is not None:
         if not (args.misalignment >= 0):

@@ -17,6 +17,9 @@ Defined by this project (the reference sketch is
   device time in µs (uint32, wraps at 2³²), raw accelerometer counts x y z
   (int16), then optionally raw gyroscope counts x y z (int16).  Physical value
   = counts × full scale / 32768 (two's-complement 16-bit converters).
+* Several boards on one receiver (a radio dongle that forwards their lines)
+  tag their sentences with an id: ``$SMH.2,...`` and ``$SMD.2,...`` (1-16
+  letters, digits, ``_`` or ``-``); each id has its own header and counters.
 * ``*HH``: the XOR of every byte between ``$`` and ``*``, two hex digits.
 
 A line longer than 120 bytes, without ``$``, or malformed is discarded and
@@ -27,6 +30,7 @@ checksum error; gaps in the sequence number count as ``dropped``.
 from __future__ import annotations
 
 import math
+import re
 from functools import reduce
 from operator import xor
 
@@ -51,34 +55,79 @@ def _line(body: str) -> bytes:
     return b"$" + raw + b"*" + f"{checksum(raw):02X}".encode() + b"\r\n"
 
 
-def header_line(chip: str, accel_fs_g: float, gyro_fs_dps: float, rate_hz: float) -> bytes:
+def _tag(kind: str, device_id: str | None) -> str:
+    return kind if device_id is None else f"{kind}.{device_id}"
+
+
+def header_line(
+    chip: str, accel_fs_g: float, gyro_fs_dps: float, rate_hz: float, device_id: str | None = None
+) -> bytes:
     """A ``$SMH`` line (what the board sends; used by simulators and tests)."""
-    return _line(f"SMH,{VERSION},{chip},{accel_fs_g:g},{gyro_fs_dps:g},{rate_hz:g}")
+    return _line(f"{_tag('SMH', device_id)},{VERSION},{chip},{accel_fs_g:g},{gyro_fs_dps:g},{rate_hz:g}")
 
 
 def data_line(
-    seq: int, t_us: int, accel: tuple[int, int, int], gyro: tuple[int, int, int] | None = None
+    seq: int,
+    t_us: int,
+    accel: tuple[int, int, int],
+    gyro: tuple[int, int, int] | None = None,
+    device_id: str | None = None,
 ) -> bytes:
     """A ``$SMD`` line."""
     fields = [str(seq & 0xFFFF), str(t_us & 0xFFFFFFFF), *map(str, accel)]
     if gyro is not None:
         fields += map(str, gyro)
-    return _line("SMD," + ",".join(fields))
+    return _line(_tag("SMD", device_id) + "," + ",".join(fields))
 
 
-class LineDecoder(Decoder):
-    """Bytes of the line protocol -> :class:`Sample`."""
+class _Board:
+    """What the decoder knows about one board: its header and its counters."""
 
-    def __init__(self, device: str = "arduino") -> None:
-        super().__init__(device)
+    def __init__(self) -> None:
         self.chip: str | None = None
         self.accel_fs_g: float | None = None
         self.gyro_fs_dps: float | None = None
         self.rate_hz: float | None = None
-        self._seq: int | None = None
-        self._last_us: int | None = None
-        self._us_wraps = 0
+        self.seq: int | None = None
+        self.last_us: int | None = None
+        self.us_wraps = 0
         self.clock = DeviceClock()
+
+
+_ID = re.compile(rb"^[A-Za-z0-9_-]{1,16}$")
+
+
+class LineDecoder(Decoder):
+    """Bytes of the line protocol -> :class:`Sample`.
+
+    Samples of a board without an id carry the decoder's ``device`` name;
+    those of ``$SMD.<id>`` lines (several boards on one receiver) carry the id.
+    """
+
+    def __init__(self, device: str = "arduino") -> None:
+        super().__init__(device)
+        self.boards: dict[str | None, _Board] = {}
+
+    def _board(self, device_id: str | None) -> _Board:
+        board = self.boards.get(device_id)
+        if board is None:
+            if len(self.boards) >= 64:
+                raise ValueError("too many board ids")  # garbage that passed a checksum
+            board = self.boards[device_id] = _Board()
+        return board
+
+    # single-board conveniences
+    @property
+    def chip(self) -> str | None:
+        return self.boards[None].chip if None in self.boards else None
+
+    @property
+    def accel_fs_g(self) -> float | None:
+        return self.boards[None].accel_fs_g if None in self.boards else None
+
+    @property
+    def gyro_fs_dps(self) -> float | None:
+        return self.boards[None].gyro_fs_dps if None in self.boards else None
 
     def feed(self, data: bytes, host_time: float) -> list[Sample]:
         buf = self._buf
@@ -124,34 +173,40 @@ class LineDecoder(Decoder):
             self.stats.bytes_discarded += length
             return
         fields = body.split(b",")
+        kind, _, ident = fields[0].partition(b".")
         try:
-            if fields[0] == b"SMD":
-                sample = self._data(fields, host_time)
-            elif fields[0] == b"SMH":
-                self._header(fields)
-                sample = None
+            if ident and not _ID.match(ident):
+                raise ValueError("bad board id")
+            device_id = ident.decode("ascii") if ident else None
+            if kind == b"SMD":
+                board = self._board(device_id)
+                sample = self._data(board, fields, host_time, device_id)
+                if sample is None:  # no header yet: ranges unknown
+                    self.stats.bytes_discarded += length
+                    return
+                out.append(sample)
+            elif kind == b"SMH":
+                self._header(self._board(device_id), fields)
             else:
                 raise ValueError("unknown sentence")
         except ValueError:
             self._bad(length)
             return
-        if sample is None and fields[0] == b"SMD":
-            self.stats.bytes_discarded += length  # no header yet: ranges unknown
-            return
         self.stats.packets += 1
-        if sample is not None:
-            out.append(sample)
 
-    def _header(self, fields: list[bytes]) -> None:
+    @staticmethod
+    def _header(board: _Board, fields: list[bytes]) -> None:
         if len(fields) != 6 or fields[1] != str(VERSION).encode():
             raise ValueError("bad header")
         accel_fs, gyro_fs, rate = float(fields[3]), float(fields[4]), float(fields[5])
         if not (0 < accel_fs < 1000 and 0 <= gyro_fs < 100000 and 0 < rate <= 100000):
             raise ValueError("ranges out of bounds")
-        self.chip = fields[2].decode("ascii", "replace")
-        self.accel_fs_g, self.gyro_fs_dps, self.rate_hz = accel_fs, gyro_fs, rate
+        board.chip = fields[2].decode("ascii", "replace")
+        board.accel_fs_g, board.gyro_fs_dps, board.rate_hz = accel_fs, gyro_fs, rate
 
-    def _data(self, fields: list[bytes], host_time: float) -> Sample | None:
+    def _data(
+        self, board: _Board, fields: list[bytes], host_time: float, device_id: str | None
+    ) -> Sample | None:
         if len(fields) not in (6, 9):
             raise ValueError("bad data line")
         seq, t_us = int(fields[1]), int(fields[2])
@@ -160,23 +215,24 @@ class LineDecoder(Decoder):
             c < -32768 or c > 32767 for c in counts
         ):
             raise ValueError("field out of range")
-        if self.accel_fs_g is None:
+        if board.accel_fs_g is None:
             return None
-        if self._seq is not None:
-            gap = (seq - self._seq - 1) & 0xFFFF
+        if board.seq is not None:
+            gap = (seq - board.seq - 1) & 0xFFFF
             if gap < 0x8000:
                 self.stats.dropped += gap
-        self._seq = seq
-        if self._last_us is not None and t_us < self._last_us:
-            self._us_wraps += 1
-        self._last_us = t_us
-        device_time = (t_us + self._us_wraps * (1 << 32)) * 1e-6
-        a = self.accel_fs_g * G_STANDARD / 32768.0
+        board.seq = seq
+        if board.last_us is not None and t_us < board.last_us:
+            board.us_wraps += 1
+        board.last_us = t_us
+        device_time = (t_us + board.us_wraps * (1 << 32)) * 1e-6
+        a = board.accel_fs_g * G_STANDARD / 32768.0
         accel = np.array(counts[:3], dtype=np.float64) * a
         gyro = None
-        if len(counts) == 6 and self.gyro_fs_dps:
-            gyro = np.array(counts[3:], dtype=np.float64) * (math.radians(self.gyro_fs_dps) / 32768.0)
-        return Sample(self.device, self.clock.to_host(device_time, host_time), accel, gyro, None, device_time)
+        if len(counts) == 6 and board.gyro_fs_dps:
+            gyro = np.array(counts[3:], dtype=np.float64) * (math.radians(board.gyro_fs_dps) / 32768.0)
+        name = self.device if device_id is None else device_id
+        return Sample(name, board.clock.to_host(device_time, host_time), accel, gyro, None, device_time)
 
 
 class ArduinoDriver(SensorDriver):
@@ -203,12 +259,14 @@ class ArduinoDriver(SensorDriver):
     def read(self, timeout: float) -> list[Sample]:
         samples = super().read(timeout)
         dec: LineDecoder = self.decoder  # type: ignore[assignment]
-        for want, got, what in (
-            (self.accel_range_g, dec.accel_fs_g, "accelerometer range (g)"),
-            (self.gyro_range_dps, dec.gyro_fs_dps, "gyroscope range (deg/s)"),
-        ):
-            if want is not None and got is not None and want != got:
-                raise SensorError(
-                    f"{self.transport.name}: the board reports {what} {got:g}, the configuration says {want:g}"
-                )
+        for ident, board in dec.boards.items():
+            for want, got, what in (
+                (self.accel_range_g, board.accel_fs_g, "accelerometer range (g)"),
+                (self.gyro_range_dps, board.gyro_fs_dps, "gyroscope range (deg/s)"),
+            ):
+                if want is not None and got is not None and want != got:
+                    who = "the board" if ident is None else f"board {ident}"
+                    raise SensorError(
+                        f"{self.transport.name}: {who} reports {what} {got:g}, the configuration says {want:g}"
+                    )
         return samples

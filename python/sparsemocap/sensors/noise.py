@@ -169,8 +169,10 @@ def _random_rotation(rng: np.random.Generator, angle_deg: float) -> Rotation:
     return Rotation.from_rotvec(np.deg2rad(angle_deg) * axis)
 
 
-def _one_site(values: np.ndarray, model: SensorErrorModel, fs: float, rng: np.random.Generator) -> np.ndarray:
-    """Apply the model to the ``[T, 3]`` readings of one sensor."""
+def _one_site(
+    values: np.ndarray, model: SensorErrorModel, fs: float, rng: np.random.Generator
+) -> tuple[np.ndarray, Rotation]:
+    """Apply the model to the ``[T, 3]`` readings of one sensor; also returns its misalignment."""
     t = values.shape[0]
     # Draw order is fixed (per-site constants, then per-sample series) so a
     # seed always maps to the same errors.
@@ -193,7 +195,7 @@ def _one_site(values: np.ndarray, model: SensorErrorModel, fs: float, rng: np.ra
         else:
             half = 2 ** (model.bits - 1)  # type: ignore[operator]
             y = np.clip(np.round(y / lsb), -half, half - 1) * lsb
-    return y
+    return y, misalign
 
 
 def apply(signals: SensorSignals, model: SensorErrorModel | str, seed: int | None = 0) -> SensorSignals:
@@ -209,7 +211,8 @@ def apply(signals: SensorSignals, model: SensorErrorModel | str, seed: int | Non
     meta = dict(signals.metadata)
     meta["noise"] = model.name
     if model.is_ideal():
-        return replace(signals, values=signals.values.copy(), metadata=meta)
+        quats = None if signals.orientations is None else signals.orientations.copy()
+        return replace(signals, values=signals.values.copy(), metadata=meta, orientations=quats)
     meta["seed"] = str(seed)
     rng = np.random.default_rng(seed)
     values = np.asarray(signals.values, dtype=np.float64)
@@ -217,7 +220,13 @@ def apply(signals: SensorSignals, model: SensorErrorModel | str, seed: int | Non
     missing = np.isnan(values)
     # NaNs would spread through the gain matrix; zero them, restore afterwards.
     clean = np.where(missing, 0.0, values)
+    quats = None if signals.orientations is None else signals.orientations.copy()
     for s in range(values.shape[1]):
-        out[:, s] = _one_site(clean[:, s], model, signals.fps, rng)
+        out[:, s], misalign = _one_site(clean[:, s], model, signals.fps, rng)
+        if quats is not None and model.misalignment_deg:
+            # the tilted sensor's frame is the site's rotated by R_mis: q = q_site · R_mis
+            good = np.isfinite(quats[:, s]).all(axis=1)
+            if good.any():
+                quats[good, s] = (Rotation.from_quat(quats[good, s]) * misalign).as_quat()
     out[missing.any(axis=2)] = np.nan
-    return replace(signals, values=out, metadata=meta)
+    return replace(signals, values=out, metadata=meta, orientations=quats)
