@@ -176,7 +176,10 @@ def _spec(where: str, site: str, table: Any) -> SensorSpec:
         or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in euler)
     ):
         raise SensorError(f"{where} mount_euler_deg: must be three angles in degrees, got {euler!r}")
-    mount = Rotation.from_euler(order, euler, degrees=True).as_matrix()
+    try:
+        mount = Rotation.from_euler(order, euler, degrees=True).as_matrix()
+    except ValueError as exc:  # e.g. "XXY": consecutive axes must differ
+        raise SensorError(f"{where} mount_order: {exc}") from None
     options: dict[str, Any] = {}
     device_id = None
     if "device_id" in table:

@@ -19,7 +19,8 @@ How it works:
   interpolated linearly between the samples around the frame time; the
   orientation is the nearer sample's.  If the newest sample is older than the
   frame time, it is held (the sensor is a little late).
-* A site whose newest sample is more than ``timeout`` seconds older than the
+* A site with nothing received before the frame time is ``"waiting"``.
+  A site whose newest sample is more than ``timeout`` seconds older than the
   frame time is ``"dropped"``: NaN until samples come again (then ``"ok"``).
   A port that fails (unplugged) is ``"error: …"``, closed, and reopened every
   second, so a cable plugged back in resumes.  Health values: ``waiting``
@@ -276,8 +277,8 @@ class SensorRig:
                 reader = self._site_reader[site]
                 if reader.error is not None:
                     health[site] = f"error: {reader.error}"
-                elif track.received == 0:
-                    health[site] = "waiting"
+                elif track.received == 0 or (track.times and t_host < track.times[0]):
+                    health[site] = "waiting"  # nothing received yet, or only after this frame
                 elif acc is None or age > timeout:
                     health[site] = "dropped"
                 else:
