@@ -442,3 +442,16 @@ def test_usb_missing_pyusb_says_what_to_install(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_usb)
     with pytest.raises(SensorError, match=r"sparsemocap\[usb\]"):
         UsbTransport(0x054C, (0x05C4,)).read(0.0)
+
+
+def test_documented_line_protocol_examples_decode():
+    """The example lines in docs/sensors.md and the arduino module docstring are valid."""
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "sensors.md").read_text()
+    lines = [ln.strip() for ln in doc.splitlines() if ln.strip().startswith(("$SMH,1", "$SMD,17"))]
+    lines += [ln.strip() for ln in arduino.__doc__.splitlines() if ln.strip().startswith(("$SMH,1", "$SMD,17"))]
+    assert len(lines) == 4
+    dec = arduino.LineDecoder("a")
+    out = dec.feed(("\n".join(lines) + "\n").encode(), 0.0)
+    assert dec.stats.checksum_errors == 0 and len(out) == 2
