@@ -450,8 +450,22 @@ def test_documented_line_protocol_examples_decode():
 
     doc = (Path(__file__).parents[2] / "docs" / "sensors.md").read_text()
     lines = [ln.strip() for ln in doc.splitlines() if ln.strip().startswith(("$SMH,1", "$SMD,17"))]
-    lines += [ln.strip() for ln in arduino.__doc__.splitlines() if ln.strip().startswith(("$SMH,1", "$SMD,17"))]
+    lines += [
+        ln.strip() for ln in arduino.__doc__.splitlines() if ln.strip().startswith(("$SMH,1", "$SMD,17"))
+    ]
     assert len(lines) == 4
     dec = arduino.LineDecoder("a")
     out = dec.feed(("\n".join(lines) + "\n").encode(), 0.0)
     assert dec.stats.checksum_errors == 0 and len(out) == 2
+
+
+def test_euler_conversion_matches_scipy():
+    from scipy.spatial.transform import Rotation
+
+    from sparsemocap.sensors.base import euler_zyx_to_yup, zup_to_yup
+
+    rng = np.random.default_rng(5)
+    for yaw, pitch, roll in rng.uniform(-180, 180, size=(50, 3)):
+        want = zup_to_yup(Rotation.from_euler("ZYX", (yaw, pitch, roll), degrees=True).as_quat())
+        got = euler_zyx_to_yup(yaw, pitch, roll)
+        assert abs(abs(np.dot(want, got)) - 1) < 1e-12

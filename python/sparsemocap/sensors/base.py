@@ -35,6 +35,7 @@ next call.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -55,6 +56,8 @@ __all__ = [
     "SensorDriver",
     "ZUP_TO_YUP",
     "zup_to_yup",
+    "euler_zyx_to_yup",
+    "zup_to_yup_xyzw",
 ]
 
 #: Standard gravity, m/s²: the "g" in which devices report acceleration.
@@ -79,11 +82,43 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+_H = math.sqrt(0.5)
+
+
+def euler_zyx_to_yup(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """Sensor -> Y-up-world quaternion of Z-up Tait-Bryan angles (yaw about Z, then pitch
+    about Y, then roll about X, intrinsic), without scipy's per-call overhead."""
+    hy, hp, hr = math.radians(yaw_deg) / 2, math.radians(pitch_deg) / 2, math.radians(roll_deg) / 2
+    cy, sy, cp, sp, cr, sr = (
+        math.cos(hy),
+        math.sin(hy),
+        math.cos(hp),
+        math.sin(hp),
+        math.cos(hr),
+        math.sin(hr),
+    )
+    w = cr * cp * cy + sr * sp * sy
+    x = sr * cp * cy - cr * sp * sy
+    y = cr * sp * cy + sr * cp * sy
+    z = cr * cp * sy - sr * sp * cy
+    # ZUP_TO_YUP · q with ZUP_TO_YUP = (-h, 0, 0, h)
+    return np.array(((x - w) * _H, (y + z) * _H, (z - y) * _H, (w + x) * _H))
+
+
+def zup_to_yup_xyzw(x: float, y: float, z: float, w: float) -> np.ndarray | None:
+    """:func:`zup_to_yup` on four floats (the decoders' fast path); None for a zero quaternion."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if n == 0.0:
+        return None
+    k = _H / n
+    return np.array(((x - w) * k, (y + z) * k, (z - y) * k, (w + x) * k))
+
+
 def zup_to_yup(q_xyzw: np.ndarray) -> np.ndarray:
     """Sensor -> Z-up-world quaternion to sensor -> Y-up-world, normalised."""
-    q = _quat_mul(ZUP_TO_YUP, np.asarray(q_xyzw, dtype=np.float64))
-    n = float(np.linalg.norm(q))
-    return q / n if n > 0 else q
+    x, y, z, w = (float(v) for v in q_xyzw)
+    q = zup_to_yup_xyzw(x, y, z, w)
+    return np.zeros(4) if q is None else q
 
 
 @dataclass

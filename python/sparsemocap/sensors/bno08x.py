@@ -19,9 +19,8 @@ from __future__ import annotations
 import struct
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from .base import G_STANDARD, DeviceClock, Sample, SensorDriver, Transport, zup_to_yup
+from .base import G_STANDARD, DeviceClock, Sample, SensorDriver, Transport, euler_zyx_to_yup
 from .framing import BAD_CHECKSUM, NEED_MORE, FramedDecoder
 
 __all__ = ["RvcDecoder", "Bno08xRvcDriver", "encode_frame", "FRAME_LEN", "RATE_HZ"]
@@ -63,7 +62,6 @@ class RvcDecoder(FramedDecoder):
             self.stats.dropped += step - 1 if step else 0
             self._frames += step if step else 1
         self._index = index
-        q = Rotation.from_euler("ZYX", (yaw / 100.0, pitch / 100.0, roll / 100.0), degrees=True).as_quat()
         device_time = self._frames / RATE_HZ
         out.append(
             Sample(
@@ -71,7 +69,7 @@ class RvcDecoder(FramedDecoder):
                 self.clock.to_host(device_time, host_time),
                 np.array((ax * _MG, ay * _MG, az * _MG)),
                 None,
-                zup_to_yup(q),
+                euler_zyx_to_yup(yaw / 100.0, pitch / 100.0, roll / 100.0),
                 device_time,
             )
         )

@@ -28,10 +28,9 @@ import struct
 import time
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import SensorError
-from .base import G_STANDARD, Sample, SensorDriver, Transport, zup_to_yup
+from .base import G_STANDARD, Sample, SensorDriver, Transport, euler_zyx_to_yup, zup_to_yup_xyzw
 from .framing import BAD_CHECKSUM, NEED_MORE, NOT_A_PACKET, FramedDecoder
 
 __all__ = [
@@ -128,14 +127,12 @@ class WitMotionDecoder(FramedDecoder):
         elif kind == _GYRO:
             self._gyro = np.array((a * _GYRO_SCALE, b * _GYRO_SCALE, c * _GYRO_SCALE))
         elif kind == _QUAT:
-            q = np.array((b, c, d, a), dtype=np.float64) / 32768.0  # w x y z -> x y z w
-            if np.linalg.norm(q) > 0.5:  # an all-zero quaternion means "not available"
-                self._quat = zup_to_yup(q)
+            # w x y z; an all-zero quaternion means "not available" (the scale cancels out)
+            if a * a + b * b + c * c + d * d > 0x4000_0000 // 4:
+                self._quat = zup_to_yup_xyzw(b, c, d, a)
         elif kind == _ANGLE:
-            rpy = np.array((a, b, c), dtype=np.float64) * _ANGLE_SCALE
             # roll about X, pitch about Y, yaw about Z, applied Z-Y-X (intrinsic)
-            q = Rotation.from_euler("ZYX", rpy[::-1], degrees=True).as_quat()
-            self._angle_quat = zup_to_yup(q)
+            self._angle_quat = euler_zyx_to_yup(c * _ANGLE_SCALE, b * _ANGLE_SCALE, a * _ANGLE_SCALE)
 
 
 class WitMotionDriver(SensorDriver):

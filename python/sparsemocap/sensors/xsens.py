@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import SensorError
-from .base import DeviceClock, Sample, SensorDriver, Transport, _quat_mul, zup_to_yup
+from .base import DeviceClock, Sample, SensorDriver, Transport, zup_to_yup_xyzw
 from .framing import BAD_CHECKSUM, NEED_MORE, NOT_A_PACKET, FramedDecoder
 
 __all__ = [
@@ -66,7 +66,6 @@ DEFAULT_OUTPUTS: tuple[tuple[int, int], ...] = (
 
 _MAX_LEN = 2048  # the longest message the devices send (extended length)
 _TICK = 1e-4  # SampleTimeFine: 10 kHz
-_NED_TO_ZUP = np.array([1.0, 0.0, 0.0, 0.0])  # 180° about X: NED (Z down) -> a Z-up frame
 
 
 def message(mid: int, data: bytes = b"") -> bytes:
@@ -161,10 +160,10 @@ class XbusDecoder(FramedDecoder):
             elif kind == ID_QUATERNION:
                 wxyz = _floats(payload, i, size, fmt, 4)
                 if wxyz is not None:
-                    q = np.array((wxyz[1], wxyz[2], wxyz[3], wxyz[0]))
-                    if coords == 0x4:  # NED: Z down; turn it into a Z-up frame first
-                        q = _quat_mul(_NED_TO_ZUP, q)
-                    quat = zup_to_yup(q)
+                    w, x, y, z = (float(v) for v in wxyz)
+                    if coords == 0x4:  # NED: Z down; 180° about X first turns it into a Z-up frame
+                        w, x, y, z = -x, w, -z, y
+                    quat = zup_to_yup_xyzw(x, y, z, w)
             elif data_id == ID_PACKET_COUNTER and size == 2:
                 self._count(struct.unpack_from(">H", payload, i)[0])
             elif data_id == ID_SAMPLE_TIME_FINE and size == 4:
