@@ -469,3 +469,25 @@ def test_euler_conversion_matches_scipy():
         want = zup_to_yup(Rotation.from_euler("ZYX", (yaw, pitch, roll), degrees=True).as_quat())
         got = euler_zyx_to_yup(yaw, pitch, roll)
         assert abs(abs(np.dot(want, got)) - 1) < 1e-12
+
+
+def test_short_counters_survive_a_long_silence():
+    """BNO08x's 8-bit index and the DualShock 4's 16-bit timestamp wrap; the host clock recovers wraps."""
+    from sparsemocap.sensors import dualshock4 as ds4
+
+    dec = bno08x.RvcDecoder("b")
+    (a,) = dec.feed(bno08x.encode_frame(10, (0, 0, 0), (0, 0, 1000)), 100.0)
+    (b,) = dec.feed(
+        bno08x.encode_frame((10 + 510) & 0xFF, (0, 0, 0), (0, 0, 1000)), 105.1
+    )  # 510 frames later
+    assert b.device_time - a.device_time == pytest.approx(5.1)
+    assert dec.stats.dropped == 509
+    pad = ds4.Ds4Decoder("p")
+    tick = 16 / 3 * 1e-6
+    (a,) = pad.feed(ds4.encode_report(0, 100, (0, 0, 0), (0, 0, 0)), 50.0)
+    (b,) = pad.feed(
+        ds4.encode_report(1, 100 + 3 * 65536 + 500, (0, 0, 0), (0, 0, 0)), 50.0 + (3 * 65536 + 500) * tick
+    )
+    assert b.device_time - a.device_time == pytest.approx((3 * 65536 + 500) * tick)
+    (c,) = pad.feed(ds4.encode_report(2, 100 + 3 * 65536 + 1250, (0, 0, 0), (0, 0, 0)), 51.05)
+    assert c.device_time - b.device_time == pytest.approx(750 * tick)  # a normal step: no wrap invented

@@ -58,6 +58,7 @@ __all__ = [
     "zup_to_yup",
     "euler_zyx_to_yup",
     "zup_to_yup_xyzw",
+    "unwrap_steps",
 ]
 
 #: Standard gravity, m/s²: the "g" in which devices report acceleration.
@@ -179,11 +180,13 @@ class DeviceClock:
     ``host_receive − device_time`` is the clock offset plus a transport delay
     that is never negative; its running minimum is therefore the best offset
     estimate (the least-delayed packet).  The minimum is allowed to rise by
-    ``drift`` seconds per second so that a device crystal slower than the
-    host's (up to ``drift``, 200 ppm by default) does not leave it stale.
+    ``drift`` seconds per second so that a device clock slower than the
+    host's (up to ``drift``: 1 % by default, as the ceramic resonators of
+    Arduino boards are only good to ±0.5 %) does not leave it stale; the
+    filter still spans ``jitter / drift`` seconds (0.5 s for 5 ms of USB jitter).
     """
 
-    def __init__(self, drift: float = 2e-4) -> None:
+    def __init__(self, drift: float = 1e-2) -> None:
         self.drift = drift
         self._offset: float | None = None
         self._last_host = 0.0
@@ -197,6 +200,19 @@ class DeviceClock:
             self._offset = min(relaxed, candidate)
         self._last_host = host_time
         return device_time + self._offset
+
+
+def unwrap_steps(step: int, modulus: int, period: float, host_gap: float) -> int:
+    """Counter increments between two packets, whole counter wraps included.
+
+    A counter of ``modulus`` values ticking every ``period`` seconds only
+    shows ``step`` (mod ``modulus``); when the host saw a longer silence than a
+    wrap takes, the lost wraps are recovered from the host clock.
+    """
+    wrap = modulus * period
+    if host_gap > 0.75 * wrap:
+        return step + modulus * max(0, round((host_gap - step * period) / wrap))
+    return step
 
 
 class Decoder:
@@ -268,7 +284,8 @@ class SerialTransport:
         except ImportError as exc:
             raise _missing_extra("pyserial", "serial", exc) from None
         try:
-            self._serial = serial.serial_for_url(self.name, baudrate=self.baud, timeout=0)
+            # exclusive: a second program on the same port would steal half the bytes
+            self._serial = serial.serial_for_url(self.name, baudrate=self.baud, timeout=0, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise SensorError(f"{self.name}: cannot open serial port: {exc}") from None
         self._timeout = 0.0

@@ -20,7 +20,7 @@ import struct
 
 import numpy as np
 
-from .base import G_STANDARD, DeviceClock, Sample, SensorDriver, Transport, euler_zyx_to_yup
+from .base import G_STANDARD, DeviceClock, Sample, SensorDriver, Transport, euler_zyx_to_yup, unwrap_steps
 from .framing import BAD_CHECKSUM, NEED_MORE, FramedDecoder
 
 __all__ = ["RvcDecoder", "Bno08xRvcDriver", "encode_frame", "FRAME_LEN", "RATE_HZ"]
@@ -45,6 +45,7 @@ class RvcDecoder(FramedDecoder):
     def __init__(self, device: str = "bno08x") -> None:
         super().__init__(device)
         self._index: int | None = None
+        self._last_host = 0.0
         self._frames = 0
         self.clock = DeviceClock()
 
@@ -58,10 +59,12 @@ class RvcDecoder(FramedDecoder):
     def _decode(self, buf: bytearray, start: int, length: int, host_time: float, out: list[Sample]) -> None:
         index, yaw, pitch, roll, ax, ay, az = _BODY.unpack_from(buf, start + 2)
         if self._index is not None:
-            step = (index - self._index) & 0xFF
+            # the 8-bit index wraps every 2.56 s: a longer silence is measured on the host
+            step = unwrap_steps((index - self._index) & 0xFF, 256, 1.0 / RATE_HZ, host_time - self._last_host)
             self.stats.dropped += step - 1 if step else 0
             self._frames += step if step else 1
         self._index = index
+        self._last_host = host_time
         device_time = self._frames / RATE_HZ
         out.append(
             Sample(

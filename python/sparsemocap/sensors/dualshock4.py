@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import G_STANDARD, Decoder, DeviceClock, Sample, SensorDriver, UsbTransport
+from .base import G_STANDARD, Decoder, DeviceClock, Sample, SensorDriver, UsbTransport, unwrap_steps
 
 __all__ = ["Ds4Decoder", "DualShock4Driver", "encode_report", "VENDOR_ID", "PRODUCT_IDS", "REPORT_LEN"]
 
@@ -68,6 +68,7 @@ class Ds4Decoder(Decoder):
         super().__init__(device)
         self._counter: int | None = None
         self._last_ts: int | None = None
+        self._last_host = 0.0
         self._ticks = 0
         self.clock = DeviceClock()
 
@@ -78,13 +79,16 @@ class Ds4Decoder(Decoder):
             return []
         self.stats.packets += 1
         counter = data[7] >> 2
-        if self._counter is not None:
-            self.stats.dropped += (counter - self._counter - 1) & 0x3F
-        self._counter = counter
         (ts,) = _TS.unpack_from(data, 10)
         if self._last_ts is not None:
-            self._ticks += (ts - self._last_ts) & 0xFFFF
+            # the 16-bit timestamp wraps every 0.35 s: a longer silence is measured on the host
+            ticks = unwrap_steps((ts - self._last_ts) & 0xFFFF, 1 << 16, _TICK, host_time - self._last_host)
+            self._ticks += ticks
+            if ticks < (1 << 16):
+                self.stats.dropped += (counter - self._counter - 1) & 0x3F
+        self._counter = counter
         self._last_ts = ts
+        self._last_host = host_time
         gx, gy, gz, ax, ay, az = _IMU.unpack_from(data, 13)
         a = G_STANDARD / ACCEL_PER_G
         g = math.radians(1.0) / GYRO_PER_DPS
