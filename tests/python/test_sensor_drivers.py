@@ -491,3 +491,64 @@ def test_short_counters_survive_a_long_silence():
     assert b.device_time - a.device_time == pytest.approx((3 * 65536 + 500) * tick)
     (c,) = pad.feed(ds4.encode_report(2, 100 + 3 * 65536 + 1250, (0, 0, 0), (0, 0, 0)), 51.05)
     assert c.device_time - b.device_time == pytest.approx(750 * tick)  # a normal step: no wrap invented
+
+
+# ------------------------------------------------------------------ properties (hypothesis)
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_ENCODERS = {
+    "witmotion": (witmotion.WitMotionDecoder, witmotion_sample, b""),
+    "xsens": (xsens.XbusDecoder, xsens_sample, b""),
+    "bno08x": (bno08x.RvcDecoder, bno_sample, b""),
+    "arduino": (arduino.LineDecoder, arduino_sample, ARDUINO_HEADER),
+}
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    name=st.sampled_from(sorted(_ENCODERS)),
+    junk=st.lists(st.binary(max_size=24), min_size=6, max_size=6),
+    cuts=st.lists(st.integers(min_value=1, max_value=40), min_size=1, max_size=30),
+)
+def test_property_good_packets_survive_any_garbage_and_any_split(name, junk, cuts):
+    """Good packets separated by arbitrary bytes, fed in arbitrary pieces: every one decodes, nothing raises."""
+    make, sample, preamble = _ENCODERS[name]
+    packets = [sample(i) for i in range(6)]
+    stream = bytearray(preamble)
+    for (p, _), j in zip(packets, junk):
+        stream += j + (b"\n" if name == "arduino" else b"") + p
+    dec = make("dev")
+    got = []
+    pos, k = 0, 0
+    while pos < len(stream):
+        n = cuts[k % len(cuts)]
+        got += dec.feed(bytes(stream[pos : pos + n]), 0.0)
+        pos, k = pos + n, k + 1
+    want = [tuple(np.round(e, 9)) for _, e in packets]
+    it = iter(tuple(np.round(s.accel, 9)) for s in got)
+    assert all(any(g == w for g in it) for w in want)
+
+
+@settings(max_examples=200, deadline=None)
+@given(name=st.sampled_from(sorted(_ENCODERS)), blob=st.binary(max_size=600))
+def test_property_decoders_accept_any_bytes(name, blob):
+    make, _, _ = _ENCODERS[name]
+    dec = make("dev")
+    for k in range(0, len(blob), 37):
+        for s in dec.feed(blob[k : k + 37], 0.0):
+            assert s.accel.shape == (3,) and np.isfinite(s.time)
+    from sparsemocap.sensors import dualshock4 as ds4
+
+    ds4.Ds4Decoder().feed(blob[:64], 0.0)
+
+
+def test_false_header_with_a_long_length_does_not_hold_back_packets():
+    dec = xsens.XbusDecoder("x")
+    junk = bytes.fromhex("FAFF36FF0700")  # "extended length 1792": garbage
+    got = dec.feed(junk + xsens_sample(0)[0] + xsens_sample(1)[0], 0.0)
+    assert len(got) == 2 and dec.stats.checksum_errors == 0
+    # a genuinely torn packet still waits for its end
+    torn = xsens_sample(2)[0]
+    assert dec.feed(torn[:9], 0.0) == [] and len(dec.feed(torn[9:], 0.0)) == 1

@@ -389,6 +389,19 @@ def test_record_errors(tmp_path: Path, capsys) -> None:
         assert match in capsys.readouterr().err
 
 
+def test_record_stops_when_no_port_opens(tmp_path: Path, capsys) -> None:
+    from sparsemocap.cli import main
+
+    cfg = _toml(tmp_path, '[sensor.lwrist]\ndriver = "witmotion"\nport = "/dev/no-such-port-smc"\n')
+    out = tmp_path / "r.csv"
+    t0 = time.monotonic()
+    assert main(["record", "-c", str(cfg), "-o", str(out), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "no sensor could be read" in err and "/dev/no-such-port-smc" in err
+    assert time.monotonic() - t0 < 20
+    assert out.exists()  # the header and the empty rows stay: nothing is deleted
+
+
 def test_record_config_parse_is_pure() -> None:
     cfg = parse_config({"sensor": {"lwrist": {"driver": "bno08x", "port": "/dev/ttyS0"}}})
     assert cfg.sites == ("lwrist",) and cfg.sensors[0].baud == 115200

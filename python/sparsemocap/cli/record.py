@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+_GIVE_UP_S = 2.0  # seconds after which a rig whose every port failed stops the recording
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -80,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     n = 0
     interrupted = False
     last_status = 0.0
+    ever_ok: set[str] = set()
     try:
         with rig:
             for frame in rig.frames(args.fps, args.duration):
@@ -89,6 +92,14 @@ def run(args: argparse.Namespace) -> int:
                 else:
                     frames.append(frame)
                 n += 1
+                ever_ok.update(site for site, state in frame.health.items() if state == "ok")
+                if (
+                    not ever_ok
+                    and frame.time >= _GIVE_UP_S
+                    and all(state.startswith("error") for state in frame.health.values())
+                ):
+                    # every port failed from the start (a wrong path, no permission): say so
+                    raise SensorError("no sensor could be read: " + "; ".join(frame.health.values()))
                 if not args.quiet and time.monotonic() - last_status > 0.5:
                     last_status = time.monotonic()
                     print(_status(n, args.fps, frame.health), end="", file=sys.stderr, flush=True)

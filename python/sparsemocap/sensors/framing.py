@@ -13,6 +13,11 @@ Counting rules (the same for every protocol):
   the checksum are not counted: they are garbage, not damaged packets.
 * ``resyncs`` -- a good packet was found after bytes had to be skipped.
 * ``bytes_discarded`` -- every byte that was not part of a good packet.
+
+A header whose packet is still incomplete waits for more bytes, unless a
+complete good packet already follows it in the buffer: then it was a false
+header in garbage (say, an Xbus length byte announcing 2 kB), and waiting for
+it would hold back good packets.
 """
 
 from __future__ import annotations
@@ -44,6 +49,15 @@ class FramedDecoder(Decoder):
     def _decode(self, buf: bytearray, start: int, length: int, host_time: float, out: list[Sample]) -> None:
         raise NotImplementedError  # pragma: no cover - abstract
 
+    def _good_packet_after(self, buf: bytearray, start: int) -> bool:
+        """Whether a complete packet with a good checksum starts after ``start``."""
+        k = buf.find(self.header, start + 1)
+        while k >= 0:
+            if self._frame(buf, k) > 0:
+                return True
+            k = buf.find(self.header, k + 1)
+        return False
+
     def _skip(self, n: int) -> None:
         if n > 0:
             self._skipped += n
@@ -70,7 +84,9 @@ class FramedDecoder(Decoder):
             pos = j
             length = self._frame(buf, j)
             if length == NEED_MORE:
-                break
+                if not self._good_packet_after(buf, j):
+                    break
+                length = NOT_A_PACKET  # a false header in garbage must not hold back good packets
             if length > 0:
                 if self._skipped:
                     self.stats.resyncs += 1
