@@ -405,3 +405,9 @@ def test_record_stops_when_no_port_opens(tmp_path: Path, capsys) -> None:
 def test_record_config_parse_is_pure() -> None:
     cfg = parse_config({"sensor": {"lwrist": {"driver": "bno08x", "port": "/dev/ttyS0"}}})
     assert cfg.sites == ("lwrist",) and cfg.sensors[0].baud == 115200
+
+
+def test_example_config_is_valid() -> None:
+    cfg = load_config(Path(__file__).parents[2] / "examples" / "sensors" / "sensors.toml")
+    assert cfg.sites == ("lwrist", "rwrist", "lankle", "rankle")
+    assert [s.device_id for s in cfg.sensors] == [None, None, "1", "2"]
