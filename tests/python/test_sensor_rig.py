@@ -411,3 +411,16 @@ def test_example_config_is_valid() -> None:
     cfg = load_config(Path(__file__).parents[2] / "examples" / "sensors" / "sensors.toml")
     assert cfg.sites == ("lwrist", "rwrist", "lankle", "rankle")
     assert [s.device_id for s in cfg.sensors] == [None, None, "1", "2"]
+
+
+def test_rig_slow_consumer_skips_with_max_lag(tmp_path: Path, ptys) -> None:
+    rig = SensorRig.from_config(_rig_config(tmp_path, {"lwrist": ("witmotion", ptys())}))
+    with rig:
+        seen = []
+        for f in rig.frames(30, 1.5, max_lag=0.2):
+            seen.append(round(f.time * 30))
+            if len(seen) == 3:
+                time.sleep(0.6)  # a consumer that stalls
+    assert rig.skipped_frames >= 10
+    assert seen == sorted(seen) and len(seen) + rig.skipped_frames >= 44
+    assert seen[3] - seen[2] > 1

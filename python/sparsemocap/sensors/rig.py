@@ -215,6 +215,8 @@ class SensorRig:
             for s in specs:
                 self._site_reader[s.site] = reader
         self._started = False
+        #: frames :meth:`frames` skipped to keep up (``max_lag``).
+        self.skipped_frames = 0
 
     @classmethod
     def from_config(cls, path: str | PathLike[str], **kwargs: Any) -> SensorRig:
@@ -291,13 +293,19 @@ class SensorRig:
             with_orientation = any(t.has_orientation for t in self._tracks.values())
         return RigFrame(t_host, values, quats if with_orientation else None, health)
 
-    def frames(self, fps: float = 30.0, duration: float | None = None) -> Iterator[RigFrame]:
+    def frames(
+        self, fps: float = 30.0, duration: float | None = None, max_lag: float | None = None
+    ) -> Iterator[RigFrame]:
         """Frames at ``fps`` on the host clock, each ``latency`` s after its instant.
 
         Args:
             fps: frame rate, 1–10,000 Hz (the database's, usually 30).
             duration: stop after this many seconds of frames; None runs until
                 the caller stops iterating (or Ctrl-C).
+            max_lag: a consumer slower than real time gets every frame, later
+                and later, by default; with ``max_lag`` seconds, frames that are
+                already that late are skipped (counted in :attr:`skipped_frames`)
+                so a live display keeps up.  Frame times stay ``k / fps``.
         """
         if not (1.0 <= fps <= 10_000.0):
             raise SensorError(f"frame rate must be within 1–10,000 Hz, got {fps!r}")
@@ -308,6 +316,11 @@ class SensorRig:
         while duration is None or k / fps < duration - 1e-9:
             t_frame = t0 + k / fps
             wait = t_frame + latency - self.clock()
+            if max_lag is not None and -wait > max_lag:
+                behind = int(-wait * fps)
+                self.skipped_frames += behind
+                k += behind
+                continue
             if wait > 0:
                 time.sleep(wait)
             frame = self.sample_at(t_frame)
