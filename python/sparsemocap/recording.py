@@ -23,10 +23,11 @@ CSV (``.csv``)::
   <site>_qz,<site>_qw`` for every site in the same order -- x-first
   quaternions rotating the sensor frame into the world (Y-up; for real
   sensors the heading is arbitrary).  Empty fields: orientation unknown.
-* The time column is the truth: ``fps`` must lie within 1–10,000 Hz and
-  agree with the median time step within 5 % (else the file is refused, with
-  both numbers); steps longer than 1.5 frames (dropped samples) are reported
-  by one :class:`RecordingGapWarning`.  Values must be finite and within the
+* The time column is the truth: ``fps`` must lie within 1–10,000 Hz; if it
+  disagrees with the median time step by more than 5 %, the measured rate is
+  used and a :class:`RecordingRateWarning` gives both numbers (a measured
+  rate outside 1–10,000 Hz is refused); steps longer than 1.5 frames (dropped
+  samples) are reported by one :class:`RecordingGapWarning`.  Values must be finite and within the
   float32 range (the reconstruction's type).
 
 NPZ (``.npz``): arrays ``times [T]``, ``values [T, S, 3]``, ``sites`` (str),
@@ -63,6 +64,8 @@ __all__ = [
     "ORIENTATION",
     "MIN_FPS",
     "MAX_FPS",
+    "RecordingWarning",
+    "RecordingRateWarning",
     "RecordingGapWarning",
     "RecordingWriter",
     "write_recording",
@@ -86,7 +89,15 @@ _RESERVED = (*_REQUIRED, "source", "orientation")
 _NPZ_KEYS = {"times", "values", "sites", "fps", "kind", "units", "source", "format_version", "metadata"}
 
 
-class RecordingGapWarning(UserWarning):
+class RecordingWarning(UserWarning):
+    """A recording was read, but something in it deserves attention."""
+
+
+class RecordingRateWarning(RecordingWarning):
+    """The header's fps disagrees with the time column; the measured rate is used."""
+
+
+class RecordingGapWarning(RecordingWarning):
     """A recording's time column has gaps (dropped samples); the message says where."""
 
 
@@ -449,7 +460,7 @@ def _read_csv(path: Path, raw: bytes) -> SensorSignals:
     if not rows:
         raise MocapFormatError("the recording has no samples", path, i + 2)
     data = np.asarray(rows, dtype=np.float64)
-    _check_clock(path, data[:, 0], fps, first_line=i + 2)
+    fps = _check_clock(path, data[:, 0], fps, first_line=i + 2)
     n_acc = 3 * len(sites)
     quats = None
     if orientation:
@@ -467,19 +478,27 @@ def _read_csv(path: Path, raw: bytes) -> SensorSignals:
     )
 
 
-def _check_clock(path: Path, times: np.ndarray, fps: float, first_line: int | None = None) -> None:
-    """The time column is the truth: the header rate must match it; gaps are reported."""
+def _check_clock(path: Path, times: np.ndarray, fps: float, first_line: int | None = None) -> float:
+    """The time column is the truth: returns the rate to use; warns of a wrong header and of gaps."""
     if times.shape[0] < 2:
-        return
+        return fps
     steps = np.diff(times)
     median = float(np.median(steps))
-    measured = 1.0 / median
+    measured = float(f"{1.0 / median:.6g}")  # 0.1 s steps read as 10 Hz, not 9.999999999999998
     if abs(median * fps - 1.0) > _FPS_TOLERANCE:
-        raise MocapFormatError(
-            f"header fps {fps:g} disagrees with the time column: its median step is {median:.6g} s "
-            f"({measured:.6g} Hz); fix the '# fps:' line or the times",
-            path,
+        if not (MIN_FPS <= measured <= MAX_FPS):
+            raise MocapFormatError(
+                f"the time column's median step is {median:.6g} s ({measured:g} Hz), outside the supported "
+                f"1–10,000 Hz (header fps {fps:g}); are the times in seconds?",
+                path,
+            )
+        warnings.warn(
+            f"{path}: header fps {fps:g} disagrees with the time column (median step {median:.6g} s = "
+            f"{measured:g} Hz); using {measured:g} Hz",
+            RecordingRateWarning,
+            stacklevel=3,
         )
+        fps = measured
     gaps = np.flatnonzero(steps > 1.5 / fps)
     if gaps.size:
         worst = int(gaps[np.argmax(steps[gaps])])
@@ -491,6 +510,7 @@ def _check_clock(path: Path, times: np.ndarray, fps: float, first_line: int | No
             RecordingGapWarning,
             stacklevel=3,
         )
+    return fps
 
 
 # ------------------------------------------------------------------ NPZ reader
@@ -576,7 +596,7 @@ def _read_npz(path: Path, raw: bytes) -> SensorSignals:
                 path,
             )
     _check_times(path, times)
-    _check_clock(path, np.asarray(times, dtype=np.float64), fps)
+    fps = _check_clock(path, np.asarray(times, dtype=np.float64), fps)
     try:
         return SensorSignals(
             times,

@@ -340,16 +340,24 @@ def test_fps_outside_the_sane_range_is_refused(tmp_path: Path, fps: str) -> None
         read_recording(_npz(tmp_path / "r.npz", fps=np.float64(float(fps))))
 
 
-def test_header_fps_must_match_the_time_column(tmp_path: Path) -> None:
+def test_the_time_column_is_the_truth(tmp_path: Path) -> None:
+    from sparsemocap.recording import RecordingRateWarning
+
     rows = "".join(f"{k / 30!r},1,2,3\n" for k in range(35))
-    with pytest.raises(MocapFormatError, match=r"header fps 100 disagrees.*0.0333333 s \(30 Hz\)"):
-        read_recording(write(tmp_path, HEADER + COLUMNS + rows))
+    with pytest.warns(
+        RecordingRateWarning, match=r"header fps 100 disagrees.*0.0333333 s = 30 Hz\); using 30 Hz"
+    ):
+        assert read_recording(write(tmp_path, HEADER + COLUMNS + rows)).fps == 30
     sig = sample()
     sig.fps = 60.0  # NPZ: the same check
     path = tmp_path / "r.npz"
     write_recording(path, sig)
-    with pytest.raises(MocapFormatError, match="header fps 60 disagrees"):
-        read_recording(path)
+    with pytest.warns(RecordingRateWarning, match="header fps 60 disagrees"):
+        assert read_recording(path).fps == 30
+    # times in milliseconds: a measured 0.03 Hz is refused
+    rows = "".join(f"{k * 33.3!r},1,2,3\n" for k in range(35))
+    with pytest.raises(MocapFormatError, match=r"median step is 33.3 s.*are the times in seconds"):
+        read_recording(write(tmp_path, HEADER.replace("100", "30") + COLUMNS + rows))
 
 
 def test_jitter_is_accepted_and_gaps_are_reported(tmp_path: Path) -> None:
