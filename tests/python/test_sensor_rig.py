@@ -364,7 +364,9 @@ def test_record_keeps_everything_when_a_cable_is_pulled(tmp_path: Path, ptys, ca
     code = main(["record", "-c", str(config), "-o", str(out), "--duration", "1.6", "-q"])
     for p in players:
         p.stop()
-    assert code == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "rwrist: " in err and "at the end: error: " + devices["rwrist"][1].path in err
     sig = read_recording(out)
     good = np.isfinite(sig.values[:, 1, 0])
     assert good.sum() >= 10  # rwrist was received before the unplug …

@@ -83,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     interrupted = False
     last_status = 0.0
     ever_ok: set[str] = set()
+    last_health: dict[str, str] = {}
     try:
         with rig:
             for frame in rig.frames(args.fps, args.duration):
@@ -92,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
                 else:
                     frames.append(frame)
                 n += 1
+                last_health = frame.health
                 ever_ok.update(site for site, state in frame.health.items() if state == "ok")
                 if (
                     not ever_ok
@@ -134,9 +136,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(file=sys.stderr)
     for site, st in stats.items():
+        state = last_health.get(site, "")
         print(
             f"{site}: {st.packets} packets, {st.checksum_errors} checksum errors, {st.dropped} dropped, "
-            f"{st.resyncs} resyncs",
+            f"{st.resyncs} resyncs" + ("" if state in ("", "ok") else f"; at the end: {state}"),
             file=sys.stderr,
         )
     print(
