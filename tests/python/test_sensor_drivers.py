@@ -250,6 +250,10 @@ def test_xsens_counter_gaps_time_and_quaternion():
     (s,) = dec.feed(xsens.message(0x36, items), 1.0)
     np.testing.assert_allclose(s.accel, [0, 0, -9.8])
     np.testing.assert_allclose(Rotation.from_quat(s.orientation).apply([0, 0, 1]), [0, -1, 0], atol=1e-12)
+    # fp12.20 (id low bits 01): 9.5 m/s^2 = 9.5 * 2^20
+    items = xsens.mtdata2_item(0x4021, struct.pack(">3i", int(9.5 * 2**20), -(2**19), 1))
+    (s,) = dec.feed(xsens.message(0x36, items), 2.0)
+    np.testing.assert_allclose(s.accel, [9.5, -0.5, 2**-20])
 
 
 def test_xsens_start_handshake(pty):

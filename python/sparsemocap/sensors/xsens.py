@@ -9,11 +9,11 @@ Protocol facts (Xsens "MT Low Level Communication Protocol Documentation"):
 * MTData2 (MID 0x36): a sequence of items ``ID(2, big-endian) SIZE(1) DATA``.
   The low nibble of the id is the format: bits 0-1 precision (0 float32,
   1 fp12.20, 2 fp16.32, 3 float64), bits 2-3 coordinates (0 ENU, 4 NED, 8 NWU).
-  Numbers are big-endian.  Items decoded here:
+  Numbers are big-endian; fp12.20 is a signed 32-bit integer / 2²⁰.  Items decoded here:
   0x1020 PacketCounter (uint16), 0x1060 SampleTimeFine (uint32, 10 kHz ticks),
   0x2010 Quaternion (w x y z, sensor -> world), 0x4020 Acceleration (m/s²,
-  sensor frame, gravity included), 0x8020 RateOfTurn (rad/s).  Other items
-  and the fixed-point formats are skipped.
+  sensor frame, gravity included), 0x8020 RateOfTurn (rad/s), in float32,
+  float64 or fp12.20.  Other items and fp16.32 are skipped.
 * Commands: GoToConfig 0x30 (ack 0x31), GoToMeasurement 0x10 (ack 0x11),
   SetOutputConfiguration 0xC0 (ack 0xC1; data: pairs of ``ID(2) RATE(2)``,
   big-endian), Error 0x42.
@@ -90,7 +90,9 @@ def _floats(payload: bytes | bytearray, start: int, size: int, fmt: int, count: 
         return np.array(struct.unpack_from(f">{count}f", payload, start), dtype=np.float64)
     if fmt == 3 and size == 8 * count:
         return np.array(struct.unpack_from(f">{count}d", payload, start), dtype=np.float64)
-    return None  # fixed-point formats are not decoded
+    if fmt == 1 and size == 4 * count:  # fp12.20: signed 32-bit, 20 fractional bits
+        return np.array(struct.unpack_from(f">{count}i", payload, start), dtype=np.float64) / (1 << 20)
+    return None  # fp16.32 is not decoded
 
 
 class XbusDecoder(FramedDecoder):
