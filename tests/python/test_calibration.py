@@ -226,3 +226,33 @@ def test_calibration_restores_reconstruction_accuracy(hdm05_db_without_bd, hdm05
     print("mean RMS cm", mean)
     assert mean["calibrated"] <= 1.10 * mean["perfect"]
     assert mean["mounted"] > 1.2 * mean["perfect"]
+
+
+def test_calibrate_command(hdm05_db_without_bd, hdm05_dir, tmp_path, capsys) -> None:  # noqa: ANN001
+    """``sparsemocap calibrate`` on a recorded session: every sensor fully
+    calibrated against the database's poses, the file loads, and the
+    calibrated holds read like those poses."""
+    from sparsemocap.cli import main
+    from sparsemocap.database import MotionDatabase
+    from sparsemocap.recording import read_recording, write_recording
+
+    ideal, holds = session(hdm05_dir)
+    rot, bias = random_mounts(len(CANONICAL_SITES), 5)
+    rec = write_recording(tmp_path / "calib.csv", noisy(mount(ideal, rot, bias), 0))
+    out = tmp_path / "cal.json"
+    assert main(["calibrate", "--db", str(hdm05_db_without_bd), "--input", str(rec), "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["poses"] == ["stand", "back", "front"] and len(summary["segments_s"]) == 3
+    cal = RigCalibration.load(out)
+    assert {c.observability for c in cal.sensors.values()} == {"full"}
+    fixed = cal.apply_signals(read_recording(rec))
+    ref = standard_poses(MotionDatabase.open(hdm05_db_without_bd))
+    for (a, b), pose in zip(holds, ref):
+        for i, site in enumerate(CANONICAL_SITES):
+            mean = fixed.values[a:b, i].mean(axis=0)
+            # the fit's misfit is the posture difference between bd and the database's poses
+            assert np.linalg.norm(mean - pose.gravity[site]) < 3 * cal.sensors[site].residual + 0.05
+    bad = tmp_path / "still.csv"
+    write_recording(bad, SensorSignals(np.arange(90) / 30, np.full((90, 1, 3), 5.66), ("head",), 30))
+    assert main(["calibrate", "--db", str(hdm05_db_without_bd), "--input", str(bad), "--out", str(out)]) == 1
+    assert "still interval" in capsys.readouterr().err

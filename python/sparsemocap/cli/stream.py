@@ -1,0 +1,348 @@
+"""``sparsemocap stream``: live reconstruction from sensors (or a replayed recording).
+
+The loop reads frames from a *frame source* — anything with ``sites``
+(site names, the order of a frame's rows) and ``frames(fps, duration)``
+yielding objects with ``time`` (s), ``values`` (``[S, 3]`` m/s², NaN for a
+missing sensor) and ``health`` (site → ``"ok"`` / ``"dropped"`` / …): the
+rig of real devices (:class:`sparsemocap.sensors.rig.SensorRig`, ``--config``)
+or :class:`ReplaySource`, a recording played in real time (``--replay``).
+Each frame is calibrated (``--calibration``), reconstructed
+(:class:`~sparsemocap.reconstruction.Reconstructor`), sent over UDP
+(``--udp``, ``docs/network.md``) and kept for the BVH written at the end
+(``--out``).  Ctrl-C (or SIGTERM) stops it cleanly: everything received is
+written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["register", "run", "StreamFrame", "ReplaySource", "StreamStats", "stream_loop"]
+
+
+@dataclass
+class StreamFrame:
+    """One frame of a source (the fields of ``sensors.rig.RigFrame``)."""
+
+    time: float
+    values: np.ndarray
+    orientations: np.ndarray | None = None
+    health: dict[str, str] = field(default_factory=dict)
+
+
+class ReplaySource:
+    """A recording played as a live source, paced in real time.
+
+    Args:
+        path: a recording (``.csv`` or ``.npz``, see the README).
+        speed: playback speed (1 = real time; 0 = as fast as possible).
+    """
+
+    def __init__(self, path: str | Path, speed: float = 1.0) -> None:
+        from ..recording import read_recording
+
+        self.recording = read_recording(path)
+        self.sites = self.recording.sites
+        self.speed = float(speed)
+        self.latency = 0.0
+
+    def frames(self, fps: float, duration: float | None = None) -> Iterator[StreamFrame]:
+        from ..resample import resample_vectors
+
+        rec = self.recording
+        values = rec.values
+        if abs(rec.fps - fps) > 1e-6 * fps:
+            values = resample_vectors(values, rec.fps, fps)
+        start = time.perf_counter()
+        for k in range(values.shape[0]):
+            t = k / fps
+            if duration is not None and t >= duration:
+                return
+            if self.speed > 0:
+                delay = start + t / self.speed - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+            row = values[k]
+            health = {
+                s: ("ok" if np.all(np.isfinite(row[i])) else "dropped") for i, s in enumerate(self.sites)
+            }
+            yield StreamFrame(t, row, None, health)
+
+    def close(self) -> None:
+        pass
+
+
+@dataclass
+class StreamStats:
+    """What the loop measured."""
+
+    frames: int = 0
+    wall_seconds: float = 0.0
+    latencies_ms: list[float] = field(default_factory=list)
+    health_counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    interrupted: bool = False
+
+    def summary(self) -> dict:
+        lat = np.array(self.latencies_ms) if self.latencies_ms else np.zeros(1)
+        return {
+            "frames": self.frames,
+            "wall_seconds": round(self.wall_seconds, 3),
+            "fps": round(self.frames / self.wall_seconds, 2) if self.wall_seconds > 0 else None,
+            "latency_ms_mean": round(float(lat.mean()), 3),
+            "latency_ms_p95": round(float(np.percentile(lat, 95)), 3),
+            "latency_ms_max": round(float(lat.max()), 3),
+            "health": self.health_counts,
+            "interrupted": self.interrupted,
+        }
+
+
+def _status_line(stats: StreamStats, t: float, fps: float, health: dict[str, str], extra: float) -> str:
+    recent = stats.latencies_ms[-30:]
+    lat = sum(recent) / max(len(recent), 1) + extra * 1000
+    sensors = " ".join(f"{s}:{h}" for s, h in health.items())
+    return f"t {t:7.2f} s  {stats.frames:6d} frames  {fps:5.1f} fps  latency {lat:6.1f} ms  {sensors}"
+
+
+def stream_loop(
+    source,  # noqa: ANN001
+    reconstructor,  # noqa: ANN001
+    fps: float,
+    calibration=None,  # noqa: ANN001
+    sender=None,  # noqa: ANN001
+    on_frame=None,  # noqa: ANN001
+    duration: float | None = None,
+    status=None,  # noqa: ANN001
+    status_interval: float = 0.5,
+) -> tuple[list, StreamStats]:
+    """Run the live loop until the source ends, ``duration`` or Ctrl-C.
+
+    Returns the poses (:class:`~sparsemocap.reconstruction.FramePose`) and
+    the :class:`StreamStats`.  ``status`` (a text stream) gets a status line
+    every ``status_interval`` seconds: frame rate, latency (processing time
+    from frame arrival to pose sent, plus the source's own delay) and each
+    sensor's health.
+    """
+    from ..errors import SensorError
+
+    sites = tuple(source.sites)
+    missing = [s for s in reconstructor.sensors if s not in sites]
+    if missing:
+        raise SensorError(f"the source has no sensor {missing} (it has {list(sites)})")
+    order = [sites.index(s) for s in reconstructor.sensors]
+    extra = _source_latency(source)
+    stats = StreamStats(health_counts={s: {} for s in sites})
+    poses = []
+    start = time.perf_counter()
+    last_status, last_frames = start, 0
+    seen_warnings: set[str] = set()
+    try:
+        for frame in source.frames(fps, duration):
+            arrived = time.perf_counter()
+            values = np.asarray(frame.values, dtype=np.float64)
+            if calibration is not None:
+                values = calibration.apply(values, sites)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                try:
+                    pose = reconstructor.push(values[order])
+                except SensorError:
+                    # no sensor has delivered yet: nothing to reconstruct
+                    pose = None
+            for w in caught:
+                text = str(w.message)
+                stats.warnings.append(text)
+                if status is not None and text not in seen_warnings:
+                    print(f"sparsemocap stream: warning: {text}", file=status)
+                seen_warnings.add(text)
+            if pose is None:
+                continue
+            if sender is not None:
+                sender.send_frame(pose.rotations, pose.root_translation)
+            poses.append(pose)
+            stats.frames += 1
+            now = time.perf_counter()
+            stats.latencies_ms.append((now - arrived) * 1000.0)
+            for s, h in frame.health.items():
+                counts = stats.health_counts.setdefault(s, {})
+                key = h.split(":")[0]
+                counts[key] = counts.get(key, 0) + 1
+            if on_frame is not None:
+                on_frame(stats.frames - 1, pose, values[order])
+            if status is not None and now - last_status >= status_interval:
+                rate = (stats.frames - last_frames) / (now - last_status)
+                print(_status_line(stats, frame.time, rate, frame.health, extra), file=status, flush=True)
+                last_status, last_frames = now, stats.frames
+    except KeyboardInterrupt:
+        stats.interrupted = True
+    stats.wall_seconds = time.perf_counter() - start
+    return poses, stats
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "stream",
+        help="live reconstruction from sensors (or a replayed recording)",
+        description="Read the sensors of a rig (--config sensors.toml) or replay a recording in real "
+        "time (--replay rec.csv), apply a calibration, reconstruct each frame online and write the "
+        "motion as BVH on exit and/or send it over UDP (docs/network.md). Shows frame rate, latency "
+        "and per-sensor health on stderr. Stop with Ctrl-C: everything received is written.",
+    )
+    p.add_argument("--db", required=True, metavar="DB_DIR", help="motion database directory")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--config", metavar="SENSORS.toml", help="sensor rig configuration (see the README)")
+    src.add_argument("--replay", metavar="REC", help="play a recording (.csv or .npz) as a live source")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed (1 = real time, 0 = no pacing)")
+    p.add_argument("--out", metavar="OUT.bvh", help="BVH file written when the stream ends")
+    p.add_argument("--udp", metavar="HOST:PORT", help="send every pose as a UDP datagram to HOST:PORT")
+    p.add_argument("--calibration", metavar="FILE", help="calibration file (sparsemocap calibrate)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--sensors",
+        default=None,
+        help="comma-separated sensors to use (default: every source sensor the database has)",
+    )
+    p.add_argument("--mode", choices=("select", "optimise"), default="select", help="pose synthesis")
+    p.add_argument("-k", type=int, default=256, help="nearest neighbours per frame (default: 256)")
+    p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
+    p.add_argument("--units", default="cm", help="length unit of the BVH written (default: cm)")
+    p.add_argument("--view", action="store_true", help="live 3D view in a local web page (viser)")
+    p.add_argument("--port", type=int, default=8080, help="port of the live view (default: 8080)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no status lines, no summary")
+    p.set_defaults(func=run)
+
+
+def _open_source(args: argparse.Namespace):  # noqa: ANN202
+    if args.replay:
+        return ReplaySource(args.replay, speed=args.speed)
+    from ..errors import SensorError
+
+    try:
+        from ..sensors.rig import SensorRig
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise SensorError(f"reading sensors needs sparsemocap.sensors.rig: {exc}") from None
+    rig = SensorRig.from_config(args.config)
+    rig.start()
+    return rig
+
+
+def _source_latency(source) -> float:  # noqa: ANN001
+    """The source's own delay (the rig builds a frame ``latency`` s after its instant)."""
+    config = getattr(source, "config", None)
+    return float(getattr(config, "latency", 0.0) or getattr(source, "latency", 0.0) or 0.0)
+
+
+def _frames_motion(db, poses: Sequence, name: str):  # noqa: ANN001, ANN202
+    from ..skeleton import Motion
+
+    return Motion(
+        db.skeleton,
+        db.fps,
+        np.stack([p.root_translation for p in poses]),
+        np.stack([p.rotations for p in poses]),
+        name=name,
+        source=name,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bvh import write_bvh
+    from ..database import MotionDatabase
+    from ..errors import SensorError
+    from ..reconstruction import Reconstructor
+    from ..sensors.calibration import RigCalibration
+
+    db = MotionDatabase.open(args.db)
+    calibration = RigCalibration.load(args.calibration) if args.calibration else None
+    sender = view = None
+    status = None if args.quiet else sys.stderr
+    source = _open_source(args)
+    # SIGTERM stops like Ctrl-C: the BVH is still written
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        if args.sensors:
+            sensors = [s.strip() for s in args.sensors.split(",") if s.strip()]
+        else:
+            sensors = [s for s in source.sites if s in db.site_names]
+        if not sensors:
+            raise SensorError(f"none of the source's sensors {list(source.sites)} is in the database")
+        rec = Reconstructor(db, sensors, k=args.k, window=args.window, mode=args.mode)
+        if args.udp:
+            from ..network import UdpSender, parse_address
+
+            host, port = parse_address(args.udp)
+            sender = UdpSender(host, port, db.skeleton, db.fps)
+        on_frame = None
+        if args.view:
+            view, on_frame = _live_view(args, db, rec)
+        if status is not None:
+            print(
+                f"sparsemocap stream: {len(sensors)} sensors {sensors} at {db.fps:g} fps"
+                + (f", UDP to {args.udp}" if args.udp else "")
+                + "; Ctrl-C to stop",
+                file=status,
+            )
+        poses, stats = stream_loop(
+            source, rec, db.fps, calibration, sender, on_frame, args.duration, status=status
+        )
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        source.close()
+        if sender is not None:
+            sender.close()
+        if view is not None:
+            view.close()
+    if args.out:
+        if poses:
+            write_bvh(_frames_motion(db, poses, Path(args.out).stem), args.out, units=args.units)
+        elif status is not None:
+            print("sparsemocap stream: no frame reconstructed; nothing written", file=status)
+    if not args.quiet:
+        summary = stats.summary()
+        summary.update(sensors=list(rec.sensors), out=args.out, udp=args.udp)
+        if sender is not None:
+            summary.update(udp_datagrams=sender.sent, udp_errors=sender.errors)
+        stats_rec = rec.stats
+        summary["seconds_per_frame"] = stats_rec.get("seconds_per_frame")
+        summary["ratio"] = stats_rec.get("ratio")
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:  # noqa: ARG001
+    raise KeyboardInterrupt
+
+
+def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
+    from ..viewer import LiveView
+
+    view = LiveView(
+        db.skeleton.parents,
+        labels=("stream",),
+        port=args.port,
+        names=list(db.skeleton.names),
+        title="sparsemocap stream",
+    )
+    print(f"sparsemocap stream: live view at {view.url}", file=sys.stderr)
+
+    def on_frame(t: int, pose, reading) -> None:  # noqa: ANN001
+        standing = pose.joint_positions.copy()
+        standing[:, 1] += pose.root_translation[1]
+        if math.isfinite(float(pose.cost)):
+            view.update(standing, sensors=dict(zip(rec.sensors, reading)), status=f"frame {t}")
+
+    return view, on_frame
