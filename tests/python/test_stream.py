@@ -124,8 +124,10 @@ def test_duration_and_errors(take, hdm05_db_without_bd: Path, tmp_path: Path, ca
     assert "UDP address" in capsys.readouterr().err
 
 
-def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Path) -> None:  # noqa: ANN001
-    """A real-time replay interrupted with SIGINT exits 0 with the frames so far in the BVH."""
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Path, signum: int) -> None:  # noqa: ANN001
+    """A real-time replay interrupted with SIGINT (Ctrl-C) or SIGTERM exits 0
+    with the frames so far in the BVH."""
     rec_path = write_recording(tmp_path / "rec.csv", take)
     out = tmp_path / "interrupted.bvh"
     cmd = [sys.executable, "-m", "sparsemocap", "stream", "--db", str(hdm05_db_without_bd),
@@ -140,7 +142,7 @@ def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Pat
             assert time.monotonic() < deadline and proc.poll() is None, proc.stderr.read()
             line = proc.stderr.readline()
         time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -151,3 +153,33 @@ def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Pat
     assert summary["interrupted"] is True
     assert 0 < summary["frames"] < take.n_frames
     assert read_bvh(out).n_frames == summary["frames"]
+
+
+def test_live_view_serves_a_page(take, hdm05_db_without_bd: Path, tmp_path: Path) -> None:  # noqa: ANN001
+    import socket
+    import threading
+    import urllib.request
+
+    pytest.importorskip("viser")
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    rec_path = write_recording(tmp_path / "rec.csv", take)
+    out = tmp_path / "view.bvh"
+    status: list[int] = []
+    args = ["stream", "--db", str(hdm05_db_without_bd), "--replay", str(rec_path), "--out", str(out),
+            "--view", "--port", str(port), "--duration", "2", "-q"]  # fmt: skip
+    worker = threading.Thread(target=lambda: status.append(main(args)))
+    worker.start()
+    page = b""
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and worker.is_alive() and not page:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
+                page = response.read()
+        except OSError:
+            time.sleep(0.1)
+    worker.join(timeout=60)
+    assert not worker.is_alive() and status == [0]
+    assert b"<html" in page.lower()
+    assert read_bvh(out).n_frames == 60

@@ -20,6 +20,7 @@ import json
 import math
 import signal
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Iterator, Sequence
@@ -271,8 +272,10 @@ def run(args: argparse.Namespace) -> int:
     sender = view = None
     status = None if args.quiet else sys.stderr
     source = _open_source(args)
-    # SIGTERM stops like Ctrl-C: the BVH is still written
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # SIGTERM stops like Ctrl-C: the BVH is still written (signals can only
+    # be handled in the main thread; run from another thread, it is left alone)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
     try:
         if args.sensors:
             sensors = [s.strip() for s in args.sensors.split(",") if s.strip()]
@@ -300,7 +303,8 @@ def run(args: argparse.Namespace) -> int:
             source, rec, db.fps, calibration, sender, on_frame, args.duration, status=status
         )
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
         source.close()
         if sender is not None:
             sender.close()
