@@ -442,3 +442,113 @@ def test_usb_missing_pyusb_says_what_to_install(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_usb)
     with pytest.raises(SensorError, match=r"sparsemocap\[usb\]"):
         UsbTransport(0x054C, (0x05C4,)).read(0.0)
+
+
+def test_documented_line_protocol_examples_decode():
+    """The example lines in docs/sensors.md and the arduino module docstring are valid."""
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "sensors.md").read_text()
+    lines = [ln.strip() for ln in doc.splitlines() if ln.strip().startswith(("$SMH,1", "$SMD,17"))]
+    lines += [
+        ln.strip() for ln in arduino.__doc__.splitlines() if ln.strip().startswith(("$SMH,1", "$SMD,17"))
+    ]
+    assert len(lines) == 4
+    dec = arduino.LineDecoder("a")
+    out = dec.feed(("\n".join(lines) + "\n").encode(), 0.0)
+    assert dec.stats.checksum_errors == 0 and len(out) == 2
+
+
+def test_euler_conversion_matches_scipy():
+    from scipy.spatial.transform import Rotation
+
+    from sparsemocap.sensors.base import euler_zyx_to_yup, zup_to_yup
+
+    rng = np.random.default_rng(5)
+    for yaw, pitch, roll in rng.uniform(-180, 180, size=(50, 3)):
+        want = zup_to_yup(Rotation.from_euler("ZYX", (yaw, pitch, roll), degrees=True).as_quat())
+        got = euler_zyx_to_yup(yaw, pitch, roll)
+        assert abs(abs(np.dot(want, got)) - 1) < 1e-12
+
+
+def test_short_counters_survive_a_long_silence():
+    """BNO08x's 8-bit index and the DualShock 4's 16-bit timestamp wrap; the host clock recovers wraps."""
+    from sparsemocap.sensors import dualshock4 as ds4
+
+    dec = bno08x.RvcDecoder("b")
+    (a,) = dec.feed(bno08x.encode_frame(10, (0, 0, 0), (0, 0, 1000)), 100.0)
+    (b,) = dec.feed(
+        bno08x.encode_frame((10 + 510) & 0xFF, (0, 0, 0), (0, 0, 1000)), 105.1
+    )  # 510 frames later
+    assert b.device_time - a.device_time == pytest.approx(5.1)
+    assert dec.stats.dropped == 509
+    pad = ds4.Ds4Decoder("p")
+    tick = 16 / 3 * 1e-6
+    (a,) = pad.feed(ds4.encode_report(0, 100, (0, 0, 0), (0, 0, 0)), 50.0)
+    (b,) = pad.feed(
+        ds4.encode_report(1, 100 + 3 * 65536 + 500, (0, 0, 0), (0, 0, 0)), 50.0 + (3 * 65536 + 500) * tick
+    )
+    assert b.device_time - a.device_time == pytest.approx((3 * 65536 + 500) * tick)
+    (c,) = pad.feed(ds4.encode_report(2, 100 + 3 * 65536 + 1250, (0, 0, 0), (0, 0, 0)), 51.05)
+    assert c.device_time - b.device_time == pytest.approx(750 * tick)  # a normal step: no wrap invented
+
+
+# ------------------------------------------------------------------ properties (hypothesis)
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_ENCODERS = {
+    "witmotion": (witmotion.WitMotionDecoder, witmotion_sample, b""),
+    "xsens": (xsens.XbusDecoder, xsens_sample, b""),
+    "bno08x": (bno08x.RvcDecoder, bno_sample, b""),
+    "arduino": (arduino.LineDecoder, arduino_sample, ARDUINO_HEADER),
+}
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    name=st.sampled_from(sorted(_ENCODERS)),
+    junk=st.lists(st.binary(max_size=24), min_size=6, max_size=6),
+    cuts=st.lists(st.integers(min_value=1, max_value=40), min_size=1, max_size=30),
+)
+def test_property_good_packets_survive_any_garbage_and_any_split(name, junk, cuts):
+    """Good packets separated by arbitrary bytes, fed in arbitrary pieces: every one decodes, nothing raises."""
+    make, sample, preamble = _ENCODERS[name]
+    packets = [sample(i) for i in range(6)]
+    stream = bytearray(preamble)
+    for (p, _), j in zip(packets, junk):
+        stream += j + (b"\n" if name == "arduino" else b"") + p
+    dec = make("dev")
+    got = []
+    pos, k = 0, 0
+    while pos < len(stream):
+        n = cuts[k % len(cuts)]
+        got += dec.feed(bytes(stream[pos : pos + n]), 0.0)
+        pos, k = pos + n, k + 1
+    want = [tuple(np.round(e, 9)) for _, e in packets]
+    it = iter(tuple(np.round(s.accel, 9)) for s in got)
+    assert all(any(g == w for g in it) for w in want)
+
+
+@settings(max_examples=200, deadline=None)
+@given(name=st.sampled_from(sorted(_ENCODERS)), blob=st.binary(max_size=600))
+def test_property_decoders_accept_any_bytes(name, blob):
+    make, _, _ = _ENCODERS[name]
+    dec = make("dev")
+    for k in range(0, len(blob), 37):
+        for s in dec.feed(blob[k : k + 37], 0.0):
+            assert s.accel.shape == (3,) and np.isfinite(s.time)
+    from sparsemocap.sensors import dualshock4 as ds4
+
+    ds4.Ds4Decoder().feed(blob[:64], 0.0)
+
+
+def test_false_header_with_a_long_length_does_not_hold_back_packets():
+    dec = xsens.XbusDecoder("x")
+    junk = bytes.fromhex("FAFF36FF0700")  # "extended length 1792": garbage
+    got = dec.feed(junk + xsens_sample(0)[0] + xsens_sample(1)[0], 0.0)
+    assert len(got) == 2 and dec.stats.checksum_errors == 0
+    # a genuinely torn packet still waits for its end
+    torn = xsens_sample(2)[0]
+    assert dec.feed(torn[:9], 0.0) == [] and len(dec.feed(torn[9:], 0.0)) == 1

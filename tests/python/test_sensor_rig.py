@@ -364,7 +364,9 @@ def test_record_keeps_everything_when_a_cable_is_pulled(tmp_path: Path, ptys, ca
     code = main(["record", "-c", str(config), "-o", str(out), "--duration", "1.6", "-q"])
     for p in players:
         p.stop()
-    assert code == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "rwrist: " in err and "at the end: error: " + devices["rwrist"][1].path in err
     sig = read_recording(out)
     good = np.isfinite(sig.values[:, 1, 0])
     assert good.sum() >= 10  # rwrist was received before the unplug …
@@ -389,6 +391,38 @@ def test_record_errors(tmp_path: Path, capsys) -> None:
         assert match in capsys.readouterr().err
 
 
+def test_record_stops_when_no_port_opens(tmp_path: Path, capsys) -> None:
+    from sparsemocap.cli import main
+
+    cfg = _toml(tmp_path, '[sensor.lwrist]\ndriver = "witmotion"\nport = "/dev/no-such-port-smc"\n')
+    out = tmp_path / "r.csv"
+    t0 = time.monotonic()
+    assert main(["record", "-c", str(cfg), "-o", str(out), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "no sensor could be read" in err and "/dev/no-such-port-smc" in err
+    assert time.monotonic() - t0 < 20
+    assert out.exists()  # the header and the empty rows stay: nothing is deleted
+
+
 def test_record_config_parse_is_pure() -> None:
     cfg = parse_config({"sensor": {"lwrist": {"driver": "bno08x", "port": "/dev/ttyS0"}}})
     assert cfg.sites == ("lwrist",) and cfg.sensors[0].baud == 115200
+
+
+def test_example_config_is_valid() -> None:
+    cfg = load_config(Path(__file__).parents[2] / "examples" / "sensors" / "sensors.toml")
+    assert cfg.sites == ("lwrist", "rwrist", "lankle", "rankle")
+    assert [s.device_id for s in cfg.sensors] == [None, None, "1", "2"]
+
+
+def test_rig_slow_consumer_skips_with_max_lag(tmp_path: Path, ptys) -> None:
+    rig = SensorRig.from_config(_rig_config(tmp_path, {"lwrist": ("witmotion", ptys())}))
+    with rig:
+        seen = []
+        for f in rig.frames(30, 1.5, max_lag=0.2):
+            seen.append(round(f.time * 30))
+            if len(seen) == 3:
+                time.sleep(0.6)  # a consumer that stalls
+    assert rig.skipped_frames >= 10
+    assert seen == sorted(seen) and len(seen) + rig.skipped_frames >= 44
+    assert seen[3] - seen[2] > 1

@@ -35,6 +35,7 @@ next call.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -55,6 +56,9 @@ __all__ = [
     "SensorDriver",
     "ZUP_TO_YUP",
     "zup_to_yup",
+    "euler_zyx_to_yup",
+    "zup_to_yup_xyzw",
+    "unwrap_steps",
 ]
 
 #: Standard gravity, m/s²: the "g" in which devices report acceleration.
@@ -65,25 +69,43 @@ G_STANDARD = 9.80665
 ZUP_TO_YUP = np.array([-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of x-first quaternions ``a · b``."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ]
+_H = math.sqrt(0.5)
+
+
+def euler_zyx_to_yup(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """Sensor -> Y-up-world quaternion of Z-up Tait-Bryan angles (yaw about Z, then pitch
+    about Y, then roll about X, intrinsic), without scipy's per-call overhead."""
+    hy, hp, hr = math.radians(yaw_deg) / 2, math.radians(pitch_deg) / 2, math.radians(roll_deg) / 2
+    cy, sy, cp, sp, cr, sr = (
+        math.cos(hy),
+        math.sin(hy),
+        math.cos(hp),
+        math.sin(hp),
+        math.cos(hr),
+        math.sin(hr),
     )
+    w = cr * cp * cy + sr * sp * sy
+    x = sr * cp * cy - cr * sp * sy
+    y = cr * sp * cy + sr * cp * sy
+    z = cr * cp * sy - sr * sp * cy
+    # ZUP_TO_YUP · q with ZUP_TO_YUP = (-h, 0, 0, h)
+    return np.array(((x - w) * _H, (y + z) * _H, (z - y) * _H, (w + x) * _H))
+
+
+def zup_to_yup_xyzw(x: float, y: float, z: float, w: float) -> np.ndarray | None:
+    """:func:`zup_to_yup` on four floats (the decoders' fast path); None for a zero quaternion."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if n == 0.0:
+        return None
+    k = _H / n
+    return np.array(((x - w) * k, (y + z) * k, (z - y) * k, (w + x) * k))
 
 
 def zup_to_yup(q_xyzw: np.ndarray) -> np.ndarray:
     """Sensor -> Z-up-world quaternion to sensor -> Y-up-world, normalised."""
-    q = _quat_mul(ZUP_TO_YUP, np.asarray(q_xyzw, dtype=np.float64))
-    n = float(np.linalg.norm(q))
-    return q / n if n > 0 else q
+    x, y, z, w = (float(v) for v in q_xyzw)
+    q = zup_to_yup_xyzw(x, y, z, w)
+    return np.zeros(4) if q is None else q
 
 
 @dataclass
@@ -144,11 +166,13 @@ class DeviceClock:
     ``host_receive − device_time`` is the clock offset plus a transport delay
     that is never negative; its running minimum is therefore the best offset
     estimate (the least-delayed packet).  The minimum is allowed to rise by
-    ``drift`` seconds per second so that a device crystal slower than the
-    host's (up to ``drift``, 200 ppm by default) does not leave it stale.
+    ``drift`` seconds per second so that a device clock slower than the
+    host's (up to ``drift``: 1 % by default, as the ceramic resonators of
+    Arduino boards are only good to ±0.5 %) does not leave it stale; the
+    filter still spans ``jitter / drift`` seconds (0.5 s for 5 ms of USB jitter).
     """
 
-    def __init__(self, drift: float = 2e-4) -> None:
+    def __init__(self, drift: float = 1e-2) -> None:
         self.drift = drift
         self._offset: float | None = None
         self._last_host = 0.0
@@ -162,6 +186,19 @@ class DeviceClock:
             self._offset = min(relaxed, candidate)
         self._last_host = host_time
         return device_time + self._offset
+
+
+def unwrap_steps(step: int, modulus: int, period: float, host_gap: float) -> int:
+    """Counter increments between two packets, whole counter wraps included.
+
+    A counter of ``modulus`` values ticking every ``period`` seconds only
+    shows ``step`` (mod ``modulus``); when the host saw a longer silence than a
+    wrap takes, the lost wraps are recovered from the host clock.
+    """
+    wrap = modulus * period
+    if host_gap > 0.75 * wrap:
+        return step + modulus * max(0, round((host_gap - step * period) / wrap))
+    return step
 
 
 class Decoder:
@@ -233,7 +270,8 @@ class SerialTransport:
         except ImportError as exc:
             raise _missing_extra("pyserial", "serial", exc) from None
         try:
-            self._serial = serial.serial_for_url(self.name, baudrate=self.baud, timeout=0)
+            # exclusive: a second program on the same port would steal half the bytes
+            self._serial = serial.serial_for_url(self.name, baudrate=self.baud, timeout=0, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise SensorError(f"{self.name}: cannot open serial port: {exc}") from None
         self._timeout = 0.0
