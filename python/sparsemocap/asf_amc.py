@@ -62,7 +62,8 @@ from typing import Callable, Union
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .errors import MocapFormatError
+from .errors import MocapFormatError, SparsemocapError
+from .resample import check_fps
 from .skeleton import Motion, Skeleton
 
 __all__ = [
@@ -1136,13 +1137,21 @@ def read_amc(path: PathLike, asf: AsfSkeleton, fps: float | None = None) -> Moti
         ``performer`` and ``motion_class`` are left empty.
 
     Raises:
-        MocapFormatError: on any malformed content (file and line named).
+        MocapFormatError: on any malformed content (file and line named),
+            or a frame rate outside :data:`~sparsemocap.resample.MIN_FPS` ..
+            :data:`~sparsemocap.resample.MAX_FPS`.
     """
     stem = Path(path).stem
+    source = "given"
     if fps is None:
-        fps = fps_from_name(stem) or DEFAULT_FPS
+        named = fps_from_name(stem)
+        fps, source = (named, "from the file name") if named else (DEFAULT_FPS, "default")
+    try:
+        rate = check_fps(fps, f"frame rate ({source})")
+    except SparsemocapError as exc:
+        raise MocapFormatError(str(exc), path) from None
     frames = read_amc_frames(path, asf)
-    return _motion(frames, asf, float(fps), stem, str(path))
+    return _motion(frames, asf, rate, stem, str(path))
 
 
 def read_asf_amc(amc_path: PathLike, asf_path: PathLike, fps: float | None = None) -> Motion:

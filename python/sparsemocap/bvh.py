@@ -48,6 +48,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import MocapFormatError, SparsemocapError
+from .resample import MAX_FPS, MIN_FPS
 from .skeleton import Motion, Skeleton
 
 __all__ = ["read_bvh", "write_bvh", "units_to_metres", "UNITS"]
@@ -313,7 +314,21 @@ def _parse_motion_header(lex: _Lexer) -> tuple[int, float, int]:
     frame_time = _parse_float(rest[1], lex, "Frame Time")
     if frame_time <= 0:
         raise lex.error(f"Frame Time must be positive, found {rest[1]}", ln)
+    # A rate outside MIN_FPS..MAX_FPS is damage, and resampling it would
+    # ask for any amount of memory (Frame Time 1e6 s: 46 GiB at 30 Hz).
+    if not 1.0 / MAX_FPS <= frame_time <= 1.0 / MIN_FPS:
+        raise lex.error(
+            f"Frame Time {rest[1]} s is {_rate_text(frame_time)}; the supported frame rates are "
+            f"{MIN_FPS:g}-{MAX_FPS:g} Hz (Frame Time {1 / MAX_FPS:g}-{1 / MIN_FPS:g} s)",
+            ln,
+        )
     return n_frames, frame_time, frames_line
+
+
+def _rate_text(frame_time: float) -> str:
+    """``"1e-06 Hz"`` for a frame time, without overflowing on denormals."""
+    rate = 1.0 / frame_time
+    return f"{rate:.6g} Hz" if math.isfinite(rate) else "an unbounded frame rate"
 
 
 def _bad_token_line(rows: list[list[str]], first_line: int) -> tuple[int | None, str]:
@@ -372,13 +387,20 @@ def _parse_frames(
 def _end_names(nodes: list[_Node]) -> None:
     """Name End Sites ``<parent>_end`` (``_end_2``, ... if taken)."""
     taken = {n.name for n in nodes if not n.is_end}
+    last: dict[str, int] = {}  # per base, the last suffix tried: linear, not O(n²)
     for node in nodes:
         if node.is_end:
             base = f"{nodes[node.parent].name}_end"
-            name, k = base, 1
+            k = last.get(base)
+            if k is None:
+                name, k = base, 1
+            else:  # every suffix up to k is taken already
+                k += 1
+                name = f"{base}_{k}"
             while name in taken:
                 k += 1
                 name = f"{base}_{k}"
+            last[base] = k
             node.name = name
             taken.add(name)
 

@@ -12,11 +12,19 @@ count as equal: BVH files store ``Frame Time`` with about six digits
 (``0.0333333`` is 30.00003 fps), and treating that as a different rate would
 drop the last frame and blur all others by a sub-frame shift.  Equal rates
 keep every frame and relabel the clip with the requested rate.
+
+Every resampling of the package goes through this module, and it never asks
+for more memory than the machine has: frame rates outside
+:data:`MIN_FPS` .. :data:`MAX_FPS` are refused, and the output size is
+computed before anything is allocated (:func:`check_output_size`), so a file
+that claims 1,000,000 s per frame, or a request for 10 MHz, is one clear
+error rather than gigabytes of RSS and a ``MemoryError``.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -25,17 +33,91 @@ from scipy.spatial.transform import Rotation, Slerp
 from .errors import SparsemocapError
 from .skeleton import Motion
 
-__all__ = ["resample", "resample_vectors", "resampled_length"]
+__all__ = [
+    "MAX_FPS",
+    "MIN_FPS",
+    "check_fps",
+    "check_output_size",
+    "resample",
+    "resample_vectors",
+    "resampled_length",
+]
+
+#: Lowest frame rate accepted anywhere (Hz): mocap and IMUs run at 30-1000 Hz.
+MIN_FPS = 1.0
+#: Highest frame rate accepted anywhere (Hz).
+MAX_FPS = 10_000.0
 
 #: Output times within this many source frames of a source frame copy it.
 _SNAP = 1e-6
+#: Bytes of index arrays per output frame (left, fraction, exact, rounding
+#: temporaries) and how many copies of an output row interpolation holds.
+_INDEX_BYTES = 48
+_ROW_COPIES = 4
+
+
+def check_fps(value: float, what: str = "frame rate") -> float:
+    """``value`` as a float if it is a frame rate in ``MIN_FPS .. MAX_FPS`` Hz.
+
+    Args:
+        value: the rate (Hz).
+        what: what the rate is, for the message (e.g. ``"clip.bvh: Frame Time"``).
+
+    Raises:
+        SparsemocapError: for NaN, infinity, or a rate outside the range.
+    """
+    try:
+        rate = float(value)
+    except (TypeError, ValueError):
+        raise SparsemocapError(f"{what}: {value!r} is not a frame rate") from None
+    if not (math.isfinite(rate) and MIN_FPS <= rate <= MAX_FPS):
+        raise SparsemocapError(f"{what}: {value!r} Hz is outside the supported {MIN_FPS:g}-{MAX_FPS:g} Hz")
+    return rate
 
 
 def _check_rate(value: float, what: str) -> float:
-    rate = float(value)
-    if not (math.isfinite(rate) and rate > 0):
-        raise SparsemocapError(f"{what} must be a positive frame rate, got {value!r}")
-    return rate
+    return check_fps(value, what)
+
+
+def _available_memory() -> int:
+    """Bytes of memory available to a new allocation (MemAvailable, else free RAM)."""
+    try:
+        with open("/proc/meminfo", "rb") as fh:
+            for line in fh:
+                if line.startswith(b"MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return 1 << 62
+
+
+def _gib(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:.3g} GiB"
+
+
+def check_output_size(
+    n_in: int, n_out: int, row_values: int, src_fps: float, dst_fps: float, what: str = "resampling"
+) -> int:
+    """``n_out`` if resampling ``n_in`` frames of ``row_values`` float64 each fits in memory.
+
+    The estimate counts the output, its interpolation temporaries and the
+    per-frame index arrays; it is compared with the memory available now.
+
+    Raises:
+        SparsemocapError: naming the frame counts, rates and sizes otherwise.
+    """
+    need = float(n_out) * (_INDEX_BYTES + _ROW_COPIES * 8.0 * max(int(row_values), 1))
+    have = _available_memory()
+    if need > have:
+        raise SparsemocapError(
+            f"{what} {n_in} frames from {src_fps:g} Hz to {dst_fps:g} Hz would make {n_out:,} frames "
+            f"of {row_values} values and need about {_gib(need)}, more than the {_gib(have)} "
+            "of memory available"
+        )
+    return n_out
 
 
 def _step(src_fps: float, dst_fps: float, rate_tolerance: float) -> float:
@@ -55,6 +137,7 @@ def resampled_length(n_frames: int, src_fps: float, dst_fps: float, rate_toleran
     if n_frames < 1:
         raise SparsemocapError("cannot resample a clip without frames")
     step = _step(src_fps, dst_fps, rate_tolerance)
+    # n_frames / step is bounded by n_frames * MAX_FPS / MIN_FPS: no overflow.
     return int(math.floor((n_frames - 1) / step + 1e-9)) + 1
 
 
@@ -124,6 +207,10 @@ def resample(motion: Motion, fps: float = 30.0, *, rate_tolerance: float = 1e-5)
     """
     step = _step(motion.fps, fps, rate_tolerance)
     n_out = resampled_length(motion.n_frames, motion.fps, fps, rate_tolerance)
+    row = motion.rotations[0].size + 3 if motion.n_frames else 3
+    check_output_size(
+        motion.n_frames, n_out, row, motion.fps, fps, f"resampling {motion.name or 'the clip'}:"
+    )
     if step == 1.0 or motion.n_frames == 1:
         return replace(
             motion,
@@ -171,6 +258,8 @@ def resample_vectors(
         n_out = resampled_length(values.shape[0], src_fps, dst_fps, rate_tolerance)
     if n_out < 0:
         raise SparsemocapError(f"n_out must be non-negative, got {n_out}")
+    row = int(np.prod(values.shape[1:], dtype=np.int64))
+    check_output_size(values.shape[0], int(n_out), row, float(src_fps), float(dst_fps), "resampling")
     left, frac, exact = _sample_points(values.shape[0], int(n_out), step)
     if values.shape[0] == 1:
         return np.repeat(values, int(n_out), axis=0)

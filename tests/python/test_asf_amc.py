@@ -303,6 +303,34 @@ def test_fps_and_name(tmp_path: Path) -> None:
     assert fps_from_name("x_0") is None
 
 
+@pytest.mark.parametrize(
+    ("name", "fps", "pattern"),
+    [
+        (
+            "HDM_xx_walk_001_99999999.amc",
+            None,
+            r"frame rate \(from the file name\): 99999999.0 Hz is outside",
+        ),
+        (
+            "HDM_xx_walk_001_120.amc",
+            1e7,
+            r"frame rate \(given\): 10000000.0 Hz is outside the supported 1-10000",
+        ),
+        ("HDM_xx_walk_001_120.amc", 0.5, "outside the supported"),
+        ("HDM_xx_walk_001_120.amc", 0.0, "outside the supported"),
+        ("HDM_xx_walk_001_120.amc", -30.0, "outside the supported"),
+        ("HDM_xx_walk_001_120.amc", float("nan"), "outside the supported"),
+    ],
+)
+def test_absurd_frame_rate_refused(tmp_path: Path, name: str, fps: float | None, pattern: str) -> None:
+    """Issue 13, item 2: an AMC at an absurd rate is refused, naming the file."""
+    asf = read_asf(write(tmp_path / "t.asf", TINY_ASF))
+    amc = write(tmp_path / name, TINY_AMC_LINES)
+    with pytest.raises(MocapFormatError, match=pattern) as info:
+        read_amc(amc, asf, fps=fps)
+    assert str(info.value).startswith(f"{amc}: ")
+
+
 def test_first_frame_number_kept(tmp_path: Path) -> None:
     lines = [ln if ln not in ("1", "2") else str(int(ln) + 97) for ln in TINY_AMC_LINES]
     frames = read_amc_frames(write(tmp_path / "f.amc", lines), read_asf(write(tmp_path / "f.asf", TINY_ASF)))

@@ -390,6 +390,13 @@ ERROR_CASES = {
     "Frame Time negative": ({23: "Frame Time: -0.1"}, 23, "must be positive"),
     "Frame Time nan": ({23: "Frame Time: nan"}, 23, "not a finite number"),
     "Frame Time text": ({23: "Frame Time: fast"}, 23, "not a number"),
+    # Issue 13, item 2: one header value must not exhaust memory downstream.
+    "Frame Time 1e6 s": ({23: "Frame Time: 1000000"}, 23, r"1e-06 Hz; the supported frame rates are 1-10000"),
+    "Frame Time 1e12 s": ({23: "Frame Time: 1e12"}, 23, "supported frame rates"),
+    "Frame Time 1e-300 s": ({23: "Frame Time: 1e-300"}, 23, "1e\\+300 Hz"),
+    "Frame Time denormal": ({23: "Frame Time: 5e-324"}, 23, "unbounded frame rate"),
+    "Frame Time 2 s (0.5 Hz)": ({23: "Frame Time: 2"}, 23, "0.5 Hz"),
+    "Frame Time 20 kHz": ({23: "Frame Time: 0.00005"}, 23, "20000 Hz"),
     "Frame Time and data": ({23: "Frame Time: 0.1 0 0"}, 23, "exactly one number"),
     "row too short": ({24: "0 100 0 0 0 0 0 0 0 0 0"}, 24, "has 11 numbers, expected 12"),
     "row too long": ({25: "10 100 0 90 0 0 90 0 0 0 0 0 0"}, 25, "has 13 numbers"),
@@ -412,6 +419,12 @@ def test_errors_name_file_and_line(tmp_path: Path, case: str) -> None:
     assert e.value.path == str(path)
     assert e.value.line == line, str(e.value)
     assert str(e.value).startswith(f"{path}:{line}: ")
+
+
+@pytest.mark.parametrize("frame_time", ["1", "0.0001", "0.0333333"])
+def test_frame_time_limits_are_inclusive(tmp_path: Path, frame_time: str) -> None:
+    m = read_bvh(write(tmp_path, edited(THREE_JOINTS, {23: f"Frame Time: {frame_time}"})))
+    assert m.fps == 1.0 / float(frame_time)
 
 
 def test_empty_and_blank_files(tmp_path: Path) -> None:
@@ -749,3 +762,25 @@ def test_units_given_as_a_number_string() -> None:
         units_to_metres("furlong")
     with pytest.raises(SparsemocapError, match="positive"):
         units_to_metres("-1")
+
+
+def test_many_end_sites_are_named_in_linear_time(tmp_path: Path) -> None:
+    """Issue 13, item 9: 8,000 End Sites of one joint (208 KB) took 10.5 s (O(n²) naming).
+
+    The names are those of the quadratic rule: ``<parent>_end``, then
+    ``_end_2``, ``_end_3``, ... skipping names a joint already has.
+    """
+    n = 8000
+    sites = "".join("  End Site\n  {\n    OFFSET 0 0 1\n  }\n" for _ in range(n))
+    joint = "  JOINT Hips_end_3\n  {\n    OFFSET 0 1 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n"
+    joint += "    End Site\n    {\n      OFFSET 0 1 0\n    }\n  }\n"
+    text = (
+        "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n"
+        "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+        f"{joint}{sites}}}\nMOTION\nFrames: 1\nFrame Time: 0.01\n" + " ".join(["0"] * 9) + "\n"
+    )
+    names = read_bvh(write(tmp_path, text)).skeleton.names
+    ends = [nm for nm in names if nm.startswith("Hips_end") and nm not in ("Hips_end_3", "Hips_end_3_end")]
+    expected = ["Hips_end", "Hips_end_2"] + [f"Hips_end_{k}" for k in range(4, n + 2)]
+    assert ends[: len(expected)] == expected
+    assert "Hips_end_3_end" in names and len(set(names)) == len(names) == n + 3

@@ -8,8 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+import sparsemocap.resample as resample_module
 from sparsemocap.errors import SparsemocapError
-from sparsemocap.resample import resample, resample_vectors, resampled_length
+from sparsemocap.resample import (
+    MAX_FPS,
+    MIN_FPS,
+    check_output_size,
+    resample,
+    resample_vectors,
+    resampled_length,
+)
 from sparsemocap.skeleton import Motion, Skeleton
 
 
@@ -151,8 +159,50 @@ def test_single_frame_and_errors() -> None:
     with pytest.raises(SparsemocapError, match="without frames"):
         resample(m.slice(0, 0), 30.0)
     for bad in (0.0, -30.0, float("nan"), float("inf")):
-        with pytest.raises(SparsemocapError, match="positive frame rate"):
+        with pytest.raises(SparsemocapError, match="outside the supported 1-10000 Hz"):
             resample(m, bad)
+
+
+@pytest.mark.parametrize(("src", "dst"), [(30.0, 1e7), (30.0, 0.05), (1e-6, 30.0), (120.0, 10_000.5)])
+def test_rates_outside_the_supported_range_are_refused(src: float, dst: float) -> None:
+    """Issue 13, item 2: ``build-db --fps 1e7`` and a 1e-6 Hz source are refused."""
+    m = hdm05_like(5)
+    m.fps = src
+    with pytest.raises(SparsemocapError, match=r"(source|target) fps: .* Hz is outside the supported"):
+        resample(m, dst)
+    with pytest.raises(SparsemocapError, match="outside the supported"):
+        resample_vectors(np.zeros((5, 3)), src, dst)
+    with pytest.raises(SparsemocapError, match="outside the supported"):
+        resampled_length(5, src, dst)
+
+
+def test_limits_are_inclusive() -> None:
+    assert resampled_length(3, MIN_FPS, MAX_FPS) == 20_001
+    assert resampled_length(20_001, MAX_FPS, MIN_FPS) == 3
+
+
+def test_output_that_would_not_fit_in_memory_is_refused_before_allocating() -> None:
+    """A request whose output cannot fit is one error with the numbers, not a MemoryError."""
+    # 1e6 frames at 1 Hz of 1000 values (a broadcast view: no memory) to 10 kHz
+    # would be 1e10 frames, about 300 TiB: more than any machine has.
+    values = np.broadcast_to(np.zeros(1), (1_000_000, 1000))
+    with pytest.raises(SparsemocapError) as info:
+        resample_vectors(values, 1.0, 10_000.0)
+    text = str(info.value)
+    assert "1000000 frames from 1 Hz to 10000 Hz would make 9,999,990,001 frames of 1000 values" in text
+    assert "of memory available" in text and "\n" not in text
+    with pytest.raises(SparsemocapError, match="would make 1,000,000,000,000 frames"):
+        resample_vectors(np.zeros((9, 2)), 120, 30, n_out=10**12)
+
+
+def test_memory_check_uses_what_is_available(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(resample_module, "_available_memory", lambda: 10_000)
+    m = hdm05_like(121)  # 1 s at 120 Hz, 31 nodes: 127 values a frame
+    with pytest.raises(SparsemocapError, match=r"resampling synthetic: 121 frames from 120 Hz to 30 Hz"):
+        resample(m, 30.0)
+    assert check_output_size(121, 2, 31, 120.0, 30.0) == 2  # 2 * (48 + 4*8*31) < 10,000 bytes
+    monkeypatch.setattr(resample_module, "_available_memory", lambda: 1 << 40)
+    assert resample(m, 30.0).n_frames == 31
 
 
 @st.composite
