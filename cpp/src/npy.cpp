@@ -23,6 +23,23 @@ namespace sparsemocap {
 
 // ---------------------------------------------------------------- MappedFile
 
+#if SPARSEMOCAP_HAVE_MMAP
+namespace {
+
+/// "is a directory", "is a FIFO (named pipe)", ... for an error message.
+std::string file_type_name(mode_t mode) {
+  if (S_ISDIR(mode)) return "is a directory";
+  if (S_ISFIFO(mode)) return "is a FIFO (named pipe)";
+  if (S_ISSOCK(mode)) return "is a socket";
+  if (S_ISCHR(mode)) return "is a character device";
+  if (S_ISBLK(mode)) return "is a block device";
+  if (S_ISLNK(mode)) return "is a symbolic link";
+  return "is not a plain file";
+}
+
+}  // namespace
+#endif
+
 MappedFile::~MappedFile() {
 #if SPARSEMOCAP_HAVE_MMAP
   if (mapped_ && data_ != nullptr) {
@@ -35,8 +52,20 @@ std::shared_ptr<const MappedFile> MappedFile::open(const std::string& path) {
   std::shared_ptr<MappedFile> f(new MappedFile());
   f->path_ = path;
 #if SPARSEMOCAP_HAVE_MMAP
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) throw Error(path + ": cannot open: " + std::strerror(errno));
+  // A FIFO, socket or device in place of an array must not block the open
+  // (a FIFO without a writer waits forever): O_NONBLOCK makes every open
+  // return at once, O_NOFOLLOW refuses a symbolic link as the last component,
+  // and the type is checked on the opened descriptor (no race with lstat).
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK | O_NOFOLLOW | O_NOCTTY);
+  if (fd < 0) {
+    const int err = errno;
+    struct stat lst {};
+    // ELOOP (a symlink), ENXIO (a socket), ...: say what the object is.
+    if (::lstat(path.c_str(), &lst) == 0 && !S_ISREG(lst.st_mode)) {
+      throw Error(path + ": " + file_type_name(lst.st_mode) + ", not a regular file");
+    }
+    throw Error(path + ": cannot open: " + std::strerror(err));
+  }
   struct stat st {};
   if (::fstat(fd, &st) != 0) {
     const int err = errno;
@@ -45,7 +74,7 @@ std::shared_ptr<const MappedFile> MappedFile::open(const std::string& path) {
   }
   if (!S_ISREG(st.st_mode)) {
     ::close(fd);
-    throw Error(path + ": not a regular file");
+    throw Error(path + ": " + file_type_name(st.st_mode) + ", not a regular file");
   }
   f->size_ = static_cast<std::size_t>(st.st_size);
   if (f->size_ > 0) {

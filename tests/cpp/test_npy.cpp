@@ -11,6 +11,14 @@
 #include "sparsemocap/errors.hpp"
 #include "sparsemocap/npy.hpp"
 
+#if defined(__unix__) || defined(__APPLE__)
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <unistd.h>
+#define SMC_TEST_POSIX 1
+#endif
+
 namespace {
 
 using sparsemocap::FormatError;
@@ -231,5 +239,68 @@ TEST_F(NpyFiles, MissingFileIsAnError) {
   }
   EXPECT_THROW(sparsemocap::MappedFile::open(dir_.string()), sparsemocap::Error);  // a directory
 }
+
+#if SMC_TEST_POSIX
+// Issue 13, item 4: a FIFO in place of an array hung the reader forever
+// (::open of a FIFO without a writer blocks). Every non-regular object must
+// be refused at once; the alarm kills the test binary if an open blocks.
+class NoBlockingOpen : public NpyFiles {
+ protected:
+  void SetUp() override {
+    NpyFiles::SetUp();
+    ::alarm(20);
+  }
+  void TearDown() override {
+    ::alarm(0);
+    NpyFiles::TearDown();
+  }
+  static std::string error_of(const std::string& path) {
+    try {
+      NpyArray::open(path);
+    } catch (const sparsemocap::Error& e) {
+      return e.what();
+    }
+    return "no error";
+  }
+};
+
+TEST_F(NoBlockingOpen, FifoIsRefusedWithoutBlocking) {
+  const auto fifo = (dir_ / "poses.npy").string();
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  EXPECT_EQ(error_of(fifo), fifo + ": is a FIFO (named pipe), not a regular file");
+}
+
+TEST_F(NoBlockingOpen, DirectorySocketDeviceAndSymlinkAreRefused) {
+  const auto sub = dir_ / "dir.npy";
+  std::filesystem::create_directory(sub);
+  EXPECT_EQ(error_of(sub.string()), sub.string() + ": is a directory, not a regular file");
+
+  const auto sock_path = (dir_ / "s.npy").string();
+  const int sock = ::socket(AF_UNIX, SOCK_STREAM, 0);
+  ASSERT_GE(sock, 0);
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  ASSERT_LT(sock_path.size(), sizeof(addr.sun_path));
+  std::memcpy(addr.sun_path, sock_path.c_str(), sock_path.size() + 1);
+  ASSERT_EQ(::bind(sock, reinterpret_cast<const sockaddr*>(&addr), sizeof(addr)), 0);
+  // Opening a socket file fails (ENXIO) rather than blocking: one clear error.
+  EXPECT_EQ(error_of(sock_path), sock_path + ": is a socket, not a regular file");
+  ::close(sock);
+
+  EXPECT_EQ(error_of("/dev/null"), "/dev/null: is a character device, not a regular file");
+
+  auto bytes = npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (0,), }");
+  const auto target = write("real.npy", bytes);
+  const auto link = (dir_ / "link.npy").string();
+  std::filesystem::create_symlink(target, link);
+  EXPECT_EQ(error_of(link), link + ": is a symbolic link, not a regular file");
+  const auto fifo = (dir_ / "fifo").string();
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const auto fifo_link = (dir_ / "fifo_link.npy").string();
+  std::filesystem::create_symlink(fifo, fifo_link);
+  EXPECT_EQ(error_of(fifo_link), fifo_link + ": is a symbolic link, not a regular file");
+  EXPECT_NO_THROW(NpyArray::open(target));
+}
+#endif
 
 }  // namespace
