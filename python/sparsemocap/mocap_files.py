@@ -161,6 +161,10 @@ def discover(
 
     Returns:
         The takes in a stable order (inputs in order, each folder sorted).
+
+    Raises:
+        SparsemocapError: an input that does not exist or is not a mocap
+            file, or no mocap file at all (the message names the inputs).
     """
     table = read_labels(labels) if labels is not None else {}
     found: list[MocapFile] = []
@@ -175,6 +179,9 @@ def discover(
         if path.suffix.lower() == ".amc":
             skel = Path(asf) if asf is not None else find_asf(path)
         found.append(MocapFile(path, skel, performer, cls))
+    if not found:
+        names = ", ".join(str(p) for p in inputs) or "(no inputs)"
+        raise SparsemocapError(f"{names}: no mocap files (.amc, .bvh) found")
     return found
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from sparsemocap.cli import build_parser, main
@@ -34,3 +36,16 @@ def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
 def test_info_on_missing_database(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:  # noqa: ANN001
     assert main(["info", str(tmp_path / "absent")]) == 1
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_info_on_a_file_says_what_it_is(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:  # noqa: ANN001
+    """Issue 13, item 9: ``info`` on an existing file said "does not exist"."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("x")
+    assert main(["info", str(notes)]) == 1
+    err = capsys.readouterr().err
+    assert err == f"sparsemocap info: error: {notes}: is a regular file, not a database directory\n"
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    assert main(["info", str(fifo)]) == 1
+    assert "is a FIFO (named pipe), not a database directory" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,7 +43,11 @@ def run(args: argparse.Namespace) -> int:
     from ..demo import run_demo
     from ..progress import tqdm_progress
     from ..sites import parse_sensor_list
+    from ._outputs import check_output_dir
 
+    check_output_dir(args.out, "--out")  # before the build (issue 13, item 7)
+    if args.db and not Path(args.db).is_dir():  # an existing database is reused, maybe read-only
+        check_output_dir(args.db, "--db")
     data_dir = args.data_dir
     if data_dir is None:
         from ..download import fetch_demo_data

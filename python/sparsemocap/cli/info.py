@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+
+from ..errors import DatabaseError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,7 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..database import MotionDatabase, verify_database
+    from ._outputs import describe_path
 
+    where = Path(args.db_dir)
+    if not where.is_dir():  # say what is there, not "does not exist" for a file
+        kind = describe_path(where)
+        what = "does not exist" if kind == "nothing" else f"is {kind}"
+        raise DatabaseError(f"{where}: {what}, not a database directory")
     if not args.no_verify:
         problems = verify_database(args.db_dir)
         if problems:

@@ -81,12 +81,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bvh import write_bvh
+    from ..bvh import units_to_metres, write_bvh
     from ..database import MotionDatabase
     from ..errors import SensorError
     from ..reconstruction import Reconstructor
     from ..recording import read_recording
+    from ._outputs import check_output_file
 
+    # Every output is checked before the reconstruction runs: a bad path
+    # must not cost the work (issue 13, item 7).
+    check_output_file(args.out, "--out")
+    if args.positions:
+        check_output_file(args.positions, "--positions")
+    units_to_metres(args.units)
     db = MotionDatabase.open(args.db)
     recording = read_recording(args.input)
     if args.sensors:

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import SparsemocapError
+from ._outputs import check_output_file
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -89,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
     if kind not in (".gif", ".html", ".htm"):
         raise SparsemocapError(f"--out {out}: use a .gif or .html file name")
     gif = kind == ".gif"
+    check_output_file(out, "--out")
+    if gif:
+        _size(args.size)
     motions = [load_motion(args.motion, asf=args.asf, units=args.units)]
     if args.compare:
         motions.append(load_motion(args.compare, units=args.units))

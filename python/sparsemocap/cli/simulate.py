@@ -108,12 +108,14 @@ def run(args: argparse.Namespace) -> int:
     from ..sensors.noise import apply, get_preset
     from ..sites import CANONICAL_SITES, load_site_file, parse_sensor_list, resolve_sites
     from ..virtual_sensors import simulate
+    from ._outputs import check_output_file
 
     extra = load_site_file(args.sites) if args.sites else []
     known = list(dict.fromkeys([*CANONICAL_SITES, *(s.name for s in extra)]))
     names = parse_sensor_list(args.sensors, known)
     if not (args.fps > 0):
         raise SensorError(f"--fps must be positive, got {args.fps}")
+    check_output_file(args.out, "--out")  # before the work (issue 13, item 7)
     motion = load_motion(args.mocap, asf=args.asf, units=args.units)
     sites = resolve_sites(motion.skeleton, names, extra)
     signals = simulate(motion, sites, fps_out=args.fps, step=args.step, kind=args.kind)
