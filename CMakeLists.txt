@@ -28,11 +28,15 @@ option(SPARSEMOCAP_BUILD_EXAMPLES "Build the C++ example programs" ${_smc_defaul
 option(SPARSEMOCAP_ALLOW_DOWNLOADS "Fetch missing dependencies with FetchContent" ON)
 option(SPARSEMOCAP_SANITIZERS "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(SPARSEMOCAP_INSTALL "Install the C++ library, headers and CMake package" ON)
+option(SPARSEMOCAP_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; instruments the build)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(CompilerWarnings)
 include(Sanitizers)
 include(Dependencies)
+if(SPARSEMOCAP_FUZZ)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/tests/fuzz/FuzzFlags.cmake)
+endif()
 
 add_subdirectory(cpp/src)
 
@@ -43,6 +47,10 @@ endif()
 if(SPARSEMOCAP_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests/cpp)
+endif()
+
+if(SPARSEMOCAP_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()
 
 if(SPARSEMOCAP_BUILD_EXAMPLES AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/examples/cpp/CMakeLists.txt")

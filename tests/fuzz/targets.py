@@ -1,0 +1,119 @@
+"""The Python fuzz targets: one function per reader, ``target(data: bytes) -> None``.
+
+Each writes the bytes to a scratch file and reads it with the package's
+reader.  Only the documented refusal may escape (:data:`ALLOWED`); any other
+exception is a finding.  The targets are plain functions so that the tests
+can run them on the seeds and on every regression input without atheris
+(``tests/python/test_fuzz_targets.py``); ``fuzz_python.py`` drives them with
+atheris.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+_HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(_HERE.parent / "python"))  # mocap_fixtures: the tiny ASF
+
+from sparsemocap.errors import MocapFormatError, SensorError  # noqa: E402
+
+#: Exceptions each target may raise on bad input (the readers' documentation).
+ALLOWED: dict[str, tuple[type[BaseException], ...]] = {
+    "asf": (MocapFormatError,),
+    "amc": (MocapFormatError,),
+    "bvh": (MocapFormatError,),
+    "recording": (MocapFormatError, SensorError),
+}
+
+#: Bytes above which an input is cut (keeps each run short; the readers are
+#: line based, so longer inputs add little).
+MAX_INPUT = 64 * 1024
+
+
+class _Scratch:
+    """One scratch folder per process (tmpfs when there is one)."""
+
+    def __init__(self) -> None:
+        base = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+        self.dir = Path(tempfile.mkdtemp(prefix="smc_fuzz_", dir=base))
+        self._asf = None
+
+    def write(self, name: str, data: bytes) -> Path:
+        path = self.dir / name
+        path.write_bytes(data[:MAX_INPUT])
+        return path
+
+    def asf(self):  # noqa: ANN201 - AsfSkeleton, imported lazily
+        """The fixed skeleton AMC inputs are read on (the tests' tiny HDM05-like ASF)."""
+        if self._asf is None:
+            from mocap_fixtures import write_asf
+
+            from sparsemocap.asf_amc import read_asf
+
+            self._asf = read_asf(write_asf(self.dir / "skeleton.asf"))
+        return self._asf
+
+
+_scratch: _Scratch | None = None
+
+
+def scratch() -> _Scratch:
+    global _scratch
+    if _scratch is None:
+        _scratch = _Scratch()
+    return _scratch
+
+
+def _guard(kind: str, read: Callable[[], object]) -> None:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            read()
+    except ALLOWED[kind]:
+        pass
+
+
+def fuzz_asf(data: bytes) -> None:
+    from sparsemocap.asf_amc import read_asf
+
+    path = scratch().write("input.asf", data)
+    _guard("asf", lambda: read_asf(path))
+
+
+def fuzz_amc(data: bytes) -> None:
+    from sparsemocap.asf_amc import read_amc
+
+    asf = scratch().asf()
+    path = scratch().write("HDM_xx_fuzz_001_120.amc", data)
+    _guard("amc", lambda: read_amc(path, asf))
+
+
+def fuzz_bvh(data: bytes) -> None:
+    from sparsemocap.bvh import read_bvh
+
+    path = scratch().write("input.bvh", data)
+    _guard("bvh", lambda: read_bvh(path))
+
+
+def fuzz_recording(data: bytes) -> None:
+    """The first byte picks the format (even: CSV, odd: NPZ); the rest is the file."""
+    from sparsemocap.recording import read_recording
+
+    if not data:
+        return
+    suffix = ".npz" if data[0] & 1 else ".csv"
+    path = scratch().write("input" + suffix, data[1:])
+    _guard("recording", lambda: read_recording(path))
+
+
+TARGETS: dict[str, Callable[[bytes], None]] = {
+    "asf": fuzz_asf,
+    "amc": fuzz_amc,
+    "bvh": fuzz_bvh,
+    "recording": fuzz_recording,
+}
