@@ -298,3 +298,18 @@ def test_vectors_stay_within_neighbours(t: int, src: float, dst: float, seed: in
     assert np.array_equal(out[0], values[0])
     assert (out.min(axis=0) >= values.min(axis=0) - 1e-12).all()
     assert (out.max(axis=0) <= values.max(axis=0) + 1e-12).all()
+
+
+@pytest.mark.parametrize("fps", [1e7, 0.05])
+def test_build_db_at_an_absurd_rate_is_refused_by_the_resampler(tmp_path, capsys, fps: float) -> None:  # noqa: ANN001
+    """``build-db --fps 1e7`` ran unbounded: the resampling layer refuses it, nothing is written."""
+    from mocap_fixtures import write_performer
+
+    from sparsemocap.cli import main
+
+    write_performer(tmp_path / "data", "aa", "walk", takes=1, n_frames=24)
+    out = tmp_path / "db"
+    assert main(["build-db", str(out), str(tmp_path / "data"), "--fps", str(fps), "-q"]) == 1
+    assert not out.exists()
+    err = capsys.readouterr().err
+    assert "target fps" in err and "outside the supported 1-10000 Hz" in err and len(err.splitlines()) == 1
