@@ -62,6 +62,7 @@ from typing import Callable, Union
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ._files import read_regular_file
 from .errors import MocapFormatError, SparsemocapError
 from .resample import check_fps
 from .skeleton import Motion, Skeleton
@@ -235,7 +236,7 @@ class AmcFrames:
 
 
 def _read_bytes(path: PathLike) -> bytes:
-    data = Path(path).read_bytes()
+    data = read_regular_file(path)  # never blocks on a FIFO or device
     if not data:
         raise MocapFormatError("file is empty", path)
     return data

@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ._files import read_regular_file
 from .errors import MocapFormatError, SparsemocapError
 from .resample import MAX_FPS, MIN_FPS
 from .skeleton import Motion, Skeleton
@@ -532,7 +533,7 @@ def read_bvh(
     """
     scale = units_to_metres(units)
     spath = str(path)
-    raw = Path(path).read_bytes()
+    raw = read_regular_file(path)  # never blocks on a FIFO or device
     if not raw:
         raise MocapFormatError("file is empty", spath, None)
     if raw.startswith(b"\xef\xbb\xbf"):

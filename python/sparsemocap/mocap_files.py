@@ -25,6 +25,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from ._files import file_kind
 from .errors import MocapFormatError, SparsemocapError
 from .skeleton import Motion
 
@@ -206,7 +207,8 @@ def load_motion(
     else:
         p = Path(path)
         if not p.is_file():
-            raise SparsemocapError(f"{p}: no such file")
+            what = "no such file" if not p.exists() else f"is {file_kind(p.stat().st_mode)}, not a mocap file"
+            raise SparsemocapError(f"{p}: {what}")
         performer, cls = labels_from_name(p)
         skel = None
         if p.suffix.lower() == ".amc":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import tempfile
 import time
@@ -784,3 +785,21 @@ def test_many_end_sites_are_named_in_linear_time(tmp_path: Path) -> None:
     expected = ["Hips_end", "Hips_end_2"] + [f"Hips_end_{k}" for k in range(4, n + 2)]
     assert ends[: len(expected)] == expected
     assert "Hips_end_3_end" in names and len(set(names)) == len(names) == n + 3
+
+
+@pytest.mark.timeout(30)
+def test_fifo_directory_and_device_are_refused_without_blocking(tmp_path: Path) -> None:
+    """``Path.read_bytes`` on a FIFO waits forever for a writer; the readers must not."""
+    from sparsemocap.asf_amc import read_asf
+
+    fifo = tmp_path / "pipe.bvh"
+    os.mkfifo(fifo)
+    for reader in (read_bvh, read_asf):
+        with pytest.raises(MocapFormatError, match=r"pipe.bvh: is a FIFO \(named pipe\), not a regular file"):
+            reader(fifo)
+    with pytest.raises(MocapFormatError, match="is a directory, not a regular file"):
+        read_bvh(tmp_path)
+    with pytest.raises(MocapFormatError, match="is a character device, not a regular file"):
+        read_bvh("/dev/zero")
+    with pytest.raises(FileNotFoundError):
+        read_bvh(tmp_path / "absent.bvh")

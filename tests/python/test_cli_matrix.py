@@ -4,8 +4,8 @@ Each command of ``sparsemocap --help`` has one row in :data:`COMMANDS`: an
 argv template whose ``{role}`` fields are filled with good files made here
 (tiny synthetic mocap, a database built from it, a simulated recording),
 the roles that are inputs, and the role that is an output.  Each input is in
-turn replaced by a missing path, a directory, an empty file and binary
-garbage, and each output by a path that cannot be written; the command must
+turn replaced by a missing path, a directory, an empty file, binary garbage
+and a FIFO (which must not block), and each output by a path that cannot be written; the command must
 exit non-zero with one line on stderr naming that path.  Adding a command is
 one row (``test_every_command_has_a_row`` fails until it is added).
 """
@@ -71,7 +71,7 @@ COMMANDS: dict[str, Command] = {
     "view": Command("view {bvh} --port 0 --stop-after 0", inputs=("bvh", "amc")),
 }
 
-BAD_INPUTS = ("missing", "directory", "empty", "garbage")
+BAD_INPUTS = ("missing", "directory", "empty", "garbage", "fifo")
 BAD_OUTPUTS = ("missing folder", "inside a file", "a directory", "unwritable folder")
 #: Output folders are created with their parents: a missing parent is fine there.
 BAD_OUTPUT_DIRS = ("inside a file", "a directory", "unwritable folder")
@@ -127,6 +127,8 @@ def _bad_input(root: Path, role: str, kind: str) -> Path:
         path.mkdir()
     elif kind == "empty":
         path.write_bytes(b"")
+    elif kind == "fifo":  # a reader that opens it blocking hangs: the timeout fails the test
+        os.mkfifo(path)
     elif kind == "garbage":
         path.write_bytes(np.random.default_rng(13).integers(0, 256, 4096, dtype=np.uint8).tobytes())
     return path
@@ -180,7 +182,7 @@ OUTPUT_CASES = [
 ]
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(60)
 @pytest.mark.parametrize(("name", "role", "kind"), INPUT_CASES, ids=[" ".join(c) for c in INPUT_CASES])
 def test_bad_input_is_one_line_naming_it(
     name: str, role: str, kind: str, good: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..errors import SparsemocapError
 
-__all__ = ["check_output_file", "check_output_dir", "describe_path"]
+__all__ = ["check_input_file", "check_output_file", "check_output_dir", "describe_path"]
 
 
 def describe_path(path: Path) -> str:
@@ -107,3 +107,19 @@ def check_output_dir(path: str | os.PathLike[str], option: str = "--out") -> Pat
         raise SparsemocapError(f"{option} {out}: {ancestor} is {describe_path(ancestor)}, not a folder")
     _probe_directory(ancestor, option, out)
     return out
+
+
+def check_input_file(path: str | os.PathLike[str], option: str = "--input") -> Path:
+    """``path`` as a :class:`Path` if it is a regular file (or a link to one).
+
+    A FIFO would block the reader, a directory or device make no sense.
+
+    Raises:
+        SparsemocapError: one line naming the option, the path and what is there.
+    """
+    p = Path(path)
+    if p.is_file():
+        return p
+    kind = describe_path(p)
+    what = "does not exist" if kind == "nothing" else f"is {kind}, not a file"
+    raise SparsemocapError(f"{option} {p}: {what}")

@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import SensorError
     from ..reconstruction import Reconstructor
     from ..recording import read_recording
-    from ._outputs import check_output_file
+    from ._outputs import check_input_file, check_output_file
 
     # Every output is checked before the reconstruction runs: a bad path
     # must not cost the work (issue 13, item 7).
@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     if args.positions:
         check_output_file(args.positions, "--positions")
     units_to_metres(args.units)
+    check_input_file(args.input, "--input")
     db = MotionDatabase.open(args.db)
     recording = read_recording(args.input)
     if args.sensors:
