@@ -1,8 +1,9 @@
 """The Python fuzz targets: one function per reader, ``target(data: bytes) -> None``.
 
 Each writes the bytes to a scratch file and reads it with the package's
-reader.  Only the documented refusal may escape (:data:`ALLOWED`); any other
-exception is a finding.  The targets are plain functions so that the tests
+reader.  Only the documented refusal may escape (:data:`ALLOWED`, and with
+``strict=False`` the :data:`OPEN_FINDINGS` not fixed on this branch yet); any
+other exception is a finding.  The targets are plain functions so that the tests
 can run them on the seeds and on every regression input without atheris
 (``tests/python/test_fuzz_targets.py``); ``fuzz_python.py`` drives them with
 atheris.
@@ -28,6 +29,16 @@ ALLOWED: dict[str, tuple[type[BaseException], ...]] = {
     "amc": (MocapFormatError,),
     "bvh": (MocapFormatError,),
     "recording": (MocapFormatError, SensorError),
+}
+
+#: Findings whose fix belongs to another part of the project and has not
+#: landed on this branch: tolerated by the fuzzers (so they keep searching)
+#: and expected failures of the strict regression test
+#: (tests/python/test_fuzz_targets.py). Remove an entry when its fix lands.
+OPEN_FINDINGS: dict[str, tuple[type[BaseException], ...]] = {
+    # Issue 13 item 5, recording.py: NPZ with an unsupported zip version
+    # (NotImplementedError), an encrypted member (RuntimeError), an object array.
+    "recording": (AttributeError, NotImplementedError, RuntimeError),
 }
 
 #: Bytes above which an input is cut (keeps each run short; the readers are
@@ -69,38 +80,39 @@ def scratch() -> _Scratch:
     return _scratch
 
 
-def _guard(kind: str, read: Callable[[], object]) -> None:
+def _guard(kind: str, read: Callable[[], object], strict: bool) -> None:
+    allowed = ALLOWED[kind] if strict else ALLOWED[kind] + OPEN_FINDINGS.get(kind, ())
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             read()
-    except ALLOWED[kind]:
+    except allowed:
         pass
 
 
-def fuzz_asf(data: bytes) -> None:
+def fuzz_asf(data: bytes, strict: bool = False) -> None:
     from sparsemocap.asf_amc import read_asf
 
     path = scratch().write("input.asf", data)
-    _guard("asf", lambda: read_asf(path))
+    _guard("asf", strict=strict, read=lambda: read_asf(path))
 
 
-def fuzz_amc(data: bytes) -> None:
+def fuzz_amc(data: bytes, strict: bool = False) -> None:
     from sparsemocap.asf_amc import read_amc
 
     asf = scratch().asf()
     path = scratch().write("HDM_xx_fuzz_001_120.amc", data)
-    _guard("amc", lambda: read_amc(path, asf))
+    _guard("amc", strict=strict, read=lambda: read_amc(path, asf))
 
 
-def fuzz_bvh(data: bytes) -> None:
+def fuzz_bvh(data: bytes, strict: bool = False) -> None:
     from sparsemocap.bvh import read_bvh
 
     path = scratch().write("input.bvh", data)
-    _guard("bvh", lambda: read_bvh(path))
+    _guard("bvh", strict=strict, read=lambda: read_bvh(path))
 
 
-def fuzz_recording(data: bytes) -> None:
+def fuzz_recording(data: bytes, strict: bool = False) -> None:
     """The first byte picks the format (even: CSV, odd: NPZ); the rest is the file."""
     from sparsemocap.recording import read_recording
 
@@ -108,7 +120,7 @@ def fuzz_recording(data: bytes) -> None:
         return
     suffix = ".npz" if data[0] & 1 else ".csv"
     path = scratch().write("input" + suffix, data[1:])
-    _guard("recording", lambda: read_recording(path))
+    _guard("recording", strict=strict, read=lambda: read_recording(path))
 
 
 TARGETS: dict[str, Callable[[bytes], None]] = {

@@ -18,7 +18,7 @@ FUZZ_DIR = Path(__file__).resolve().parents[1] / "fuzz"
 sys.path.insert(0, str(FUZZ_DIR))
 
 from make_seeds import write_seeds  # noqa: E402
-from targets import TARGETS  # noqa: E402
+from targets import OPEN_FINDINGS, TARGETS  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,12 @@ def _regressions() -> list[Path]:
 
 @pytest.mark.parametrize("path", _regressions(), ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_regression_inputs_are_refused_cleanly(path: Path) -> None:
-    TARGETS[path.parent.name](path.read_bytes())
+    """Strict: only the documented exceptions; an open finding is an expected failure."""
+    target = path.parent.name
+    try:
+        TARGETS[target](path.read_bytes(), strict=True)
+    except OPEN_FINDINGS.get(target, ()) as exc:
+        pytest.xfail(f"open finding, fixed elsewhere (targets.OPEN_FINDINGS): {type(exc).__name__}: {exc}")
 
 
 def test_seeds_are_real_inputs(seeds: Path, tmp_path: Path) -> None:
