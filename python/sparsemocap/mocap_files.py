@@ -25,6 +25,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from ._files import file_kind
 from .errors import MocapFormatError, SparsemocapError
 from .skeleton import Motion
 
@@ -161,6 +162,10 @@ def discover(
 
     Returns:
         The takes in a stable order (inputs in order, each folder sorted).
+
+    Raises:
+        SparsemocapError: an input that does not exist or is not a mocap
+            file, or no mocap file at all (the message names the inputs).
     """
     table = read_labels(labels) if labels is not None else {}
     found: list[MocapFile] = []
@@ -175,6 +180,9 @@ def discover(
         if path.suffix.lower() == ".amc":
             skel = Path(asf) if asf is not None else find_asf(path)
         found.append(MocapFile(path, skel, performer, cls))
+    if not found:
+        names = ", ".join(str(p) for p in inputs) or "(no inputs)"
+        raise SparsemocapError(f"{names}: no mocap files (.amc, .bvh) found")
     return found
 
 
@@ -199,7 +207,8 @@ def load_motion(
     else:
         p = Path(path)
         if not p.is_file():
-            raise SparsemocapError(f"{p}: no such file")
+            what = "no such file" if not p.exists() else f"is {file_kind(p.stat().st_mode)}, not a mocap file"
+            raise SparsemocapError(f"{p}: {what}")
         performer, cls = labels_from_name(p)
         skel = None
         if p.suffix.lower() == ".amc":
