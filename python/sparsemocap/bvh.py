@@ -45,8 +45,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .atomic import atomic_path
 from ._files import read_regular_file
+from .atomic import atomic_path
 from .errors import MocapFormatError, SparsemocapError
 from .resample import MAX_FPS, MIN_FPS
 from .skeleton import Motion, Skeleton
