@@ -17,7 +17,8 @@ if(NOT TARGET sparsemocap::core)
   endif()
 endif()
 
-add_executable(reconstruct_stream reconstruct_stream.cpp recording_csv.cpp recording_csv.hpp)
+add_executable(reconstruct_stream reconstruct_stream.cpp recording_csv.cpp recording_csv.hpp bvh_writer.cpp
+                                  bvh_writer.hpp)
 target_link_libraries(reconstruct_stream PRIVATE sparsemocap::core)
 target_compile_features(reconstruct_stream PRIVATE cxx_std_17)
 set_target_properties(reconstruct_stream PROPERTIES CXX_EXTENSIONS OFF)

@@ -1,15 +1,18 @@
-// reconstruct_stream: replay a sensor recording through the online lazy
-// neighbourhood graph of a motion database and print the best path of every
-// frame. Uses the installed public API of sparsemocap only (Database,
-// KdTree, NeighbourhoodGraph). See README.md beside this file.
+// reconstruct_stream: full-body poses from a sensor recording, in C++:
+// database + recording CSV -> BVH, through sparsemocap::Reconstructor (the
+// same pipeline as `sparsemocap reconstruct`, with its defaults: the
+// ReconstructorConfig ones). Uses the installed public API only. See
+// README.md beside this file.
 //
-//   reconstruct_stream DB_DIR RECORDING.csv [--sensors a,b,...] [--k 256]
-//                      [--window 8] [--max-step 2] [--no-accel-reconstruction]
+//   reconstruct_stream DB_DIR RECORDING.csv OUT.bvh [--sensors a,b,...]
+//       [--k 256] [--window 8] [--min-path M] [--max-step 2] [--blend 16]
+//       [--mode select|optimise] [--smoothing causal|none] [--units cm]
+//       [--no-accel-edges | --no-accel-reconstruction]
 //
-// Per frame: the reading of the chosen sensors (the last good sample of a
-// sensor is held while it reports NaN), its k nearest database frames by the
-// k-d tree, pushed into the graph with the reading as the measurement for
-// the acceleration-reconstruction edges. Exit code 0 on success, 1 on an
+// Per frame: one Reconstructor::push of the chosen sensors' reading (a NaN
+// sample is held up to max_gap frames, then the sensor is dropped until it
+// delivers again); a line with the best path; at the end the BVH, the
+// graph's counters and the time per frame. Exit code 0 on success, 1 on an
 // error (database, recording, ...), 2 on a usage error.
 #include <algorithm>
 #include <chrono>
@@ -20,39 +23,47 @@
 #include <cstdlib>
 #include <exception>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "bvh_writer.hpp"
 #include "recording_csv.hpp"
-#include "sparsemocap/accel_reconstruction.hpp"
 #include "sparsemocap/database.hpp"
 #include "sparsemocap/errors.hpp"
-#include "sparsemocap/graph.hpp"
-#include "sparsemocap/knn.hpp"
+#include "sparsemocap/reconstructor.hpp"
 #include "sparsemocap/version.hpp"
 
 namespace {
 
 constexpr const char* kUsage =
-    "usage: reconstruct_stream DB_DIR RECORDING.csv [options]\n"
+    "usage: reconstruct_stream DB_DIR RECORDING.csv OUT.bvh [options]\n"
     "\n"
-    "Replays a sensor recording (CSV, format sparsemocap-recording 1) through the\n"
-    "online lazy neighbourhood graph of the motion database DB_DIR and prints the\n"
-    "best path of every frame, then the graph's counters and the time per frame.\n"
+    "Reconstructs the full-body motion of a sensor recording (CSV, format\n"
+    "sparsemocap-recording 1) from the motion database DB_DIR and writes it as\n"
+    "BVH, as `sparsemocap reconstruct --db DB_DIR --input RECORDING.csv --out\n"
+    "OUT.bvh` does; prints the best path of every frame, then the graph's\n"
+    "counters and the time per frame. Defaults: those of the Reconstructor.\n"
     "\n"
     "options:\n"
     "  --sensors a,b,...          sensors to search (default: every sensor of the\n"
     "                             recording that the database has a site for)\n"
     "  --k N                      nearest neighbours per frame (default 256)\n"
     "  --window N                 graph window w, >= 2 (default 8)\n"
+    "  --min-path N               minimum path length M in [3, w] (default w)\n"
     "  --max-step N               largest database step of a temporal edge (default 2)\n"
-    "  --no-accel-reconstruction  temporal edges only (Tautges et al. 2011)\n"
+    "  --blend N                  best paths whose poses are blended (default 16)\n"
+    "  --mode select|optimise     pose synthesis (default select)\n"
+    "  --smoothing causal|none    live smoothing (default causal)\n"
+    "  --units U                  length unit of the BVH: m, cm, mm, inch or metres\n"
+    "                             per unit (default cm)\n"
+    "  --no-accel-edges           temporal edges only (Tautges et al. 2011); also\n"
+    "                             spelt --no-accel-reconstruction\n"
     "  -h, --help                 show this help\n"
     "\n"
-    "A sensor sample with a missing value (empty or nan) is replaced by the last\n"
-    "good sample of that sensor; frames before every sensor has delivered one are\n"
-    "printed with '-' and not searched.\n"
+    "A missing sensor sample (empty or nan) is held for up to 5 frames, then the\n"
+    "sensor leaves the search until it delivers again.\n"
     "Exit code: 0 success, 1 error, 2 usage error.\n";
 
 /// A bad command line (exit code 2).
@@ -64,11 +75,12 @@ class UsageError : public std::runtime_error {
 struct Options {
   std::string db_dir;
   std::string recording;
+  std::string out;
   std::vector<std::string> sensors;  ///< empty: the default
-  std::size_t k = 256;
-  std::size_t window = 8;
-  std::size_t max_step = 2;
-  bool reconstruct = true;
+  std::optional<std::size_t> k, window, min_path, max_step, blend;
+  std::optional<std::string> mode, smoothing;
+  std::string units = "cm";
+  bool accel_edges = true;
   bool help = false;
 };
 
@@ -131,20 +143,36 @@ Options parse_args(int argc, char** argv) {
       opt.k = parse_count(arg, take_value(), 1);
     } else if (arg == "--window") {
       opt.window = parse_count(arg, take_value(), 2);
+    } else if (arg == "--min-path") {
+      opt.min_path = parse_count(arg, take_value(), 2);
     } else if (arg == "--max-step") {
       opt.max_step = parse_count(arg, take_value(), 1);
-    } else if (arg == "--no-accel-reconstruction" && !has_value) {
-      opt.reconstruct = false;
+    } else if (arg == "--blend") {
+      opt.blend = parse_count(arg, take_value(), 1);
+    } else if (arg == "--mode") {
+      opt.mode = take_value();
+      if (*opt.mode != "select" && *opt.mode != "optimise")
+        throw UsageError("--mode needs select or optimise, got '" + *opt.mode + "'");
+    } else if (arg == "--smoothing") {
+      opt.smoothing = take_value();
+      if (*opt.smoothing != "causal" && *opt.smoothing != "none")
+        throw UsageError("--smoothing needs causal or none (zero-phase is offline: use the Python CLI), got '" +
+                         *opt.smoothing + "'");
+    } else if (arg == "--units") {
+      opt.units = take_value();
+    } else if ((arg == "--no-accel-edges" || arg == "--no-accel-reconstruction") && !has_value) {
+      opt.accel_edges = false;
     } else {
       throw UsageError("unknown option '" + std::string(argv[a]) + "'");
     }
   }
-  if (positional.size() != 2) {
-    throw UsageError("expected DB_DIR and RECORDING.csv, got " + std::to_string(positional.size()) +
+  if (positional.size() != 3) {
+    throw UsageError("expected DB_DIR, RECORDING.csv and OUT.bvh, got " + std::to_string(positional.size()) +
                      " argument(s)");
   }
   opt.db_dir = positional[0];
   opt.recording = positional[1];
+  opt.out = positional[2];
   return opt;
 }
 
@@ -201,7 +229,39 @@ double median(std::vector<double> v) {
   return m;
 }
 
+/// Metres per BVH unit (the Python CLI's units: m, cm, mm, inch or a number).
+double metres_per_unit(const std::string& units) {
+  if (units == "m") return 1.0;
+  if (units == "cm") return 0.01;
+  if (units == "mm") return 0.001;
+  if (units == "inch") return 0.0254;
+  char* end = nullptr;
+  const double v = std::strtod(units.c_str(), &end);
+  if (units.empty() || end != units.c_str() + units.size() || !(v > 0.0) || !std::isfinite(v))
+    throw UsageError("--units needs m, cm, mm, inch or a positive number of metres, got '" + units + "'");
+  return v;
+}
+
+/// The Reconstructor's config: its defaults, with the options given.
+sparsemocap::ReconstructorConfig make_config(const Options& opt, const std::vector<std::string>& sensors) {
+  sparsemocap::ReconstructorConfig cfg;
+  cfg.sensors = sensors;
+  if (opt.k) cfg.k = *opt.k;
+  if (opt.window) cfg.graph.window = *opt.window;
+  if (opt.min_path) cfg.graph.min_path = *opt.min_path;
+  if (opt.max_step) cfg.graph.max_step = *opt.max_step;
+  if (opt.blend) {
+    cfg.blend = *opt.blend;
+    cfg.graph.n_paths = std::max(cfg.graph.n_paths, cfg.blend);  // as the Python CLI
+  }
+  if (opt.mode) cfg.mode = *opt.mode == "optimise" ? sparsemocap::PoseMode::kOptimise : sparsemocap::PoseMode::kSelect;
+  if (opt.smoothing) cfg.smoothing = *opt.smoothing == "none" ? sparsemocap::Smoothing::kNone : sparsemocap::Smoothing::kCausal;
+  cfg.graph.reconstruct = opt.accel_edges;
+  return cfg;
+}
+
 int run(const Options& opt) {
+  const double unit = metres_per_unit(opt.units);
   const sparsemocap::Database db = sparsemocap::Database::open(opt.db_dir);
   const example::Recording rec = example::read_recording_csv(opt.recording);
   if (rec.kind != "specific_force") {
@@ -210,10 +270,9 @@ int run(const Options& opt) {
                              "frame, gravity included): kind specific_force");
   }
   const std::vector<std::string> sensors = choose_sensors(opt, rec, db);
-  const std::size_t n_db = db.n_frames();
-  if (opt.k > n_db) {
-    throw std::runtime_error("--k " + std::to_string(opt.k) + " exceeds the database's " +
-                             std::to_string(n_db) + " frames");
+  if (opt.k && *opt.k > db.n_frames()) {
+    throw std::runtime_error("--k " + std::to_string(*opt.k) + " exceeds the database's " +
+                             std::to_string(db.n_frames()) + " frames");
   }
   if (std::abs(rec.fps - db.fps()) > 1e-6 * db.fps()) {
     std::fprintf(stderr,
@@ -221,116 +280,79 @@ int run(const Options& opt) {
                  "samples are used as they come (no resampling)\n",
                  rec.fps, db.fps());
   }
+  sparsemocap::Reconstructor reconstructor(db, make_config(opt, sensors));
+  const sparsemocap::ReconstructorConfig& cfg = reconstructor.config();
 
-  // Search: k-d tree over the chosen sensors' features (all weights 1).
-  const std::size_t n_sensors = sensors.size();
-  const std::size_t dim = 3 * n_sensors;
-  std::vector<std::size_t> sites, columns;
-  for (const auto& s : sensors) {
-    sites.push_back(db.site_index(s));
-    columns.push_back(static_cast<std::size_t>(
-        std::find(rec.sites.begin(), rec.sites.end(), s) - rec.sites.begin()));
-  }
-  sparsemocap::KdTree tree = [&] {
-    const std::vector<float> features = db.features(sensors);
-    return sparsemocap::KdTree(features.data(), n_db, dim);
-  }();
-
-  // Graph over the database's sensor kinematics (the arrays stay mapped while db lives).
-  sparsemocap::KinematicsView view;
-  view.n_frames = n_db;
-  view.n_sites = db.n_sites();
-  view.clip_index = db.clip_index();
-  view.site_positions = db.site_positions();
-  view.site_orientations = db.site_orientations();
-  view.root_velocity = db.root_velocity();
-  view.root_height = db.root_height();
-  view.root_yaw_rate = db.root_yaw_rate();
-  view.fps = static_cast<float>(db.fps());
-  sparsemocap::GraphConfig config;
-  config.window = opt.window;
-  config.max_step = opt.max_step;
-  config.reconstruct = opt.reconstruct;
-  config.n_paths = 1;  // only the best path is printed
-  sparsemocap::NeighbourhoodGraph graph(view, sites, {}, config);
+  const std::size_t n_sensors = sensors.size(), J = db.n_nodes(), T = rec.n_samples();
+  std::vector<std::size_t> columns;
+  for (const auto& s : sensors)
+    columns.push_back(static_cast<std::size_t>(std::find(rec.sites.begin(), rec.sites.end(), s) - rec.sites.begin()));
 
   std::printf("# reconstruct_stream (sparsemocap %s)\n", sparsemocap::version());
-  std::printf("# database: %s (%zu frames at %g Hz, %zu clips)\n", db.path().c_str(), n_db, db.fps(),
+  std::printf("# database: %s (%zu frames at %g Hz, %zu clips)\n", db.path().c_str(), db.n_frames(), db.fps(),
               db.clips().size());
-  std::printf("# recording: %s (%zu samples at %g Hz, sensors %s)\n", rec.path.c_str(), rec.n_samples(),
-              rec.fps, join(rec.sites).c_str());
-  std::printf("# sensors: %s; k=%zu window=%zu min_path=%zu max_step=%zu accel_reconstruction=%s\n",
-              join(sensors).c_str(), opt.k, graph.config().window, graph.config().min_path,
-              graph.config().max_step, opt.reconstruct ? "on" : "off");
-  std::printf("# frame time cost length temporal reconstructed db_frame clip_frame clip\n");
+  std::printf("# recording: %s (%zu samples at %g Hz, sensors %s)\n", rec.path.c_str(), T, rec.fps,
+              join(rec.sites).c_str());
+  std::printf("# sensors: %s; k=%zu window=%zu min_path=%zu max_step=%zu n_paths=%zu blend=%zu mode=%s "
+              "smoothing=%s accel_edges=%s\n",
+              join(sensors).c_str(), cfg.k, cfg.graph.window,
+              cfg.graph.min_path == 0 ? cfg.graph.window : cfg.graph.min_path, cfg.graph.max_step,
+              cfg.graph.n_paths, cfg.blend, cfg.mode == sparsemocap::PoseMode::kOptimise ? "optimise" : "select",
+              cfg.smoothing == sparsemocap::Smoothing::kCausal ? "causal" : "none", cfg.graph.reconstruct ? "on" : "off");
+  std::printf("# frame time cost length reconstructed db_frame clip_frame clip\n");
 
   const std::int32_t* clip_index = db.clip_index();
   const std::int32_t* frame_index = db.frame_index();
   const auto& clips = db.clips();
-  std::vector<float> last(dim, 0.0f);
-  std::vector<char> has(n_sensors, 0);
-  std::size_t ready = 0, held = 0, waiting = 0;
-  std::vector<float> query(dim);
-  std::vector<sparsemocap::Hit> hits;
-  std::vector<double> seconds;
-  seconds.reserve(rec.n_samples());
-
-  for (std::size_t t = 0; t < rec.n_samples(); ++t) {
+  example::BvhMotion motion;
+  motion.fps = db.fps();
+  motion.n_frames = T;
+  motion.rotations.reserve(T * J * 4);
+  motion.root_translation.reserve(3 * T);
+  std::vector<double> reading(3 * n_sensors), seconds;
+  std::size_t missing = 0, drops = 0;
+  for (std::size_t t = 0; t < T; ++t) {
     for (std::size_t s = 0; s < n_sensors; ++s) {
       const double* v = rec.sample(t, columns[s]);
-      if (std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2])) {
-        for (int a = 0; a < 3; ++a) last[3 * s + a] = static_cast<float>(v[a]);
-        if (!has[s]) ++ready;
-        has[s] = 1;
-      } else if (has[s]) {
-        ++held;  // hold the last good sample of this sensor
-      }
+      for (int a = 0; a < 3; ++a) reading[3 * s + static_cast<std::size_t>(a)] = v[a];
+      if (!(std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]))) ++missing;
     }
-    if (ready < n_sensors) {
-      ++waiting;
-      std::printf("%zu %.6f - - - - - - -\n", t, rec.times[t]);
-      continue;
-    }
-    query = last;
     const auto t0 = std::chrono::steady_clock::now();
-    tree.query(query.data(), opt.k, hits);
-    const sparsemocap::FrameResult& result = graph.push(hits, query.data());
-    const auto t1 = std::chrono::steady_clock::now();
-    seconds.push_back(std::chrono::duration<double>(t1 - t0).count());
-
-    if (result.paths.empty()) throw std::logic_error("the neighbourhood graph returned no path");
-    const sparsemocap::GraphPath& best = result.paths[0];
-    const std::int64_t newest = result.path_nodes(0)[best.length - 1];
-    const auto row = static_cast<std::size_t>(newest);
-    std::printf("%zu %.6f %.9g %zu %zu %zu %lld %d %s\n", t, rec.times[t], best.cost, best.length,
-                best.n_temporal, best.n_reconstructed, static_cast<long long>(newest), frame_index[row],
+    const sparsemocap::FramePose& pose = reconstructor.push(reading.data());
+    seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    for (const sparsemocap::SensorDrop& d : pose.dropped) {
+      ++drops;
+      std::fprintf(stderr,
+                   "reconstruct_stream: warning: sensor '%s' missing for %zu frames: dropped from the search "
+                   "until it delivers again\n",
+                   sensors[d.sensor].c_str(), d.missing);
+    }
+    motion.rotations.insert(motion.rotations.end(), pose.rotations.begin(), pose.rotations.end());
+    motion.root_translation.insert(motion.root_translation.end(), pose.root_translation.begin(),
+                                   pose.root_translation.end());
+    const auto row = static_cast<std::size_t>(pose.database_frames.at(0));
+    std::printf("%zu %.6f %.9g %zu %d %zu %d %s\n", t, rec.times[t], pose.cost, pose.path_length,
+                pose.reconstructed ? 1 : 0, row, frame_index[row],
                 clips[static_cast<std::size_t>(clip_index[row])].name.c_str());
   }
+  if (T == 0) throw std::runtime_error(rec.path + ": the recording has no samples");
+  example::write_bvh(opt.out, db, motion, unit);
 
-  const sparsemocap::GraphStats& st = graph.stats();
-  std::printf("# samples: %zu (searched %zu, waiting for a first sample %zu); held samples: %zu\n",
-              rec.n_samples(), seconds.size(), waiting, held);
+  const sparsemocap::ReconstructorStats st = reconstructor.stats();
+  std::printf("# samples: %zu; missing samples: %zu; sensor drops: %zu\n", T, missing, drops);
   std::printf("# graph stats: frames=%llu reconstructed_frames=%llu ratio=%.6f reconstructed_paths=%llu "
               "reconstructed_path_edges=%llu reconstructed_edges=%llu frames_reaching_min_path=%llu\n",
-              static_cast<unsigned long long>(st.frames),
-              static_cast<unsigned long long>(st.reconstructed_frames), st.ratio(),
-              static_cast<unsigned long long>(st.reconstructed_paths),
-              static_cast<unsigned long long>(st.reconstructed_path_edges),
-              static_cast<unsigned long long>(st.reconstructed_edges),
-              static_cast<unsigned long long>(st.frames_reaching_min_path));
-  if (seconds.empty()) {
-    std::fflush(stdout);
-    std::vector<std::string> silent;
-    for (std::size_t s = 0; s < n_sensors; ++s) {
-      if (!has[s]) silent.push_back(sensors[s]);
-    }
-    throw std::runtime_error(rec.path + ": no frame was searched: sensor(s) " + join(silent) +
-                             " never delivered a valid sample");
-  }
+              static_cast<unsigned long long>(st.graph.frames),
+              static_cast<unsigned long long>(st.graph.reconstructed_frames), st.ratio(),
+              static_cast<unsigned long long>(st.graph.reconstructed_paths),
+              static_cast<unsigned long long>(st.graph.reconstructed_path_edges),
+              static_cast<unsigned long long>(st.graph.reconstructed_edges),
+              static_cast<unsigned long long>(st.graph.frames_reaching_min_path));
   double total = 0.0, worst = 0.0;
-  for (double s : seconds) total += s, worst = std::max(worst, s);
-  std::printf("# time per frame (k-NN search + graph): median %.4f ms, mean %.4f ms, max %.4f ms\n",
+  for (double x : seconds) total += x, worst = std::max(worst, x);
+  std::printf("# time per frame (Reconstructor::push): median %.4f ms, mean %.4f ms, max %.4f ms\n",
               1e3 * median(seconds), 1e3 * total / static_cast<double>(seconds.size()), 1e3 * worst);
+  std::printf("# wrote %s (%zu frames, %zu nodes)\n", opt.out.c_str(), T, J);
   if (std::fflush(stdout) != 0) throw std::runtime_error("cannot write the output");
   return 0;
 }
@@ -348,7 +370,7 @@ int main(int argc, char** argv) {
   } catch (const UsageError& e) {
     std::fprintf(stderr,
                  "reconstruct_stream: %s\n"
-                 "usage: reconstruct_stream DB_DIR RECORDING.csv [options]  (--help for the options)\n",
+                 "usage: reconstruct_stream DB_DIR RECORDING.csv OUT.bvh [options]  (--help for the options)\n",
                  e.what());
     return 2;
   }
@@ -358,9 +380,13 @@ int main(int argc, char** argv) {
   }
   try {
     return run(opt);
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "reconstruct_stream: %s\n", e.what());
+    return 2;
   } catch (const std::exception& e) {
-    // sparsemocap::Error (DatabaseError, InvalidArgument, FormatError),
-    // example::RecordingError "file:line: reason", and the checks of run().
+    // sparsemocap::Error (DatabaseError, InvalidArgument, SensorError,
+    // ReconstructionError), example::RecordingError "file:line: reason",
+    // example::BvhError, and the checks of run().
     std::fflush(stdout);
     std::fprintf(stderr, "reconstruct_stream: error: %s\n", e.what());
   }

@@ -1,17 +1,21 @@
-"""The C++ example ``examples/cpp/reconstruct_stream`` against the Python binding.
+"""The C++ example ``examples/cpp/reconstruct_stream`` against the Python API.
 
 The example is built from this source tree (the top-level CMake project with
 ``SPARSEMOCAP_BUILD_EXAMPLES=ON``, only its target) in a temporary build
 directory, or taken from ``$SPARSEMOCAP_RECONSTRUCT_STREAM`` when that names a
-built program.  It runs on a database built from the synthetic fixtures and
-on recordings written with :func:`sparsemocap.recording.write_recording`;
-its best path per frame must equal the one of ``_core.KdTree`` +
-``_core.NeighbourhoodGraph`` driven the same way (same k, window, max_step,
-missing samples held), and its CSV errors must equal the Python reader's.
+built program (the consumer ctest builds it against the installed package).
+It reconstructs recordings written with
+:func:`sparsemocap.recording.write_recording` through
+``sparsemocap::Reconstructor`` and writes a BVH: on a synthetic database and
+on a held-out HDM05 take its poses must equal those of
+:class:`sparsemocap.reconstruction.Reconstructor` (and its BVH the one of
+``sparsemocap reconstruct``), and its CSV errors must equal the Python
+reader's.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
@@ -23,9 +27,12 @@ import numpy as np
 import pytest
 from mocap_fixtures import write_performer
 
-from sparsemocap import _core
+from sparsemocap.bvh import read_bvh, write_bvh
+from sparsemocap.cli import main
 from sparsemocap.database import MotionDatabase, build_database
 from sparsemocap.errors import MocapFormatError
+from sparsemocap.evaluation import prepare_test_take
+from sparsemocap.reconstruction import Reconstructor
 from sparsemocap.recording import read_recording, write_recording
 from sparsemocap.virtual_sensors import SensorSignals
 
@@ -113,7 +120,6 @@ class Row:
     time: float
     cost: float
     length: int
-    temporal: int
     reconstructed: int
     db_frame: int
     clip_frame: int
@@ -121,71 +127,35 @@ class Row:
 
 
 def run(example: Path, *args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(example), *map(str, args)], capture_output=True, text=True, timeout=120)
+    return subprocess.run([str(example), *map(str, args)], capture_output=True, text=True, timeout=300)
 
 
-def parse(stdout: str) -> tuple[list[Row | None], dict[str, float]]:
-    """Frame lines (None for a frame that waited for a first sample) and the graph stats."""
-    rows: list[Row | None] = []
+def parse(stdout: str) -> tuple[list[Row], dict[str, float]]:
+    """Frame lines and the graph stats."""
+    rows: list[Row] = []
     stats: dict[str, float] = {}
     for line in stdout.splitlines():
         if line.startswith("# graph stats:"):
             stats = {k: float(v) for k, v in (kv.split("=") for kv in line.split(":", 1)[1].split())}
         if line.startswith("#"):
             continue
-        f = line.split(maxsplit=8)
-        assert len(f) == 9, line
-        if f[2] == "-":
-            assert int(f[0]) == len(rows) and set(f[2:]) == {"-"}, line
-            rows.append(None)
-            continue
-        row = Row(
-            int(f[0]), float(f[1]), float(f[2]), int(f[3]), int(f[4]), int(f[5]), int(f[6]), int(f[7]), f[8]
-        )
+        f = line.split(maxsplit=7)
+        assert len(f) == 8, line
+        row = Row(int(f[0]), float(f[1]), float(f[2]), int(f[3]), int(f[4]), int(f[5]), int(f[6]), f[7])
         assert row.frame == len(rows), line
         rows.append(row)
     return rows, stats
 
 
-def python_paths(
-    db: MotionDatabase,
-    csv: Path,
-    sensors: tuple[str, ...],
-    k: int,
-    window: int,
-    max_step: int,
-    reconstruct: bool,
-) -> tuple[list[object | None], dict]:
-    """The best path of every frame from the Python binding, driven as the example does."""
-    rec = read_recording(csv)
-    values = rec.select(list(sensors)).values
-    tree = _core.KdTree(db.features(list(sensors)))
-    graph = _core.NeighbourhoodGraph(
-        db.clip_index,
-        db.site_positions,
-        db.site_orientations,
-        db.root_velocity,
-        db.root_height,
-        db.root_yaw_rate,
-        db.fps,
-        db.site_indices(sensors),
-        window=window,
-        max_step=max_step,
-        reconstruct=reconstruct,
-    )
-    last: list[np.ndarray | None] = [None] * len(sensors)
-    best: list[object | None] = []
-    for frame in values:
-        for s, v in enumerate(frame):
-            if np.all(np.isfinite(v)):
-                last[s] = v  # a missing sample holds the last good one
-        if any(v is None for v in last):
-            best.append(None)
-            continue
-        query = np.concatenate(last).astype(np.float32)
-        indices, distances = tree.query(query, k)
-        best.append(graph.push(indices, distances, query)[0])
-    return best, graph.stats
+def assert_same_poses(ours: Path, theirs, atol: float = 1e-5) -> None:  # noqa: ANN001
+    """The BVH ``ours`` holds the poses of ``theirs`` (a BVH path or a Motion) within ``atol``."""
+    a = read_bvh(ours, units="cm")
+    b = read_bvh(theirs, units="cm") if isinstance(theirs, Path) else theirs
+    assert a.n_frames == b.n_frames and a.skeleton.names == b.skeleton.names
+    moving = [j for j in range(a.skeleton.n_nodes) if not a.skeleton.is_end[j]]
+    dots = np.abs(np.sum(a.rotations[:, moving] * b.rotations[:, moving], axis=-1))
+    np.testing.assert_allclose(dots, 1.0, atol=atol)
+    np.testing.assert_allclose(a.root_translation, b.root_translation, atol=atol, rtol=0)
 
 
 # ----------------------------------------------------------------- tests
@@ -194,16 +164,24 @@ def python_paths(
 def test_usage_and_argument_errors(example: Path) -> None:
     done = run(example)
     assert done.returncode == 2
-    assert done.stderr.startswith("usage: reconstruct_stream DB_DIR RECORDING.csv") and not done.stdout
+    assert (
+        done.stderr.startswith("usage: reconstruct_stream DB_DIR RECORDING.csv OUT.bvh") and not done.stdout
+    )
     done = run(example, "--help")
-    assert done.returncode == 0 and "--no-accel-reconstruction" in done.stdout
+    assert (
+        done.returncode == 0
+        and "--no-accel-edges" in done.stdout
+        and "--no-accel-reconstruction" in done.stdout
+    )
     for args, message in [
-        (("db", "rec.csv", "--k", "0"), "--k needs an integer >= 1, got '0'"),
-        (("db", "rec.csv", "--window", "1"), "--window needs an integer >= 2"),
-        (("db", "rec.csv", "--k"), "--k needs a value"),
-        (("db",), "expected DB_DIR and RECORDING.csv, got 1 argument(s)"),
-        (("db", "rec.csv", "--sensors", "a,a"), "sensor 'a' is given twice"),
-        (("db", "rec.csv", "--frob"), "unknown option '--frob'"),
+        (("db", "rec.csv", "o.bvh", "--k", "0"), "--k needs an integer >= 1, got '0'"),
+        (("db", "rec.csv", "o.bvh", "--window", "1"), "--window needs an integer >= 2"),
+        (("db", "rec.csv", "o.bvh", "--k"), "--k needs a value"),
+        (("db",), "expected DB_DIR, RECORDING.csv and OUT.bvh, got 1 argument(s)"),
+        (("db", "rec.csv", "o.bvh", "--sensors", "a,a"), "sensor 'a' is given twice"),
+        (("db", "rec.csv", "o.bvh", "--mode", "fast"), "--mode needs select or optimise"),
+        (("db", "rec.csv", "o.bvh", "--smoothing", "zero-phase"), "--smoothing needs causal or none"),
+        (("db", "rec.csv", "o.bvh", "--frob"), "unknown option '--frob'"),
     ]:
         done = run(example, *args)
         assert done.returncode == 2, args
@@ -211,92 +189,111 @@ def test_usage_and_argument_errors(example: Path) -> None:
 
 
 def test_missing_database(example: Path, tmp_path: Path) -> None:
-    done = run(example, tmp_path / "nothing", tmp_path / "rec.csv")
+    done = run(example, tmp_path / "nothing", tmp_path / "rec.csv", tmp_path / "out.bvh")
     assert done.returncode == 1
     assert done.stderr.startswith("reconstruct_stream: error: ") and str(tmp_path / "nothing") in done.stderr
 
 
 @pytest.mark.parametrize(
-    "sensors, k, window, max_step, reconstruct",
+    "options",
     [
-        (None, 16, 8, 2, True),
-        (("lankle", "lwrist"), 32, 4, 1, True),
-        (None, 24, 6, 3, False),
+        ["-k", "16"],
+        ["-k", "32", "--window", "4", "--max-step", "1", "--sensors", "lankle,lwrist", "--blend", "4"],
+        ["-k", "24", "--window", "6", "--max-step", "3", "--no-accel-reconstruction", "--smoothing", "none"],
+        ["-k", "16", "--mode", "optimise"],
     ],
 )
-def test_best_paths_equal_the_python_graph(
-    example: Path,
-    db: MotionDatabase,
-    tmp_path: Path,
-    sensors: tuple[str, ...] | None,
-    k: int,
-    window: int,
-    max_step: int,
-    reconstruct: bool,
+def test_same_bvh_and_paths_as_the_python_cli(
+    example: Path, db: MotionDatabase, tmp_path: Path, options: list[str]
 ) -> None:
     # a jump between two clips (needs reconstruction edges) with missing samples
     values = np.concatenate([_clip_signals(db, 0, slice(0, 30)), _clip_signals(db, 3, slice(10, 40))])
-    values[0:2, 2] = np.nan  # lankle waits for its first sample
     values[12:15, 1] = np.nan  # rwrist held for 3 frames
+    values[20:30, 2] = np.nan  # lankle dropped after 5 frames, then back
     values[40, 0, 1] = np.nan  # one lwrist component missing: the whole sample is held
     csv = write_recording(tmp_path / "jump.csv", _signals(db, values))
-    args = ["--k", str(k), "--window", str(window), "--max-step", str(max_step)]
-    if sensors is not None:
-        args += ["--sensors", ",".join(sensors)]
-    if not reconstruct:
-        args.append("--no-accel-reconstruction")
-    done = run(example, db.path, csv, *args)
+    cpp_options = [("--k" if o == "-k" else o) for o in options]
+    done = run(example, db.path, csv, tmp_path / "cpp.bvh", *cpp_options)
     assert done.returncode == 0, done.stderr
-    rows, stats = parse(done.stdout)
+    assert (
+        main(
+            [
+                "reconstruct",
+                "--db",
+                str(db.path),
+                "--input",
+                str(csv),
+                "--out",
+                str(tmp_path / "py.bvh"),
+                "-q",
+                *options,
+            ]
+        )
+        == 0
+    )
+    assert_same_poses(tmp_path / "cpp.bvh", tmp_path / "py.bvh")
 
-    used = SENSORS if sensors is None else sensors
-    expected, py_stats = python_paths(db, csv, used, k, window, max_step, reconstruct)
-    assert len(rows) == len(expected) == len(values)
-    for t, (row, path) in enumerate(zip(rows, expected)):
-        assert (row is None) == (path is None), t
-        if row is None:
-            continue
-        assert row.db_frame == path.nodes[-1], t
-        assert (row.length, row.temporal, row.reconstructed) == (
-            path.length,
-            path.n_temporal,
-            path.n_reconstructed,
-        ), t
-        assert row.cost == pytest.approx(path.cost, rel=1e-6, abs=1e-9), t
-        assert row.time == pytest.approx(t / db.fps, abs=1e-6)
-        clip = db.clips[int(db.clip_index[row.db_frame])]
-        assert row.clip == clip.name and row.clip_frame == row.db_frame - clip.start
-    for key in (
-        "frames",
-        "reconstructed_frames",
-        "reconstructed_paths",
-        "reconstructed_path_edges",
-        "reconstructed_edges",
-        "frames_reaching_min_path",
-    ):
-        assert stats[key] == py_stats[key], key
-    assert stats["ratio"] == pytest.approx(py_stats["ratio"], abs=1e-6)
-    if reconstruct:
-        assert stats["reconstructed_edges"] > 0
-    else:
+    rows, stats = parse(done.stdout)
+    sensors = options[options.index("--sensors") + 1].split(",") if "--sensors" in options else list(SENSORS)
+    kw = {"k": int(options[1])}
+    for flag, name in (("--window", "window"), ("--max-step", "max_step"), ("--blend", "blend")):
+        if flag in options:
+            kw[name] = int(options[options.index(flag) + 1])
+    if "--blend" in options:
+        kw["n_paths"] = max(16, kw["blend"])
+    ours = Reconstructor(
+        db,
+        sensors,
+        accel_edges="--no-accel-reconstruction" not in options,
+        mode="optimise" if "optimise" in options else "select",
+        smoothing="none" if "none" in options else "causal",
+        **kw,
+    )
+    with pytest.warns(UserWarning, match="lankle") if "lankle" in sensors else contextlib.nullcontext():
+        expected = ours.run(read_recording(csv))
+    assert [r.db_frame for r in rows] == expected.database_frames.tolist()
+    np.testing.assert_allclose([r.cost for r in rows], expected.costs, rtol=1e-6)
+    assert [r.reconstructed for r in rows] == expected.reconstructed.astype(int).tolist()
+    for key in ("frames", "reconstructed_frames", "reconstructed_paths", "reconstructed_edges"):
+        assert stats[key] == expected.stats[key], key
+    if "--no-accel-reconstruction" in options:
         assert stats["reconstructed_frames"] == 0
-    skipped = sum(r is None for r in rows)
-    assert skipped == (2 if "lankle" in used else 0)
-    assert f"waiting for a first sample {skipped})" in done.stdout
-    assert "# time per frame (k-NN search + graph): median " in done.stdout
+    else:
+        assert stats["reconstructed_edges"] > 0
+    assert "# time per frame (Reconstructor::push): median " in done.stdout
+
+
+def test_real_take_poses_equal_the_python_api(
+    example: Path, hdm05_dir: Path, hdm05_db_without_bd: Path, tmp_path: Path
+) -> None:
+    """A held-out HDM05 take (bd) with a gap that drops a sensor, the CLI's defaults."""
+    db = MotionDatabase.open(hdm05_db_without_bd, verify=False)
+    take = sorted(hdm05_dir.glob("amc/jogLeftCircle4StepsRstart/HDM_bd_*.amc"))[0]
+    _truth, signals = prepare_test_take(take, db, SENSORS)
+    signals.values[20:35, 2] = np.nan
+    csv = write_recording(tmp_path / "bd.csv", signals)
+    done = run(example, db.path, csv, tmp_path / "cpp.bvh")
+    assert done.returncode == 0, done.stderr
+    assert "sensor 'lankle' missing for 6 frames: dropped" in done.stderr
+    with pytest.warns(UserWarning, match="lankle"):
+        result = Reconstructor(db, SENSORS).run(read_recording(csv))
+    # the poses of the Python API, through the BVH's 6 decimals
+    assert_same_poses(tmp_path / "cpp.bvh", result.motion)
+    write_bvh(result.motion, tmp_path / "py.bvh", units="cm")
+    assert (tmp_path / "cpp.bvh").read_text() == (tmp_path / "py.bvh").read_text()
 
 
 def test_replaying_a_clip_follows_it(example: Path, db: MotionDatabase, tmp_path: Path) -> None:
     c = db.clips[2]
     csv = write_recording(tmp_path / "replay.csv", _signals(db, _clip_signals(db, 2)))
-    done = run(example, db.path, csv, "--k", "16")
+    done = run(example, db.path, csv, tmp_path / "out.bvh", "--k", "16", "--blend", "1")
     assert done.returncode == 0, done.stderr
     rows, stats = parse(done.stdout)
     assert len(rows) == c.length and stats["frames"] == c.length
     for row in rows[8:]:  # once the window has filled
-        assert row is not None
         assert (row.db_frame, row.clip, row.clip_frame) == (c.start + row.frame, c.name, row.frame)
         assert row.length == 8 and row.reconstructed == 0 and row.cost == 0.0
+    assert read_bvh(tmp_path / "out.bvh").n_frames == c.length
 
 
 def test_recording_sensors_the_database_lacks_are_ignored(
@@ -306,10 +303,10 @@ def test_recording_sensors_the_database_lacks_are_ignored(
     extra = np.concatenate([values, np.zeros((len(values), 1, 3))], axis=1)
     signals = SensorSignals(np.arange(len(values)) / db.fps, extra, SENSORS + ("glove",), db.fps)
     csv = write_recording(tmp_path / "extra.csv", signals)
-    done = run(example, db.path, csv, "--k", "8")
+    done = run(example, db.path, csv, tmp_path / "o.bvh", "--k", "8")
     assert done.returncode == 0, done.stderr
     assert "# sensors: lwrist,rwrist,lankle,rankle;" in done.stdout
-    done = run(example, db.path, csv, "--k", "8", "--sensors", "lwrist,glove")
+    done = run(example, db.path, csv, tmp_path / "o.bvh", "--k", "8", "--sensors", "lwrist,glove")
     assert done.returncode == 1 and "the database has no site glove" in done.stderr
 
 
@@ -317,7 +314,7 @@ def test_free_acceleration_recordings_are_refused(example: Path, db: MotionDatab
     signals = _signals(db, _clip_signals(db, 1))
     signals.kind = "free"
     csv = write_recording(tmp_path / "free.csv", signals)
-    done = run(example, db.path, csv, "--k", "8")
+    done = run(example, db.path, csv, tmp_path / "o.bvh", "--k", "8")
     assert done.returncode == 1 and "holds 'free' signals" in done.stderr
 
 
@@ -354,7 +351,7 @@ def test_malformed_recordings_fail_as_in_python(
     csv.write_text(text, encoding="utf-8", newline="\n")
     with pytest.raises(MocapFormatError) as err:
         read_recording(csv)
-    done = run(example, db.path, csv, "--k", "4")
+    done = run(example, db.path, csv, tmp_path / "o.bvh", "--k", "4")
     assert done.returncode == 1
     assert done.stderr.strip() == f"reconstruct_stream: error: {err.value}"
 
@@ -365,9 +362,9 @@ def test_well_formed_variants_are_read(example: Path, db: MotionDatabase, tmp_pa
     csv = tmp_path / "variants.csv"
     csv.write_bytes(text.replace("\n", "\r\n").encode())
     read_recording(csv)  # the Python reader accepts it too
-    done = run(example, db.path, csv, "--k", "4")
+    done = run(example, db.path, csv, tmp_path / "o.bvh", "--k", "4")
     assert done.returncode == 0, done.stderr
     rows, stats = parse(done.stdout)
     assert len(rows) == 3 and stats["frames"] == 3
-    assert "held samples: 1" in done.stdout
+    assert "missing samples: 1;" in done.stdout
     assert not math.isnan(rows[1].cost)

@@ -247,3 +247,59 @@ def test_reconstruct_cli_live_view(db: MotionDatabase, tmp_path: Path) -> None:
     assert not worker.is_alive() and status == [0]
     assert b"<html" in page.lower()
     assert out.is_file()
+
+
+def test_one_config_with_the_defaults(db: MotionDatabase) -> None:
+    from sparsemocap.reconstruction import ReconstructorConfig, make_config
+
+    cfg = ReconstructorConfig()
+    assert (cfg.k, cfg.graph.window, cfg.graph.max_step, cfg.graph.n_paths, cfg.blend) == (256, 8, 2, 16, 16)
+    assert (cfg.mode, cfg.smoothing, cfg.smoothing_alpha, cfg.max_gap) == ("select", "causal", 0.4, 5)
+    assert tuple(cfg.sensors) == SENSORS and cfg.graph.accel_edges
+    assert repr(cfg).startswith("ReconstructorConfig(sensors=['lwrist'")
+    rec = Reconstructor(db, SENSORS, k=16, config=ReconstructorConfig(max_gap=2, blend=4))
+    assert (rec.config.k, rec.config.max_gap, rec.config.blend) == (16, 2, 4)
+    optimise = Reconstructor(db, SENSORS, k=16, mode="optimise").config
+    assert (optimise.graph.n_paths, optimise.blend) == (32, 32)
+    off = Reconstructor(db, SENSORS, k=16, reconstruct_accelerations=False).config
+    assert not off.graph.accel_edges
+    for kwargs, field in [
+        ({"smoothing_alpha": 0.0}, "smoothing_alpha"),
+        ({"blend": 40}, "blend"),
+        ({"window": 1}, r"graph\.window"),
+        ({"min_path": 2}, r"graph\.min_path"),
+        ({"weights": [1.0, -1.0, 1.0, 1.0]}, "weights"),
+        ({"sensors": ["lwrist", "lwrist"]}, "sensors"),
+        ({"smoothing": "zero-phase"}, "smoothing"),
+    ]:
+        with pytest.raises(ReconstructionError, match=field):
+            make_config(**kwargs)
+    with pytest.raises(ReconstructionError, match="max_gap must be >= 0"):
+        make_config(max_gap=-1)
+    with pytest.raises(ReconstructionError, match="no sensor site 'nose'"):
+        Reconstructor(db, ["lwrist", "nose"], k=16)
+
+
+def test_concurrent_use_of_one_instance_is_refused(db: MotionDatabase) -> None:
+    rec = Reconstructor(db, SENSORS, k=16)
+    signals = _replay(db, 1)
+
+    def reenter(t: int, pose: object, reading: np.ndarray) -> None:
+        rec.push(reading)  # a second call while run() is in progress
+
+    with pytest.raises(ReconstructionError, match="not thread-safe"):
+        rec.run(signals, on_frame=reenter)
+    rec.reset()
+    assert rec.run(signals).motion.n_frames == signals.n_frames  # still usable
+
+
+def test_in_memory_subset_database(db: MotionDatabase) -> None:
+    from sparsemocap.evaluation.experiments import subset_database
+
+    sub = subset_database(db, [0, 1, 3])
+    assert sub.core is None
+    out = Reconstructor(sub, SENSORS, k=16, smoothing="none").run(_replay(db, 3))
+    c = sub.clips[2]  # clip 3 of db
+    expected = np.arange(c.start, c.start + c.length)
+    assert np.array_equal(out.database_frames[8:], expected[8:])
+    np.testing.assert_allclose(out.joint_positions[8:], sub.joint_positions[expected[8:]], atol=1e-6)

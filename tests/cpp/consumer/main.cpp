@@ -8,6 +8,7 @@
 #include "sparsemocap/errors.hpp"
 #include "sparsemocap/knn.hpp"
 #include "sparsemocap/npy.hpp"
+#include "sparsemocap/reconstructor.hpp"
 #include "sparsemocap/version.hpp"
 
 int main() {
@@ -30,6 +31,14 @@ int main() {
   check(sparsemocap::sha256_hex("abc", 3) ==
             "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad",
         "sha256");
+
+  // The pipeline's one set of defaults, as installed.
+  const sparsemocap::ReconstructorConfig config;
+  config.validate();
+  check(config.k == 256 && config.graph.window == 8 && config.graph.max_step == 2 && config.blend == 16 &&
+            config.sensors == sparsemocap::default_sensors(),
+        "ReconstructorConfig defaults");
+  check(config.effective().blend == 16, "select keeps blend");
 
   try {
     sparsemocap::Database::open("/nonexistent/sparsemocap-db");

@@ -114,12 +114,12 @@ run_expect("reconstruct_stream without arguments" 2 stderr "^usage: reconstruct_
 run_expect("reconstruct_stream --help" 0 stdout "^usage: reconstruct_stream DB_DIR RECORDING.csv"
   "${example_exe}" --help)
 run_expect("reconstruct_stream with an unknown option" 2 stderr "unknown option '--frob'"
-  "${example_exe}" db rec.csv --frob)
+  "${example_exe}" db rec.csv out.bvh --frob)
 run_expect("reconstruct_stream with a bad --k" 2 stderr "--k needs an integer >= 1, got 'x'"
-  "${example_exe}" db rec.csv --k x)
+  "${example_exe}" db rec.csv out.bvh --k x)
 run_expect("reconstruct_stream on a missing database" 1 stderr
   "^reconstruct_stream: error: [^\n]*no-such-database"
-  "${example_exe}" "${WORK_DIR}/no-such-database" rec.csv)
+  "${example_exe}" "${WORK_DIR}/no-such-database" rec.csv "${WORK_DIR}/out.bvh")
 
 if(NOT EXAMPLE_DATA_TOOL)
   return()
@@ -135,12 +135,14 @@ set(length "${CMAKE_MATCH_3}")
 set(window 8)
 
 run_expect("reconstruct_stream replays a clip" 0 stdout "# graph stats: frames=${length} "
-  "${example_exe}" "${data}/db" "${data}/recording.csv" --k 8 --window ${window} --max-step 2)
+  "${example_exe}" "${data}/db" "${data}/recording.csv" "${WORK_DIR}/replay.bvh" --k 8 --window ${window}
+  --max-step 2 --blend 1)
 set(out "${last_output}")
 foreach(expected
-    "# sensors: lwrist,rankle; k=8 window=8 min_path=8 max_step=2 accel_reconstruction=on"
-    "held samples: 1"
-    "# time per frame \\(k-NN search \\+ graph\\): median [0-9.]+ ms")
+    "# sensors: lwrist,rankle; k=8 window=8 min_path=8 max_step=2 n_paths=16 blend=1 mode=select smoothing=causal accel_edges=on"
+    "missing samples: 1;"
+    "# time per frame \\(Reconstructor::push\\): median [0-9.]+ ms"
+    "# wrote [^\n]*replay.bvh \\(${length} frames")
   if(NOT out MATCHES "${expected}")
     message(FATAL_ERROR "consumer test: reconstruct_stream output lacks '${expected}':\n${out}")
   endif()
@@ -156,13 +158,13 @@ foreach(row IN LISTS rows)
   string(STRIP "${row}" row)
   string(REPLACE " " ";" fields "${row}")
   list(LENGTH fields n_fields)
-  if(NOT n_fields EQUAL 9)
-    message(FATAL_ERROR "consumer test: a frame line has ${n_fields} fields, expected 9: '${row}'")
+  if(NOT n_fields EQUAL 8)
+    message(FATAL_ERROR "consumer test: a frame line has ${n_fields} fields, expected 8: '${row}'")
   endif()
   list(GET fields 0 frame)
-  list(GET fields 6 db_frame)
-  list(GET fields 7 clip_frame)
-  list(GET fields 8 clip_name)
+  list(GET fields 5 db_frame)
+  list(GET fields 6 clip_frame)
+  list(GET fields 7 clip_name)
   if(frame GREATER_EQUAL window)
     math(EXPR expected_row "${start} + ${frame}")
     if(NOT db_frame EQUAL expected_row OR NOT clip_frame EQUAL frame OR NOT clip_name STREQUAL clip)
@@ -174,11 +176,18 @@ endforeach()
 message(STATUS "consumer test: reconstruct_stream followed clip ${clip} (rows ${start}+)")
 
 run_expect("reconstruct_stream without acceleration reconstruction" 0 stdout "reconstructed_frames=0 "
-  "${example_exe}" "${data}/db" "${data}/recording.csv" --k 8 --no-accel-reconstruction)
+  "${example_exe}" "${data}/db" "${data}/recording.csv" "${WORK_DIR}/off.bvh" --k 8 --no-accel-reconstruction)
+if(NOT EXISTS "${WORK_DIR}/replay.bvh" OR NOT EXISTS "${WORK_DIR}/off.bvh")
+  message(FATAL_ERROR "consumer test: reconstruct_stream wrote no BVH")
+endif()
+file(STRINGS "${WORK_DIR}/replay.bvh" bvh_head LIMIT_COUNT 3)
+if(NOT bvh_head MATCHES "^HIERARCHY;ROOT [^;]+;\\{")
+  message(FATAL_ERROR "consumer test: replay.bvh does not start with a BVH hierarchy: ${bvh_head}")
+endif()
 run_expect("reconstruct_stream on a malformed recording" 1 stderr
   "bad\\.csv:7: column 3: not a number: '9\\.8l'"
-  "${example_exe}" "${data}/db" "${data}/bad.csv" --k 8)
+  "${example_exe}" "${data}/db" "${data}/bad.csv" "${WORK_DIR}/bad.bvh" --k 8)
 run_expect("reconstruct_stream with a sensor the recording lacks" 1 stderr "lacks sensor\\(s\\) head"
-  "${example_exe}" "${data}/db" "${data}/recording.csv" --sensors lwrist,head --k 8)
+  "${example_exe}" "${data}/db" "${data}/recording.csv" "${WORK_DIR}/o.bvh" --sensors lwrist,head --k 8)
 run_expect("reconstruct_stream with k above the database size" 1 stderr "exceeds the database's"
-  "${example_exe}" "${data}/db" "${data}/recording.csv" --k 100000)
+  "${example_exe}" "${data}/db" "${data}/recording.csv" "${WORK_DIR}/o.bvh" --k 100000)
