@@ -16,7 +16,15 @@
 
 from __future__ import annotations
 
-from .baselines import RetargetedPoses, chordal_mean, mean_pose, nearest_neighbour, oracle_floor
+from .baselines import (
+    BASELINES,
+    RetargetedPoses,
+    chordal_mean,
+    mean_pose,
+    nearest_neighbour,
+    oracle_floor,
+    run_baselines,
+)
 from .metrics import (
     JOINT_SETS,
     Summary,
@@ -35,13 +43,11 @@ from .metrics import (
     summarize,
 )
 from .protocols import (
-    BASELINES,
     PROTOCOLS,
     Fold,
     check_held_out,
     database_mask,
     prepare_test_take,
-    run_baselines,
     split_leave_one_performer_out,
     split_leave_one_take_out,
 )

@@ -32,7 +32,15 @@ from ..rotations import chordal_mean
 from ..sites import hip_nodes
 from ..skeleton import Motion, Skeleton
 from ..virtual_sensors import SensorSignals
-from .metrics import check_rotations, heading_frame_positions, joint_set_nodes
+from .metrics import (
+    Summary,
+    check_rotations,
+    evaluate_take,
+    heading_frame_positions,
+    joint_set_nodes,
+    summarize,
+)
+from .protocols import TakeLike, check_held_out, prepare_test_take
 
 __all__ = [
     "chordal_mean",
@@ -40,6 +48,8 @@ __all__ = [
     "nearest_neighbour",
     "RetargetedPoses",
     "oracle_floor",
+    "BASELINES",
+    "run_baselines",
 ]
 
 #: Database frames processed at once by forward kinematics and distances.
@@ -340,8 +350,6 @@ def oracle_floor(
     Returns:
         ``rotations [T, J, 4]``, or ``(rotations, rows [T], rms_cm [T])``.
     """
-    from .protocols import check_held_out  # protocols imports this module
-
     check_held_out(db, truth, mask=mask, allow_overlap=allow_overlap)
     if poses is None:
         poses = RetargetedPoses(db, truth.skeleton, joint_set, mask)
@@ -359,3 +367,66 @@ def oracle_floor(
     if return_index:
         return rotations, rows, rms_cm
     return rotations
+
+
+# --------------------------------------------------------------------------- runner
+
+#: Baseline names understood by :func:`run_baselines`.
+BASELINES = ("oracle", "nearest_neighbour", "mean_pose")
+
+
+def run_baselines(
+    db: MotionDatabase,
+    takes: Sequence[TakeLike],
+    sensors: Sequence[str],
+    weights: Sequence[float] | None = None,
+    mask: np.ndarray | None = None,
+    allow_overlap: bool = False,
+    baselines: Sequence[str] = BASELINES,
+    threads: int = 1,
+    poses_cache: dict | None = None,
+) -> dict[str, Summary]:
+    """Evaluate the baselines on held-out takes against one database.
+
+    Args:
+        db: the fold's database (or one of every take, with ``mask``).
+        takes: the test takes (files, or motions at any rate).
+        sensors: the sensor sites used as input (nearest neighbour).
+        weights: per-sensor feature weights (nearest neighbour).
+        mask: database rows of the fold.
+        allow_overlap: leave-one-take-out (the performer may be in the database).
+        baselines: which of :data:`BASELINES` to run.
+        threads: k-d tree query threads.
+        poses_cache: a dict kept by the caller across calls with the same
+            ``db`` (e.g. the folds of leave-one-take-out on one database):
+            the oracle's :class:`~sparsemocap.evaluation.baselines.RetargetedPoses`
+            of the *whole* database per test skeleton are stored in it and
+            ``mask`` restricts their search.  Without it, poses of the masked
+            rows are built for this call only.
+
+    Returns:
+        ``{baseline: Summary}`` (frame-weighted over the takes).
+    """
+    unknown = [b for b in baselines if b not in BASELINES]
+    if unknown:
+        raise SparsemocapError(f"unknown baseline(s) {unknown}; known: {', '.join(BASELINES)}")
+    check_held_out(db, [t for t in takes], mask=mask, allow_overlap=allow_overlap)
+    results: dict[str, list] = {b: [] for b in baselines}
+    poses: dict = {} if poses_cache is None else poses_cache
+    poses_mask = mask if poses_cache is None else None
+    mean = mean_pose(db, 1, mask=mask)[0] if "mean_pose" in baselines else None
+    for take in takes:
+        truth, signals = prepare_test_take(take, db, sensors)
+        if "oracle" in baselines:
+            key = (id(db), truth.skeleton.names, truth.skeleton.offsets.tobytes())  # poses keep db alive
+            if key not in poses:
+                poses[key] = RetargetedPoses(db, truth.skeleton, "all", poses_mask)
+            rot = oracle_floor(db, truth, mask=mask, poses=poses[key], allow_overlap=allow_overlap)
+            results["oracle"].append(evaluate_take(truth, rot))
+        if "nearest_neighbour" in baselines:
+            rot = nearest_neighbour(db, signals, sensors, weights, mask=mask, threads=threads)
+            results["nearest_neighbour"].append(evaluate_take(truth, rot))
+        if "mean_pose" in baselines:
+            rot = np.repeat(mean[None], truth.n_frames, axis=0)
+            results["mean_pose"].append(evaluate_take(truth, rot))
+    return {b: summarize(v) for b, v in results.items()}
