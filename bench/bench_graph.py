@@ -117,7 +117,7 @@ def main() -> None:
                 window=W,
                 max_step=4,
                 n_paths=8,
-                reconstruct=mode != "tautges",
+                accel_edges=mode != "tautges",
                 trigger="always" if mode == "always" else "no_path_reaches_min",
             )
             us = run(g, idx, dist, measured)
@@ -127,7 +127,7 @@ def main() -> None:
                 f"{100 * s['ratio']:8.1f} {s['reconstructed_edges'] / s['frames']:11.1f} "
                 f"{g.state_bytes:>12}"
             )
-        one = _core.NeighbourhoodGraph(**kin, fps=FPS, sites=SENSORS, window=W, reconstruct=False, n_paths=1)
+        one = _core.NeighbourhoodGraph(**kin, fps=FPS, sites=SENSORS, window=W, accel_edges=False, n_paths=1)
         us = run(one, idx[:, :1], dist[:, :1], measured)
         print(
             f"{n:>8} {'binding':>8} {np.median(us):8.1f} {np.percentile(us, 99):8.1f} {us.max():8.1f} "

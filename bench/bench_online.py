@@ -58,7 +58,7 @@ def make_graph(
         sites,
         None,
         window=window,
-        reconstruct=reconstruct,
+        accel_edges=reconstruct,
     )
 
 

@@ -189,7 +189,7 @@ struct NeighbourhoodGraph::Impl {
                               " has distance " + std::to_string(distances[s]) +
                               "; distances must be finite and >= 0");
     }
-    if (cfg.reconstruct) {
+    if (cfg.accel_edges) {
       if (measured == nullptr)
         throw InvalidArgument("NeighbourhoodGraph::push: the reading is needed (" +
                               std::to_string(n_comp) + " floats) when reconstruction is on");
@@ -241,8 +241,8 @@ struct NeighbourhoodGraph::Impl {
       scratch_k = k;
     }
     Column& cur = ring[head];
-    cur.resize(k, chain, cfg.reconstruct ? n_comp : 0);
-    if (cfg.reconstruct) std::copy(measured, measured + n_comp, cur.measured.begin());
+    cur.resize(k, chain, cfg.accel_edges ? n_comp : 0);
+    if (cfg.accel_edges) std::copy(measured, measured + n_comp, cur.measured.begin());
     for (std::size_t j = 0; j < k; ++j) {
       cur.index[j] = indices[j];
       cur.dist[j] = distances[j];
@@ -438,9 +438,9 @@ NeighbourhoodGraph::NeighbourhoodGraph(const KinematicsView& kinematics,
     : impl_(std::make_unique<Impl>()) {
   Impl& im = *impl_;
   im.cfg = resolve(config);
-  kinematics.validate(im.cfg.reconstruct);
+  kinematics.validate(im.cfg.accel_edges);
   im.kin = kinematics;
-  if (im.cfg.reconstruct) {
+  if (im.cfg.accel_edges) {
     im.rec.emplace(kinematics, sites, weights, im.cfg.stencil);
     im.weights = im.rec->weights();
   } else {

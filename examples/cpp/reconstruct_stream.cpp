@@ -256,7 +256,7 @@ sparsemocap::ReconstructorConfig make_config(const Options& opt, const std::vect
   }
   if (opt.mode) cfg.mode = *opt.mode == "optimise" ? sparsemocap::PoseMode::kOptimise : sparsemocap::PoseMode::kSelect;
   if (opt.smoothing) cfg.smoothing = *opt.smoothing == "none" ? sparsemocap::Smoothing::kNone : sparsemocap::Smoothing::kCausal;
-  cfg.graph.reconstruct = opt.accel_edges;
+  cfg.graph.accel_edges = opt.accel_edges;
   return cfg;
 }
 
@@ -298,7 +298,7 @@ int run(const Options& opt) {
               join(sensors).c_str(), cfg.k, cfg.graph.window,
               cfg.graph.min_path == 0 ? cfg.graph.window : cfg.graph.min_path, cfg.graph.max_step,
               cfg.graph.n_paths, cfg.blend, cfg.mode == sparsemocap::PoseMode::kOptimise ? "optimise" : "select",
-              cfg.smoothing == sparsemocap::Smoothing::kCausal ? "causal" : "none", cfg.graph.reconstruct ? "on" : "off");
+              cfg.smoothing == sparsemocap::Smoothing::kCausal ? "causal" : "none", cfg.graph.accel_edges ? "on" : "off");
   std::printf("# frame time cost length reconstructed db_frame clip_frame clip\n");
 
   const std::int32_t* clip_index = db.clip_index();

@@ -63,7 +63,7 @@ std::unique_ptr<PyGraph> make_graph(const py::object& clip_index, const py::obje
                                     const std::vector<std::int64_t>& sites,
                                     const std::optional<std::vector<float>>& weights, std::int64_t window,
                                     const std::optional<std::int64_t>& min_path, std::int64_t max_step,
-                                    std::int64_t n_paths, bool reconstruct, double threshold,
+                                    std::int64_t n_paths, bool accel_edges, double threshold,
                                     const std::string& trigger, const std::string& stencil,
                                     double reconstruction_cost_weight) {
   auto g = std::make_unique<PyGraph>();
@@ -125,7 +125,7 @@ std::unique_ptr<PyGraph> make_graph(const py::object& clip_index, const py::obje
     throw InvalidArgument("NeighbourhoodGraph: min_path must be in [3, window] (None = window), got 0");
   cfg.max_step = positive(max_step, "max_step");
   cfg.n_paths = positive(n_paths, "n_paths");
-  cfg.reconstruct = reconstruct;
+  cfg.accel_edges = accel_edges;
   cfg.threshold = static_cast<float>(threshold);
   cfg.trigger = parse_trigger(trigger);
   cfg.stencil = parse_stencil(stencil);
@@ -201,7 +201,7 @@ py::dict stats_dict(const GraphStats& s) {
 
 const AccelReconstructor& reconstructor(const PyGraph& g) {
   const AccelReconstructor* r = g.graph->reconstructor();
-  if (r == nullptr) throw InvalidArgument("NeighbourhoodGraph: reconstruction is off (reconstruct=False)");
+  if (r == nullptr) throw InvalidArgument("NeighbourhoodGraph: reconstruction is off (accel_edges=False)");
   return *r;
 }
 
@@ -229,7 +229,7 @@ reconstruction edges (Cui et al. 2017). One graph per sensor stream.
 
 NeighbourhoodGraph(clip_index, site_positions, site_orientations,
     root_velocity, root_height, root_yaw_rate, fps, sites, weights=None,
-    window=8, min_path=None, max_step=2, n_paths=16, reconstruct=True,
+    window=8, min_path=None, max_step=2, n_paths=16, accel_edges=True,
     threshold=inf, trigger="no_path_reaches_min", stencil="central",
     reconstruction_cost_weight=0.0)
 
@@ -238,12 +238,12 @@ clip_index int32 [N], site_positions float32 [N, S, 3], site_orientations
 float32 [N, S, 4] (x y z w), root_velocity [N, 3], root_height [N],
 root_yaw_rate [N]. float32/int32 C-contiguous arrays (e.g. memory-mapped
 database arrays) are used in place and kept alive. The five sensor arrays
-may be None when reconstruct=False.
+may be None when accel_edges=False.
 sites: indices into the S sites of the query's sensors, in query order;
 weights: their k-NN weights (None = 1).
 window w >= 2; min_path M in [3, w] (None = w); temporal edge when the two
 frames share a clip and 1 <= j - i <= max_step; n_paths best paths per frame;
-reconstruct=False gives the Tautges baseline; a reconstruction edge is
+accel_edges=False gives the Tautges baseline; a reconstruction edge is
 accepted when its distance (m/s^2, the k-NN metric) is < threshold;
 trigger "no_path_reaches_min" (the paper) or "always"; stencil "central"
 (compare with the previous reading) or "backward" (with the current one).
@@ -251,7 +251,7 @@ Raises InvalidArgumentError (a ValueError) on bad shapes or settings.
 )doc")
       .def(py::init(&make_graph), "clip_index"_a, "site_positions"_a, "site_orientations"_a, "root_velocity"_a,
            "root_height"_a, "root_yaw_rate"_a, "fps"_a, "sites"_a, "weights"_a = py::none(), "window"_a = 8,
-           "min_path"_a = py::none(), "max_step"_a = GraphConfig{}.max_step, "n_paths"_a = GraphConfig{}.n_paths, "reconstruct"_a = true,
+           "min_path"_a = py::none(), "max_step"_a = GraphConfig{}.max_step, "n_paths"_a = GraphConfig{}.n_paths, "accel_edges"_a = true,
            "threshold"_a = std::numeric_limits<double>::infinity(), "trigger"_a = "no_path_reaches_min",
            "stencil"_a = "central", "reconstruction_cost_weight"_a = 0.0)
       .def("push", &push, "indices"_a, "distances"_a, "measured"_a = py::none(), R"doc(
@@ -260,7 +260,7 @@ ending at this frame (list of GraphPath, best first).
 
 indices: int [k] database frames; distances: float [k] (k-NN distances);
 measured: float32 [3 * n_sensors], the query vector (required when
-reconstruct=True). The GIL is released while the graph works.
+accel_edges=True). The GIL is released while the graph works.
 )doc")
       .def(
           "reset",
@@ -325,7 +325,7 @@ reconstruct=True). The GIL is released while the graph works.
       .def_property_readonly("min_path", [](const PyGraph& g) { return g.graph->config().min_path; })
       .def_property_readonly("max_step", [](const PyGraph& g) { return g.graph->config().max_step; })
       .def_property_readonly("n_paths", [](const PyGraph& g) { return g.graph->config().n_paths; })
-      .def_property_readonly("reconstruct", [](const PyGraph& g) { return g.graph->config().reconstruct; })
+      .def_property_readonly("accel_edges", [](const PyGraph& g) { return g.graph->config().accel_edges; })
       .def_property_readonly("threshold", [](const PyGraph& g) { return g.graph->config().threshold; })
       .def_property_readonly("trigger", [](const PyGraph& g) { return trigger_name(g.graph->config().trigger); })
       .def_property_readonly("stencil", [](const PyGraph& g) { return stencil_name(g.graph->config().stencil); })
@@ -352,7 +352,7 @@ reconstruct=True). The GIL is released while the graph works.
         const GraphConfig& c = g.graph->config();
         return "<sparsemocap._core.NeighbourhoodGraph window=" + std::to_string(c.window) +
                " min_path=" + std::to_string(c.min_path) + " max_step=" + std::to_string(c.max_step) +
-               " n_paths=" + std::to_string(c.n_paths) + " reconstruct=" + (c.reconstruct ? "True" : "False") + ">";
+               " n_paths=" + std::to_string(c.n_paths) + " accel_edges=" + (c.accel_edges ? "True" : "False") + ">";
       });
 }
 

@@ -73,7 +73,7 @@ std::string fmt(double v) {
 std::string graph_repr(const GraphConfig& c) {
   return "GraphConfig(window=" + std::to_string(c.window) + ", min_path=" + std::to_string(c.min_path) +
          ", max_step=" + std::to_string(c.max_step) + ", n_paths=" + std::to_string(c.n_paths) +
-         ", accel_edges=" + (c.reconstruct ? "True" : "False") + ", threshold=" + fmt(c.threshold) +
+         ", accel_edges=" + (c.accel_edges ? "True" : "False") + ", threshold=" + fmt(c.threshold) +
          ", trigger='" + trigger_name(c.trigger) + "', stencil='" + stencil_name(c.stencil) +
          "', reconstruction_cost_weight=" + fmt(c.reconstruction_cost_weight) + ")";
 }
@@ -258,7 +258,7 @@ void bind_graph_config(py::module_& m) {
   size_field(cls, "min_path", &GraphConfig::min_path, "M in [3, w]; 0 means M = w");
   size_field(cls, "max_step", &GraphConfig::max_step, "temporal edge when 1 <= j - i <= max_step");
   size_field(cls, "n_paths", &GraphConfig::n_paths, "best paths reported per frame");
-  cls.def_readwrite("accel_edges", &GraphConfig::reconstruct,
+  cls.def_readwrite("accel_edges", &GraphConfig::accel_edges,
                     "acceleration-reconstruction edges on (False: Tautges 2011, temporal edges only)")
       .def_readwrite("threshold", &GraphConfig::threshold, "a reconstruction edge is accepted below this (m/s^2)")
       .def_property(

@@ -178,7 +178,7 @@ class NeighbourhoodGraph:
         min_path: int | None = None,
         max_step: int = 2,
         n_paths: int = 16,
-        reconstruct: bool = True,
+        accel_edges: bool = True,
         threshold: float = ...,
         trigger: str = "no_path_reaches_min",
         stencil: str = "central",
@@ -206,7 +206,7 @@ class NeighbourhoodGraph:
     @property
     def n_paths(self) -> int: ...
     @property
-    def reconstruct(self) -> bool: ...
+    def accel_edges(self) -> bool: ...
     @property
     def threshold(self) -> float: ...
     @property

@@ -121,7 +121,7 @@ Column swing_column(std::int64_t truth, int t, int n_distract = 3) {
 GraphConfig config(std::size_t w, bool reconstruct) {
   GraphConfig c;
   c.window = w;
-  c.reconstruct = reconstruct;
+  c.accel_edges = reconstruct;
   c.threshold = 1.0f;
   return c;
 }
@@ -398,7 +398,7 @@ TEST(NeighbourhoodGraph, Validation) {
   KinematicsView clips_only = v;
   clips_only.site_positions = nullptr;
   EXPECT_THROW(NeighbourhoodGraph(clips_only, {0}, {}, c), InvalidArgument);
-  c.reconstruct = false;
+  c.accel_edges = false;
   EXPECT_NO_THROW(NeighbourhoodGraph(clips_only, {0}, {}, c));
 
   // push: nothing changes when it throws.
@@ -457,7 +457,7 @@ class NaiveGraph {
   NaiveGraph(const KinematicsView& kin, const std::vector<std::size_t>& sites, GraphConfig cfg)
       : kin_(kin), cfg_(cfg) {
     if (cfg_.min_path == 0) cfg_.min_path = cfg_.window;
-    if (cfg_.reconstruct) rec_.emplace(kin, sites, std::vector<float>{}, cfg_.stencil);
+    if (cfg_.accel_edges) rec_.emplace(kin, sites, std::vector<float>{}, cfg_.stencil);
   }
 
   double sum_of(const NaiveNode& n) const {
@@ -545,7 +545,7 @@ class NaiveGraph {
     }
     bool any = false;
     for (const auto& n : cur) any = any || n.frames.size() >= cfg_.min_path;
-    if (cfg_.reconstruct && has_prev &&
+    if (cfg_.accel_edges && has_prev &&
         (cfg_.trigger == ReconstructionTrigger::kAlways || !any)) {
       const std::vector<NaiveNode>& prev = cols_.back();
       for (std::size_t j = 0; j < k; ++j) {
@@ -713,7 +713,7 @@ TEST(NeighbourhoodGraph, RingBufferMatchesNaiveRecomputation) {
     c.min_path = wc.min_path;
     c.max_step = wc.max_step;
     c.n_paths = wc.n_paths;
-    c.reconstruct = wc.reconstruct;
+    c.accel_edges = wc.reconstruct;
     c.trigger = wc.trigger;
     c.stencil = wc.stencil;
     c.threshold = wc.threshold;

@@ -67,7 +67,7 @@ def make_graph(kin: dict[str, np.ndarray], **kw: object) -> _core.NeighbourhoodG
 def test_replay_follows_temporal_edges() -> None:
     g = make_graph(swing_kinematics())
     assert (g.window, g.min_path, g.max_step, g.n_paths) == (8, 8, 2, 16)
-    assert g.reconstruct and g.trigger == "no_path_reaches_min" and g.stencil == "central"
+    assert g.accel_edges and g.trigger == "no_path_reaches_min" and g.stencil == "central"
     for t in range(30):
         paths = g.push(*column(t, t), reading(t))
         best = paths[0]
@@ -103,7 +103,7 @@ def test_jump_uses_reconstruction_edge_and_counts_it() -> None:
     assert s["reconstructed_edges"] >= 1
     assert g.reconstruction_distance(29, 30, reading(29)) < 0.05
 
-    base = make_graph(swing_kinematics(), reconstruct=False)
+    base = make_graph(swing_kinematics(), accel_edges=False)
     for t in range(31):
         paths = base.push(*column(t, t), reading(t))
     assert paths[0].length == 1 and not paths[0].reaches_min_path
@@ -117,7 +117,7 @@ def test_jump_uses_reconstruction_edge_and_counts_it() -> None:
 def test_reconstruction_off_needs_only_clips() -> None:
     kin = swing_kinematics()
     g = _core.NeighbourhoodGraph(
-        kin["clip_index"], None, None, None, None, None, FPS, [0], reconstruct=False, window=4, max_step=2
+        kin["clip_index"], None, None, None, None, None, FPS, [0], accel_edges=False, window=4, max_step=2
     )
     for t in range(10):
         paths = g.push(np.array([2 * t], np.int32), np.array([0.5]))  # converted dtypes

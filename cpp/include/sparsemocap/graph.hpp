@@ -85,7 +85,7 @@ struct GraphConfig {
   std::size_t min_path = 0;  ///< M in [3, w] (M = 2 when w = 2); 0 means M = w
   std::size_t max_step = 2;  ///< temporal edge when 1 <= j - i <= max_step (>= 1), database frames
   std::size_t n_paths = 16;  ///< I >= 1 paths reported per frame
-  bool reconstruct = true;   ///< false: Tautges 2011 (temporal edges only)
+  bool accel_edges = true;   ///< acceleration-reconstruction edges; false: Tautges 2011 (temporal edges only)
   /// A reconstruction edge is accepted when its distance (m/s^2, the k-NN
   /// metric) is < threshold; +inf accepts the best one always.
   float threshold = std::numeric_limits<float>::infinity();
@@ -148,7 +148,7 @@ struct GraphStats {
 class NeighbourhoodGraph {
  public:
   /// `kinematics`: clip_index is always needed; the sensor kinematics only
-  /// when config.reconstruct. `sites` / `weights`: the query's sensors
+  /// when config.accel_edges. `sites` / `weights`: the query's sensors
   /// (indices into the view's sites, in query order) and their k-NN weights
   /// (empty = 1); with reconstruction off, `sites` only fixes the length of
   /// a reading and may be empty. Throws InvalidArgument on a bad config,

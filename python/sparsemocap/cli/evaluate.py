@@ -58,9 +58,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"pose synthesis of the reconstructor (one of {', '.join(MODES)}; default: its default)",
     )
     p.add_argument(
+        "--no-accel-edges",
         "--no-accel-reconstruction",
+        dest="no_accel_reconstruction",
         action="store_true",
-        help="evaluate the method without acceleration reconstruction (Tautges 2011 OLNG); "
+        help="(old spelling: --no-accel-reconstruction) evaluate the method without acceleration-reconstruction edges (Tautges 2011 OLNG); "
         "the other variant is still run for comparison unless --no-compare",
     )
     p.add_argument(

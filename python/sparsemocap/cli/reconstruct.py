@@ -38,9 +38,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "of the best 32 paths' poses, smoothness, sensor control term) in C++",
     )
     p.add_argument(
+        "--no-accel-edges",
         "--no-accel-reconstruction",
+        dest="no_accel_reconstruction",
         action="store_true",
-        help="temporal edges only (the Tautges 2011 baseline)",
+        help="no acceleration-reconstruction edges: temporal edges only (the Tautges 2011 baseline); "
+        "--no-accel-reconstruction is the old spelling",
     )
     p.add_argument("-k", type=int, default=256, help="nearest neighbours per frame (default: 256)")
     p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
@@ -108,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         n_paths=max(16, args.blend),
         blend=args.blend,
         mode=args.mode,
-        reconstruct_accelerations=not args.no_accel_reconstruction,
+        accel_edges=not args.no_accel_reconstruction,
         smoothing="none" if args.smoothing == "zero-phase" else args.smoothing,
     )
     view, on_frame = _live_view(args, db, rec) if args.view else (None, None)
