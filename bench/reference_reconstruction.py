@@ -222,7 +222,7 @@ class Reconstructor:
             min_path=min_path,
             max_step=max_step,
             n_paths=n_paths,
-            reconstruct=reconstruct_accelerations,
+            accel_edges=reconstruct_accelerations,  # the binding keyword was `reconstruct`
             threshold=threshold,
         )
         self.smoothing, self.smoothing_alpha = smoothing, smoothing_alpha
