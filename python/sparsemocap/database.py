@@ -32,6 +32,7 @@ from .progress import ProgressCallback
 from .resample import resample, resample_vectors
 from .sites import CANONICAL_SITES, SensorSite, default_sites, hip_nodes
 from .skeleton import Motion, Skeleton
+from .virtual_sensors import GRAVITY as _SIMULATED_GRAVITY
 from .virtual_sensors import default_step, free_acceleration, site_kinematics, specific_force
 
 __all__ = [
@@ -48,7 +49,8 @@ __all__ = [
 SCHEMA_VERSION = 1
 T = TypeVar("T")
 FORMAT_NAME = "sparsemocap-database"
-GRAVITY = (0.0, -9.81, 0.0)
+#: written to the manifest: the gravity the accelerations were simulated with
+GRAVITY = tuple(float(g) for g in _SIMULATED_GRAVITY)
 
 #: array name → (dtype, trailing shape given S sites and J nodes)
 ARRAY_SPECS: dict[str, tuple[str, str]] = {

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-_DEFAULT_SENSORS = "lwrist,rwrist,lankle,rankle"
+from .. import _core
+
+#: the one default sensor list (sparsemocap::default_sensors(), C++)
+_DEFAULT_SENSORS = ",".join(_core.DEFAULT_SENSORS)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

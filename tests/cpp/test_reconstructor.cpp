@@ -1,0 +1,244 @@
+// sparsemocap::Reconstructor on a small synthetic motion (a MotionView over
+// in-memory arrays): config validation, replay of a clip, the gap rules,
+// concurrent-use detection. Its equality with the Python pipeline it
+// replaced is tested on real data in tests/python/test_reconstructor_parity.py.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "sparsemocap/errors.hpp"
+#include "sparsemocap/reconstructor.hpp"
+
+namespace sparsemocap {
+namespace {
+
+/// Two clips of 40 frames; a root and one child; sites "pelvis" (root, no
+/// offset) and "lwrist", "rwrist" (child). Every frame's readings differ.
+struct Synthetic {
+  static constexpr std::size_t kN = 80, kS = 3, kJ = 2;
+  std::vector<float> acc, free_acc, site_pos, site_ori, vel, height, yaw, rot, joints;
+  std::vector<std::int32_t> clips;
+  MotionView view;
+
+  Synthetic() {
+    for (std::size_t r = 0; r < kN; ++r) {
+      const double t = static_cast<double>(r);
+      clips.push_back(r < kN / 2 ? 0 : 1);
+      for (std::size_t s = 0; s < kS; ++s)
+        for (int c = 0; c < 3; ++c) {
+          const double phase = 0.37 * t + 1.3 * static_cast<double>(s) + 0.7 * c + (r < kN / 2 ? 0.0 : 0.5);
+          acc.push_back(static_cast<float>(3.0 * std::sin(phase) + (c == 1 ? 9.81 : 0.0)));
+          free_acc.push_back(static_cast<float>(std::cos(phase)));
+          site_pos.push_back(static_cast<float>(0.1 * static_cast<double>(s) + 0.01 * c));
+        }
+      const double a = 0.02 * t;  // root turns about +Y, child about +X
+      const float root_q[4] = {0.0f, static_cast<float>(std::sin(a / 2)), 0.0f, static_cast<float>(std::cos(a / 2))};
+      const float child_q[4] = {static_cast<float>(std::sin(a)), 0.0f, 0.0f, static_cast<float>(std::cos(a))};
+      for (std::size_t s = 0; s < kS; ++s) site_ori.insert(site_ori.end(), root_q, root_q + 4);
+      rot.insert(rot.end(), root_q, root_q + 4);
+      rot.insert(rot.end(), child_q, child_q + 4);
+      vel.insert(vel.end(), {0.5f, 0.0f, 0.0f});
+      height.push_back(1.0f);
+      yaw.push_back(0.1f);
+      joints.insert(joints.end(), {0.0f, 0.0f, 0.0f, 0.0f, 0.5f, static_cast<float>(0.01 * t)});
+    }
+    view.path = "synthetic";
+    view.fps = 30.0;
+    view.n_frames = kN;
+    view.node_names = {"root", "child"};
+    view.node_parents = {-1, 0};
+    view.node_offsets = {0, 0, 0, 0, 0.5, 0};
+    view.sites = {SiteInfo{"pelvis", "root", {0, 0, 0}, {0, 0, 0, 1}},
+                  SiteInfo{"lwrist", "child", {0, 0.2, 0}, {0, 0, 0, 1}},
+                  SiteInfo{"rwrist", "child", {0, 0.3, 0}, {0, 0, 0, 1}}};
+    view.accelerations = acc.data();
+    view.free_accelerations = free_acc.data();
+    view.site_positions = site_pos.data();
+    view.site_orientations = site_ori.data();
+    view.root_velocity = vel.data();
+    view.root_height = height.data();
+    view.root_yaw_rate = yaw.data();
+    view.rotations = rot.data();
+    view.joint_positions = joints.data();
+    view.clip_index = clips.data();
+  }
+
+  /// The readings of `sensors` (site indices) at row r.
+  std::vector<double> reading(std::size_t r, const std::vector<std::size_t>& sites) const {
+    std::vector<double> out;
+    for (std::size_t s : sites)
+      for (int c = 0; c < 3; ++c) out.push_back(acc[(r * kS + s) * 3 + static_cast<std::size_t>(c)]);
+    return out;
+  }
+};
+
+ReconstructorConfig small_config() {
+  ReconstructorConfig c;
+  c.sensors = {"lwrist", "rwrist"};
+  c.k = 8;
+  c.blend = 1;
+  c.smoothing = Smoothing::kNone;
+  return c;
+}
+
+std::string message_of(const ReconstructorConfig& c) {
+  try {
+    c.validate();
+  } catch (const ReconstructionError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(ReconstructorConfig, DefaultsAreValidAndBadFieldsAreNamed) {
+  const ReconstructorConfig defaults;
+  EXPECT_NO_THROW(defaults.validate());
+  EXPECT_EQ(defaults.k, 256u);
+  EXPECT_EQ(defaults.graph.max_step, 2u);
+  EXPECT_EQ(defaults.graph.n_paths, 16u);
+  EXPECT_EQ(defaults.sensors, default_sensors());
+  ReconstructorConfig c;
+  c.k = 0;
+  EXPECT_NE(message_of(c).find("ReconstructorConfig.k"), std::string::npos);
+  c = ReconstructorConfig{};
+  c.blend = 17;
+  EXPECT_NE(message_of(c).find("ReconstructorConfig.blend"), std::string::npos);
+  c = ReconstructorConfig{};
+  c.smoothing_alpha = 0.0;
+  EXPECT_NE(message_of(c).find("smoothing_alpha"), std::string::npos);
+  c = ReconstructorConfig{};
+  c.sensors = {"lwrist", "lwrist"};
+  EXPECT_NE(message_of(c).find("given twice"), std::string::npos);
+  c = ReconstructorConfig{};
+  c.solver.w_prior = -1.0;
+  EXPECT_NE(message_of(c).find("ReconstructorConfig.solver"), std::string::npos);
+  c = ReconstructorConfig{};
+  c.mode = PoseMode::kOptimise;
+  EXPECT_EQ(c.effective().blend, ReconstructorConfig::kOptimiseCandidates);
+  EXPECT_EQ(c.effective().graph.n_paths, ReconstructorConfig::kOptimiseCandidates);
+}
+
+TEST(Reconstructor, RefusesWhatTheDataCannotServe) {
+  const Synthetic d;
+  ReconstructorConfig c = small_config();
+  c.k = Synthetic::kN + 1;
+  EXPECT_THROW(Reconstructor(d.view, c), ReconstructionError);
+  c = small_config();
+  c.sensors = {"lwrist", "head"};
+  EXPECT_THROW(Reconstructor(d.view, c), ReconstructionError);
+}
+
+TEST(Reconstructor, ReplayingAClipFollowsIt) {
+  const Synthetic d;
+  Reconstructor rec(d.view, small_config());
+  const std::size_t start = Synthetic::kN / 2;
+  for (std::size_t t = 0; t < 30; ++t) {
+    const std::vector<double> r = d.reading(start + t, {1, 2});
+    const FramePose& p = rec.push(r.data());
+    ASSERT_EQ(p.rotations.size(), 4 * Synthetic::kJ);
+    if (t < 8) continue;  // the window fills
+    EXPECT_EQ(p.database_frames.at(0), static_cast<std::int64_t>(start + t));
+    EXPECT_EQ(p.cost, 0.0);
+    EXPECT_EQ(p.path_length, 8u);
+    // the child's rotation is the database's (select, one path, no smoothing)
+    for (int c = 0; c < 4; ++c)
+      EXPECT_NEAR(p.rotations[4 + static_cast<std::size_t>(c)], d.rot[((start + t) * 2 + 1) * 4 + static_cast<std::size_t>(c)],
+                  1e-7);
+    EXPECT_NEAR(p.joint_positions[5], d.joints[(start + t) * 6 + 5], 1e-7);
+    EXPECT_EQ(p.root_translation[1], 1.0);  // height
+  }
+  const ReconstructorStats st = rec.stats();
+  EXPECT_EQ(st.frames, 30u);
+  EXPECT_EQ(st.graph.frames, 30u);
+  rec.reset();
+  EXPECT_EQ(rec.stats().frames, 0u);
+}
+
+TEST(Reconstructor, HoldsShortGapsDropsLongOnesAndResumes) {
+  const Synthetic d;
+  ReconstructorConfig c = small_config();
+  c.max_gap = 2;
+  Reconstructor rec(d.view, c);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  std::size_t drops = 0;
+  for (std::size_t t = 0; t < 20; ++t) {
+    std::vector<double> r = d.reading(t, {1, 2});
+    if (t >= 5 && t < 10) r[3] = nan;  // rwrist missing for 5 frames
+    const FramePose& p = rec.push(r.data());
+    drops += p.dropped.size();
+    if (t < 7) {
+      EXPECT_EQ(p.sensors, (std::vector<std::size_t>{0, 1})) << t;  // held for 2 frames
+    } else if (t < 10) {
+      EXPECT_EQ(p.sensors, (std::vector<std::size_t>{0})) << t;
+    } else {
+      EXPECT_EQ(p.sensors, (std::vector<std::size_t>{0, 1})) << t;  // back
+    }
+    if (t == 7) {
+      ASSERT_EQ(p.dropped.size(), 1u);
+      EXPECT_EQ(p.dropped[0].sensor, 1u);
+      EXPECT_EQ(p.dropped[0].missing, 3u);
+    }
+  }
+  EXPECT_EQ(drops, 1u);
+  EXPECT_EQ(rec.stats().frames, 20u);
+}
+
+TEST(Reconstructor, NoSampleYetIsASensorError) {
+  const Synthetic d;
+  ReconstructorConfig c = small_config();
+  c.max_gap = 0;  // a missing sample drops its sensor at once
+  Reconstructor rec(d.view, c);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double r[6] = {nan, nan, nan, nan, nan, nan};
+  EXPECT_THROW(rec.push(r), SensorError);
+  const std::vector<double> good = d.reading(3, {1, 2});
+  const std::vector<double> before = rec.push(good.data()).rotations;
+  const FramePose& held = rec.push(r);  // nobody active: the previous pose, held
+  EXPECT_TRUE(held.held);
+  EXPECT_EQ(held.dropped.size(), 2u);
+  EXPECT_EQ(held.rotations, before);
+  EXPECT_EQ(rec.stats().frames, 1u);
+}
+
+TEST(Reconstructor, ConcurrentUseIsDetected) {
+  const Synthetic d;
+  Reconstructor rec(d.view, small_config());
+  const std::vector<double> readings = [&] {
+    std::vector<double> all;
+    for (std::size_t t = 0; t < 5; ++t) {
+      const std::vector<double> r = d.reading(t, {1, 2});
+      all.insert(all.end(), r.begin(), r.end());
+    }
+    return all;
+  }();
+  // a push while run() is in progress (here from its callback) is refused
+  EXPECT_THROW(rec.run(readings.data(), 5, std::nullopt,
+                       [&](std::size_t, const FramePose&) { rec.push(readings.data()); }),
+               ReconstructionError);
+  const RunResult out = rec.run(readings.data(), 5);  // usable afterwards
+  EXPECT_EQ(out.n_frames, 5u);
+  EXPECT_EQ(out.rotations.size(), 5 * Synthetic::kJ * 4);
+}
+
+TEST(Reconstructor, OptimiseModeGivesUnitQuaternions) {
+  const Synthetic d;
+  ReconstructorConfig c = small_config();
+  c.mode = PoseMode::kOptimise;
+  c.blend = 4;
+  Reconstructor rec(d.view, c);
+  for (std::size_t t = 0; t < 12; ++t) {
+    const std::vector<double> r = d.reading(t, {1, 2});
+    const FramePose& p = rec.push(r.data());
+    for (std::size_t j = 0; j < Synthetic::kJ; ++j) {
+      const double* q = p.rotations.data() + 4 * j;
+      EXPECT_NEAR(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3], 1.0, 1e-9);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace sparsemocap
