@@ -2,6 +2,7 @@
 // transition between two database frames (formulas in
 // cpp/include/sparsemocap/accel_reconstruction.hpp).
 #include "sparsemocap/accel_reconstruction.hpp"
+#include "sparsemocap/gravity.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -14,7 +15,7 @@
 namespace sparsemocap {
 namespace {
 
-constexpr double kGravityY = -9.81;
+constexpr double kGravityY = kGravity[1];  // gravity.hpp
 
 struct Vec3 {
   double x, y, z;

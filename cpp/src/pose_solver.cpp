@@ -1,6 +1,7 @@
 // Energy-minimisation pose synthesis (formulas in
 // cpp/include/sparsemocap/pose_solver.hpp).
 #include "sparsemocap/pose_solver.hpp"
+#include "sparsemocap/gravity.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -18,7 +19,7 @@ using kin::Mat3;
 using kin::Quat;
 using kin::Vec3;
 
-constexpr double kGravityY = -9.81;
+constexpr double kGravityY = kGravity[1];  // gravity.hpp
 /// Rotation (rad) below which a joint counts as identical in all candidates.
 constexpr double kFrozenAngle = 1e-7;
 /// Karcher-mean refinements after the chordal mean.

@@ -54,8 +54,9 @@ class InUse {
     bool expected = false;
     if (!flag_.compare_exchange_strong(expected, true, std::memory_order_acquire))
       throw ReconstructionError(
-          "Reconstructor: called from two threads at once; a Reconstructor is not thread-safe "
-          "(use one per stream, or serialise the calls)");
+          "Reconstructor: called while another call on the same instance is running (from another "
+          "thread, or from a run() callback); a Reconstructor is not thread-safe (use one per stream, "
+          "or serialise the calls)");
   }
   ~InUse() { flag_.store(false, std::memory_order_release); }
   InUse(const InUse&) = delete;
@@ -143,6 +144,12 @@ void MotionView::check() const {
   if (node_names.empty() || node_parents.size() != node_names.size() || node_offsets.size() != 3 * node_names.size())
     throw InvalidArgument(path + ": skeleton names, parents and offsets disagree in length");
   if (sites.empty()) throw InvalidArgument(path + ": no sensor sites");
+  for (int c = 0; c < 3; ++c)
+    if (std::fabs(gravity[static_cast<std::size_t>(c)] - kGravity[c]) > 1e-9)
+      throw ReconstructionError(path + ": the manifest's gravity (" + std::to_string(gravity[0]) + ", " +
+                                std::to_string(gravity[1]) + ", " + std::to_string(gravity[2]) +
+                                ") is not the (0, -9.81, 0) m/s^2 that the acceleration model and the pose "
+                                "solver use (cpp/include/sparsemocap/gravity.hpp)");
 }
 
 MotionView motion_view(const Database& db) {
@@ -154,6 +161,7 @@ MotionView motion_view(const Database& db) {
   v.node_parents.assign(db.node_parents().begin(), db.node_parents().end());
   for (const auto& o : db.node_offsets()) v.node_offsets.insert(v.node_offsets.end(), o.begin(), o.end());
   v.sites = db.sites();
+  v.gravity = db.gravity();
   v.accelerations = db.accelerations();
   v.free_accelerations = db.free_accelerations();
   v.site_positions = db.site_positions();

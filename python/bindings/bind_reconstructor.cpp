@@ -8,6 +8,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -133,7 +134,7 @@ std::unique_ptr<PyReconstructor> from_arrays(const std::string& path, double fps
                                              const std::vector<std::string>& node_names,
                                              const std::vector<std::int64_t>& node_parents, const py::object& node_offsets,
                                              const py::list& sites, const py::dict& arrays,
-                                             const ReconstructorConfig& config) {
+                                             const ReconstructorConfig& config, const std::array<double, 3>& gravity) {
   const char* who = "Reconstructor.from_arrays";
   auto out = std::make_unique<PyReconstructor>();
   out->database = py::none();
@@ -142,6 +143,7 @@ std::unique_ptr<PyReconstructor> from_arrays(const std::string& path, double fps
   v.fps = fps;
   v.node_names = node_names;
   v.node_parents = node_parents;
+  v.gravity = gravity;
   const auto J = static_cast<py::ssize_t>(node_names.size());
   const DoubleArray offsets = as_array<DoubleArray>(node_offsets, who, "node_offsets", {J, 3});
   v.node_offsets.assign(offsets.data(), offsets.data() + 3 * J);
@@ -335,6 +337,7 @@ validate() raises ReconstructionError naming the first bad field.
       .def("__copy__", [](const ReconstructorConfig& c) { return c; })
       .def("__deepcopy__", [](const ReconstructorConfig& c, const py::dict&) { return c; }, "memo"_a);
   m.attr("DEFAULT_SENSORS") = py::tuple(py::cast(default_sensors()));
+  m.attr("GRAVITY") = py::make_tuple(kGravity[0], kGravity[1], kGravity[2]);
 }
 
 }  // namespace
@@ -369,6 +372,7 @@ one instance raise ReconstructionError.
            "database"_a, "config"_a = ReconstructorConfig{})
       .def_static("from_arrays", &from_arrays, "path"_a, "fps"_a, "node_names"_a, "node_parents"_a, "node_offsets"_a,
                   "sites"_a, "arrays"_a, "config"_a = ReconstructorConfig{},
+                  "gravity"_a = std::array<double, 3>{kGravity[0], kGravity[1], kGravity[2]},
                   "A Reconstructor over in-memory database arrays (name -> array as in the format doc); sites "
                   "are (name, joint, offset[3], mount[4]).")
       .def("push", &push, "frame"_a, "Reconstruct one frame [S, 3] (NaN = missing sample).")

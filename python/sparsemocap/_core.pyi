@@ -284,6 +284,7 @@ class PoseSolver:
 # --- Reconstructor and its settings (bind_reconstructor.cpp) ---
 
 DEFAULT_SENSORS: tuple[str, ...]
+GRAVITY: tuple[float, float, float]
 
 class GraphConfig:
     """Settings of the neighbourhood graph (C++ defaults)."""
@@ -361,6 +362,7 @@ class Reconstructor:
         sites: list[tuple[str, str, object, object]],
         arrays: dict[str, npt.ArrayLike],
         config: ReconstructorConfig = ...,
+        gravity: tuple[float, float, float] = ...,
     ) -> Reconstructor: ...
     def push(self, frame: npt.ArrayLike) -> FrameTuple: ...
     def run(

@@ -218,6 +218,7 @@ def _make_core(db: MotionDatabase, cfg: ReconstructorConfig) -> _core.Reconstruc
         sites,
         arrays,
         cfg,
+        db.gravity,
     )
 
 

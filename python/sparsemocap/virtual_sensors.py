@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import _core
 from .errors import SensorError
 from .forward_kinematics import Pose, heading_rotation, motion_positions
 from .resample import resample_vectors
@@ -46,7 +47,7 @@ __all__ = [
 ]
 
 #: Gravity in the Y-up world, m/s².
-GRAVITY = np.array([0.0, -9.81, 0.0])
+GRAVITY = np.array(_core.GRAVITY)  # the one definition: cpp/include/sparsemocap/gravity.hpp
 #: Signal kinds: sensor-frame specific force, or heading-frame free acceleration.
 KINDS = ("specific_force", "free")
 #: Unit of every acceleration signal.

@@ -303,3 +303,12 @@ def test_in_memory_subset_database(db: MotionDatabase) -> None:
     expected = np.arange(c.start, c.start + c.length)
     assert np.array_equal(out.database_frames[8:], expected[8:])
     np.testing.assert_allclose(out.joint_positions[8:], sub.joint_positions[expected[8:]], atol=1e-6)
+
+
+def test_database_of_another_gravity_is_refused(db: MotionDatabase) -> None:
+    from sparsemocap.evaluation.experiments import subset_database
+
+    sub = subset_database(db, [0, 1])
+    sub.manifest = dict(sub.manifest, gravity=[0.0, -9.80665, 0.0])
+    with pytest.raises(ReconstructionError, match="gravity"):
+        Reconstructor(sub, SENSORS, k=16)

@@ -50,6 +50,7 @@
 
 #include "sparsemocap/database.hpp"
 #include "sparsemocap/graph.hpp"
+#include "sparsemocap/gravity.hpp"
 #include "sparsemocap/pose_solver.hpp"
 
 namespace sparsemocap {
@@ -108,6 +109,7 @@ struct MotionView {
   std::vector<std::int64_t> node_parents;  ///< [J]
   std::vector<double> node_offsets;        ///< [J*3] m
   std::vector<SiteInfo> sites;             ///< [S]
+  std::array<double, 3> gravity{kGravity[0], kGravity[1], kGravity[2]};  ///< the manifest's, m/s^2
   const float* accelerations = nullptr;       ///< [N,S,3] specific force, sensor frame
   const float* free_accelerations = nullptr;  ///< [N,S,3] heading frame
   const float* site_positions = nullptr;      ///< [N,S,3]
