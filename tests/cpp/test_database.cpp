@@ -242,6 +242,30 @@ TEST_F(DatabaseTest, OpensAndReadsEverything) {
   EXPECT_NE(db.manifest_json().find("sparsemocap-database"), std::string::npos);
 }
 
+TEST_F(DatabaseTest, GivesTheViewsTheGraphAndSolverNeed) {
+  const Database db = Database::open(db_->write());
+  const sparsemocap::KinematicsView v = db.kinematics_view();
+  EXPECT_EQ(v.n_frames, 5u);
+  EXPECT_EQ(v.n_sites, 7u);
+  EXPECT_EQ(v.clip_index, db.clip_index());
+  EXPECT_EQ(v.site_positions, db.site_positions());
+  EXPECT_EQ(v.site_orientations, db.site_orientations());
+  EXPECT_EQ(v.root_velocity, db.root_velocity());
+  EXPECT_EQ(v.root_height, db.root_height());
+  EXPECT_EQ(v.root_yaw_rate, db.root_yaw_rate());
+  EXPECT_FLOAT_EQ(v.fps, 30.0f);
+  EXPECT_TRUE(v.has_sensor_kinematics());
+  const sparsemocap::SkeletonKinematics all = db.skeleton_kinematics();
+  EXPECT_EQ(all.n_nodes(), 3u);
+  EXPECT_EQ(all.n_sites(), 7u);
+  const sparsemocap::SkeletonKinematics two = db.skeleton_kinematics({"head", "lwrist"});
+  ASSERT_EQ(two.n_sites(), 2u);
+  EXPECT_EQ(two.sites()[0].joint, db.node_index(db.sites()[db.site_index("head")].joint));
+  EXPECT_DOUBLE_EQ(two.offset(2).y, 0.2);
+  EXPECT_THROW(db.skeleton_kinematics({"nose"}), sparsemocap::InvalidArgument);
+  EXPECT_THROW(db.node_index("tail"), sparsemocap::InvalidArgument);
+}
+
 TEST_F(DatabaseTest, FeaturesPickSitesInOrder) {
   const Database db = Database::open(db_->write());
   const auto f = db.features({"head", "lwrist"});
