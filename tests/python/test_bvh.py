@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import re
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -655,17 +654,16 @@ def declared_frames(path: Path) -> int:
 
 
 @pytest.fixture(scope="module")
-def bandai1(bandai1_dir: Path) -> tuple[list[Path], list[Motion], float]:
+def bandai1(bandai1_dir: Path) -> tuple[list[Path], list[Motion]]:
     files = sorted((bandai1_dir / "data").glob("*.bvh"))
-    start = time.perf_counter()
     motions = [read_bvh(f) for f in files]
-    return files, motions, time.perf_counter() - start
+    return files, motions
 
 
-def test_bandai1_all_files_read(bandai1: tuple[list[Path], list[Motion], float]) -> None:
-    files, motions, seconds = bandai1
+def test_bandai1_all_files_read(bandai1: tuple[list[Path], list[Motion]]) -> None:
+    # (how fast they read is bench/'s business: no timed assertions in tests)
+    files, motions = bandai1
     assert len(files) == 174
-    assert seconds < 60, f"reading dataset-1 took {seconds:.1f} s"
     first = motions[0].skeleton
     for f, m in zip(files, motions):
         assert m.n_frames == declared_frames(f), f
@@ -680,8 +678,8 @@ def test_bandai1_all_files_read(bandai1: tuple[list[Path], list[Motion], float])
     assert set(first.rotation_orders) == {"ZXY", ""}
 
 
-def test_bandai1_body_is_plausible(bandai1: tuple[list[Path], list[Motion], float]) -> None:
-    _, motions, _ = bandai1
+def test_bandai1_body_is_plausible(bandai1: tuple[list[Path], list[Motion]]) -> None:
+    _, motions = bandai1
     for m in motions:
         sk = m.skeleton
         pos = fk(m.slice(0, 1))[0]
@@ -709,10 +707,8 @@ def test_bandai1_without_collapse_names_hips(bandai1_dir: Path) -> None:
     assert e.value.line == 6
 
 
-def test_bandai1_write_read_within_1mm(
-    tmp_path: Path, bandai1: tuple[list[Path], list[Motion], float]
-) -> None:
-    _, motions, _ = bandai1
+def test_bandai1_write_read_within_1mm(tmp_path: Path, bandai1: tuple[list[Path], list[Motion]]) -> None:
+    _, motions = bandai1
     for m in motions[::17] + [m for m in motions if m.name.endswith("walk_normal_002")]:
         write_bvh(m, tmp_path / "o.bvh")
         back = read_bvh(tmp_path / "o.bvh")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -572,7 +571,6 @@ def test_baselines_on_hdm05_leave_one_performer_out(hdm05_dir: Path, tmp_path: P
     The full three folds (bench/bench_baselines.py) give about 11 cm for the
     oracle and 24 cm for the nearest neighbour; see docs/evaluation.md.
     """
-    t0 = time.perf_counter()
     db = build_database([hdm05_dir], tmp_path / "without_bd", exclude_performers=["bd"], jobs=2)
     assert db.performers == ["bk", "dg"]
     tests = [f for f in discover([hdm05_dir]) if f.performer == "bd"][::3]
@@ -589,4 +587,3 @@ def test_baselines_on_hdm05_leave_one_performer_out(hdm05_dir: Path, tmp_path: P
     assert 7.0 < oracle.rms_cm < 14.0, oracle.rms_cm
     assert 18.0 < nn.rms_cm < 32.0, nn.rms_cm
     assert len(oracle.joint_names) == 30
-    assert time.perf_counter() - t0 < 120

@@ -242,14 +242,10 @@ def test_unwritable_metadata_is_refused(tmp_path: Path) -> None:
         write_recording(tmp_path / "r.csv", SensorSignals([0.0], np.zeros((1, 1, 3)), ("a-b",), 30.0))
 
 
-def test_large_recording_reads_quickly(tmp_path: Path) -> None:
-    import time
-
+def test_large_recording_round_trip(tmp_path: Path) -> None:
     sig = sample(n=6000, sites=("lwrist", "rwrist", "lankle", "rankle"))
     path = write_recording(tmp_path / "big.csv", sig)
-    t0 = time.perf_counter()
     back = read_recording(path)
-    assert time.perf_counter() - t0 < 5.0
     assert_same(back, sig)
 
 

@@ -5,6 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .. import _core
+
+#: the one default sensor list (sparsemocap::default_sensors(), C++)
+_DEFAULT_SENSORS = ",".join(_core.DEFAULT_SENSORS)
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -30,8 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--take", help="test take, a file name or stem (default: the performer's longest take)")
     p.add_argument(
         "--sensors",
-        default="lwrist,rwrist,lankle,rankle",
-        help="virtual sensors (default: lwrist,rwrist,lankle,rankle)",
+        default=_DEFAULT_SENSORS,
+        help=f"virtual sensors (default: {_DEFAULT_SENSORS})",
     )
     p.add_argument("--db", metavar="DIR", help="database folder to build or reuse (default: OUT/database)")
     p.add_argument("--jobs", "-j", type=int, default=2, help="processes for the build (default: 2)")

@@ -10,6 +10,11 @@ import sys
 import time
 from pathlib import Path
 
+from .. import _core
+
+#: the one default sensor list (sparsemocap::default_sensors(), C++)
+_DEFAULT_SENSORS = ",".join(_core.DEFAULT_SENSORS)
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from ..evaluation.experiments import EXPERIMENTS, PROTOCOL_NAMES
@@ -47,8 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--db", metavar="DB_DIR", help="motion database directory")
     p.add_argument(
         "--sensors",
-        default="lwrist,rwrist,lankle,rankle",
-        help="comma-separated sensor sites used as input (default: lwrist,rwrist,lankle,rankle)",
+        default=_DEFAULT_SENSORS,
+        help=f"comma-separated sensor sites used as input (default: {_DEFAULT_SENSORS})",
     )
     p.add_argument("--out", required=True, metavar="REPORT_DIR", help="directory for the report")
     p.add_argument(
@@ -202,7 +207,7 @@ _OPTIONS = (
     ("--scheduler", "scheduler"),
     ("--dask-local", "dask_local"),
 )
-_DEFAULTS = {"protocol": "lopo", "seed": 0, "sensors": "lwrist,rwrist,lankle,rankle"}
+_DEFAULTS = {"protocol": "lopo", "seed": 0, "sensors": _DEFAULT_SENSORS}
 
 
 def _command(args: argparse.Namespace) -> str:
