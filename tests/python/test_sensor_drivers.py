@@ -556,3 +556,13 @@ def test_false_header_with_a_long_length_does_not_hold_back_packets():
     # a genuinely torn packet still waits for its end
     torn = xsens_sample(2)[0]
     assert dec.feed(torn[:9], 0.0) == [] and len(dec.feed(torn[9:], 0.0)) == 1
+
+
+def test_witmotion_samples_of_one_read_are_spread_in_time():
+    dec = witmotion.WitMotionDecoder("w")
+    acc = witmotion.encode_packet(0x51, (0, 0, 2048, 0))
+    assert len(dec.feed(acc, 10.0)) == 1
+    out = dec.feed(acc * 3, 10.03)  # three samples in one read, 30 ms later
+    assert [s.time for s in out] == pytest.approx([10.01, 10.02, 10.03])
+    out = dec.feed(acc * 2, 15.0)  # after a silence: at most 20 ms apart
+    assert [s.time for s in out] == pytest.approx([14.98, 15.0])

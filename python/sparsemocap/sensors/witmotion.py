@@ -13,6 +13,10 @@ Protocol facts (WitMotion "WT901 / JY901 communication protocol" documents):
   ``FF AA 69 88 B5`` first; save with register 0x00 value 0; output rate is
   register 0x03 (RRATE codes below), baud register 0x04 (BAUD codes below).
 
+The protocol has no timestamp: samples decoded from one read are spread
+evenly over the time since the previous read (at most 20 ms apart), the last
+one at the read's host time.
+
 A sample is emitted for every acceleration packet, carrying the latest angular
 rate and orientation packets received before it (the device sends them in
 one burst per output cycle, acceleration first, so they are at most one cycle
@@ -69,6 +73,7 @@ _REG_SAVE, _REG_RATE, _REG_BAUD = 0x00, 0x03, 0x04
 _ACC_SCALE = 16.0 * G_STANDARD / 32768.0
 _GYRO_SCALE = math.radians(2000.0) / 32768.0
 _ANGLE_SCALE = 180.0 / 32768.0
+_MAX_SPREAD = 0.02  # s between samples spread over a read: the slowest rate worth body tracking, 50 Hz
 
 
 def command(register: int, value: int) -> bytes:
@@ -97,9 +102,23 @@ class WitMotionDecoder(FramedDecoder):
 
     def __init__(self, device: str = "witmotion") -> None:
         super().__init__(device)
+        self._last_host: float | None = None
         self._gyro: np.ndarray | None = None
         self._quat: np.ndarray | None = None
         self._angle_quat: np.ndarray | None = None
+
+    def feed(self, data: bytes, host_time: float) -> list[Sample]:
+        """As :meth:`FramedDecoder.feed`; samples that arrived in one read are spread evenly
+        over the time since the previous read (the protocol has no timestamp), the last at
+        ``host_time``."""
+        out = super().feed(data, host_time)
+        if len(out) > 1 and self._last_host is not None:
+            step = min(max(host_time - self._last_host, 0.0) / len(out), _MAX_SPREAD)
+            for i, sample in enumerate(out):
+                sample.time = host_time - (len(out) - 1 - i) * step
+        if out:
+            self._last_host = host_time
+        return out
 
     def _frame(self, buf: bytearray, start: int) -> int:
         if len(buf) - start < PACKET_LEN:
