@@ -431,3 +431,43 @@ def test_rig_slow_consumer_skips_with_max_lag(tmp_path: Path, ptys) -> None:
     assert rig.skipped_frames >= 10
     assert seen == sorted(seen) and len(seen) + rig.skipped_frames >= 44
     assert seen[3] - seen[2] > 1
+
+
+def test_record_ctrl_c_keeps_every_row(tmp_path: Path, ptys) -> None:
+    """SIGINT (Ctrl-C) ends a recording cleanly: exit 0, every row already written is readable."""
+    import signal
+    import subprocess
+    import sys
+
+    from sparsemocap.recording import read_recording
+
+    dev = ptys()
+    config = _toml(tmp_path, f'[sensor.lwrist]\ndriver = "bno08x"\nport = "{dev.path}"\n')
+    out = tmp_path / "rec.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sparsemocap", "record", "-c", str(config), "-o", str(out), "-q"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    player = StreamingDevice(dev, "bno08x", np.tile(ACCEL["bno08x"], (6000, 1)), 100.0)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # wait until the recorder has opened the port and written rows
+            if out.exists() and out.read_text().count("\n") > 20:
+                break
+            time.sleep(0.1)
+        player.start()
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=30)[1]
+    finally:
+        player.stop()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "(interrupted)" in err
+    sig = read_recording(out)
+    assert sig.n_frames > 20
+    got = np.isfinite(sig.values[:, 0, 0])
+    assert got.sum() >= 10  # the second of data before Ctrl-C is in the file
+    np.testing.assert_allclose(sig.values[got, 0], np.tile(ACCEL["bno08x"], (got.sum(), 1)), atol=0.01)
