@@ -17,3 +17,8 @@ target_compile_features(sparsemocap_core PUBLIC cxx_std_17)
 find_package(Threads REQUIRED)
 target_link_libraries(sparsemocap_core PUBLIC Threads::Threads)
 sparsemocap_set_warnings(sparsemocap_core)
+# knn.cpp: a row's distance must be the same float in every code path (SIMD
+# leaf scan, seeds, brute force), so no fused multiply-add (knn.hpp).
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set_source_files_properties(knn.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+endif()

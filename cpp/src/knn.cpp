@@ -1,207 +1,624 @@
-// Exact k-NN with nanoflann's k-d tree, a metric of our own (arithmetic fixed
-// as documented in knn.hpp) and a result set of our own that makes ties
-// deterministic.
+// Exact k-NN: a k-d tree of our own over float32 rows (arithmetic and tie
+// order as documented in knn.hpp).
 //
-// Why a result set of our own: nanoflann's KNNResultSet keeps the first k
-// points it meets in tree order, and its leaf loop only admits a point whose
-// distance is strictly below the current k-th one, so among rows at equal
-// distance across the k-th boundary the survivors depend on the tree layout.
-// RankedResultSet keeps the k smallest (float distance, row index) pairs in a
-// bounded max-heap and reports to the tree, as its "worst distance", a
-// squared bound that is slightly larger than any squared distance that rounds
-// to the current k-th float distance. Every point that could still enter the
-// top k by (distance, index) is therefore visited and compared exactly, and
-// the result equals a brute-force scan.
+// Layout. The rows are permuted into tree order (every node owns a contiguous
+// range of positions) and stored in blocks of kLanes rows, column-major inside
+// a block: block b holds value (row b*kLanes + j, column c) at
+// [(b*dim + c)*kLanes + j]. A leaf's distances are then computed kLanes at a
+// time with one multiply and one add per column and lane (the compiler turns
+// the lane loop into SIMD), summed per row in column order, so the same row
+// gives the same float in every code path (leaf scan, seeds, brute force).
+// Splits put a multiple of kLanes rows into the left child, so leaves start at
+// block boundaries and only the very last block has padding.
+//
+// Search. Depth first, nearer child first, with nanoflann's incremental
+// squared distance from the query to each cell (per-dimension offsets in
+// double). The result set is a bounded max-heap of (distance, row) packed into
+// one 64-bit key, so comparing two hits is one integer comparison and the order
+// is total: the k smallest keys are exactly brute force's first k hits. Cells
+// and rows are pruned against a bound slightly above the squared k-th
+// distance (see Thresholds) so that every row that could still enter is
+// compared exactly.
+//
+// Warm start. Seed rows (e.g. the previous frame's hits) are scored first
+// and fill the heap, so the search starts with a tight bound; a seed met again
+// in the tree is skipped (it is already in the heap, or was evicted by k better
+// rows and cannot re-enter). The result is the same set of k keys.
 #include "sparsemocap/knn.hpp"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 #include <exception>
 #include <limits>
 #include <mutex>
+#include <numeric>
 #include <sstream>
 #include <string>
 #include <system_error>
 #include <thread>
 #include <utility>
 
-#include "nanoflann_compat.hpp"
 #include "sparsemocap/errors.hpp"
+
+// The distance of a row must not depend on how the compiler schedules it:
+// no fused multiply-add anywhere in this file (GCC: -ffp-contract=off is
+// also set for this file in cpp/src/CMakeLists.txt).
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#endif
 
 namespace sparsemocap {
 namespace {
 
-namespace nf = detail::nf;
-using nf::RowIndex;
+using RowIndex = std::uint32_t;
+constexpr std::size_t kLanes = 8;  // rows per block: two SSE or one AVX register of floats
 
-/// Dataset adaptor over the owned, scaled rows.
-struct RowSource {
-  const float* data = nullptr;
-  std::size_t n = 0;
-  std::size_t dim = 0;
+// ---------------------------------------------------------------- keys
 
-  const float* row(std::size_t i) const { return data + i * dim; }
-  std::size_t kdtree_get_point_count() const { return n; }
-  float kdtree_get_pt(std::size_t i, std::size_t d) const { return data[i * dim + d]; }
-  template <class BBox>
-  bool kdtree_get_bbox(BBox&) const {
-    return false;
-  }
-};
+/// A hit packed as one integer: the float distance's bits (>= 0, so its bit
+/// pattern orders like the value) above the row index. Ordering by key is
+/// ordering by (distance, index).
+using Key = std::uint64_t;
 
-/// Squared Euclidean distance, accumulated in double in column order.
-double squared_distance(const float* a, const float* b, std::size_t dim) {
-  double acc = 0.0;
-  for (std::size_t i = 0; i < dim; ++i) {
-    const double d = static_cast<double>(a[i]) - static_cast<double>(b[i]);
-    acc += d * d;
-  }
-  return acc;
+inline std::uint32_t float_bits(float f) {
+  std::uint32_t u;
+  std::memcpy(&u, &f, sizeof u);
+  return u;
 }
-
-/// nanoflann metric concept: ElementType, DistanceType, evalMetric, accum_dist.
-struct SquaredL2 {
-  using ElementType = float;
-  using DistanceType = double;
-
-  const RowSource& source;
-  explicit SquaredL2(const RowSource& s) : source(s) {}
-
-  // The optional fourth argument is passed by some nanoflann versions.
-  DistanceType evalMetric(const float* a, RowIndex b, std::size_t size,
-                          DistanceType /*worst*/ = -1) const {
-    return squared_distance(a, source.row(b), size);
-  }
-  template <class U, class V>
-  DistanceType accum_dist(const U a, const V b, std::size_t) const {
-    const double d = static_cast<double>(a) - static_cast<double>(b);
-    return d * d;
-  }
-};
-
-/// The reported distance of a squared distance.
-inline float to_distance(double d2) { return static_cast<float>(std::sqrt(d2)); }
-
-struct Entry {
-  float key;
-  RowIndex index;
-};
-inline bool ranks_before(const Entry& a, const Entry& b) {
-  return a.key < b.key || (a.key == b.key && a.index < b.index);
+inline float bits_float(std::uint32_t u) {
+  float f;
+  std::memcpy(&f, &u, sizeof f);
+  return f;
 }
+inline Key make_key(float distance, RowIndex row) {
+  return (static_cast<Key>(float_bits(distance)) << 32) | row;
+}
+inline float key_distance(Key key) { return bits_float(static_cast<std::uint32_t>(key >> 32)); }
+inline RowIndex key_row(Key key) { return static_cast<RowIndex>(key & 0xffffffffu); }
 
-/// k best (distance, index) pairs; see the file comment.
-class RankedResultSet {
+// ---------------------------------------------------------------- heap
+
+/// Bounded max-heap of keys; the root is the current k-th hit.
+class KeyHeap {
  public:
-  using DistanceType = double;
-  using IndexType = RowIndex;
-  using CountType = std::size_t;
-
-  RankedResultSet(std::size_t k, std::vector<Entry>& heap) : k_(k), heap_(heap) {
-    heap_.clear();
-    heap_.reserve(k);
+  void reset(std::size_t k) {
+    k_ = k;
+    v_.clear();
+    v_.reserve(k);
   }
+  std::size_t size() const { return v_.size(); }
+  bool full() const { return v_.size() == k_; }
+  Key top() const { return v_.front(); }
 
-  std::size_t size() const { return heap_.size(); }
-  bool empty() const { return heap_.empty(); }
-  bool full() const { return heap_.size() == k_; }
-
-  bool addPoint(double d2, RowIndex index) {
-    // The leaf loop compares with the bound of the leaf's start; the bound
-    // may have shrunk since. Beyond it the point cannot enter (no sqrt needed).
-    if (d2 > bound_) return true;
-    const Entry e{to_distance(d2), index};
-    if (heap_.size() < k_) {
-      heap_.push_back(e);
-      std::push_heap(heap_.begin(), heap_.end(), ranks_before);
-      if (full()) update_bound();
-    } else if (ranks_before(e, heap_.front())) {
-      std::pop_heap(heap_.begin(), heap_.end(), ranks_before);
-      heap_.back() = e;
-      std::push_heap(heap_.begin(), heap_.end(), ranks_before);
-      update_bound();
+  void push(Key key) {  // only while not full
+    v_.push_back(key);
+    std::size_t i = v_.size() - 1;
+    while (i > 0) {
+      const std::size_t parent = (i - 1) / 2;
+      if (v_[parent] >= key) break;
+      v_[i] = v_[parent];
+      i = parent;
     }
-    return true;  // never stop the search early
+    v_[i] = key;
   }
 
-  double worstDist() const { return full() ? bound_ : std::numeric_limits<double>::max(); }
+  void replace_top(Key key) {  // key < top(), heap full
+    const std::size_t n = v_.size();
+    std::size_t i = 0;
+    for (;;) {
+      std::size_t child = 2 * i + 1;
+      if (child >= n) break;
+      if (child + 1 < n && v_[child + 1] > v_[child]) ++child;
+      if (v_[child] <= key) break;
+      v_[i] = v_[child];
+      i = child;
+    }
+    v_[i] = key;
+  }
 
-  /// Sort into ascending (distance, index) order. Idempotent. nanoflann
-  /// >= 1.5.5 calls it at the end of findNeighbors when the search
-  /// parameters ask for sorted results; we call it ourselves in any case.
-  void sort() { std::sort(heap_.begin(), heap_.end(), ranks_before); }
+  /// The keys in ascending order (destroys the heap property).
+  const std::vector<Key>& sorted() {
+    std::sort(v_.begin(), v_.end());
+    return v_;
+  }
 
  private:
-  void update_bound() {
-    // A squared distance whose float square root equals key is below the
-    // square of the next float; the factor covers the rounding of the tree's
-    // incremental lower bounds (relative error ~1e-15 in double).
-    const float key = heap_.front().key;
-    const double next = static_cast<double>(std::nextafter(key, std::numeric_limits<float>::infinity()));
-    bound_ = next * next * (1.0 + 1e-9);
-  }
-
-  std::size_t k_;
-  std::vector<Entry>& heap_;
-  double bound_ = std::numeric_limits<double>::max();
+  std::size_t k_ = 0;
+  std::vector<Key> v_;
 };
 
-using Index = nf::KdIndex<SquaredL2, RowSource>;
+// ---------------------------------------------------------------- tree
+
+struct Node {
+  std::uint32_t begin = 0, end = 0;  // rows [begin, end) in tree order
+  std::int32_t dim = -1;             // split column; -1 for a leaf
+  std::uint32_t right = 0;           // inner: right child (the left child is this + 1); leaf: leaf number
+  float lo = 0, hi = 0;              // left child's max and right child's min in column dim
+};
 
 std::string describe_value(float v) {
   if (std::isnan(v)) return "NaN";
   return v > 0 ? "+inf" : "-inf";
 }
 
+// ---------------------------------------------------------------- kernel
+
+// The block kernel: squared distances of the kLanes rows of one block to the
+// query, summed per row over the columns in order, in float. With GCC/Clang
+// vector extensions (SSE2, NEON, ...): two 4-float registers per column;
+// elsewhere the same operations lane by lane (identical results: IEEE
+// arithmetic per lane, no FMA).
+#if defined(__GNUC__) || defined(__clang__)
+#define SPARSEMOCAP_KNN_VECTOR 1
+typedef float F4 __attribute__((vector_size(16)));
+typedef std::int32_t I4 __attribute__((vector_size(16)));
+static_assert(kLanes == 8, "the vector kernel handles blocks of two F4");
+
+/// The query, each column broadcast to a register.
+using QueryRegs = std::vector<F4>;
+inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) {
+  out.resize(dim);
+  for (std::size_t c = 0; c < dim; ++c) out[c] = F4{q[c], q[c], q[c], q[c]};
+}
+
+/// Squared distance from a point to a box, both padded to whole registers
+/// (padding: box -inf..+inf, so it adds 0). A lower bound for pruning only.
+inline float box_distance(const float* q, const float* lo, const float* hi, std::size_t padded_dim) {
+  F4 acc = {0, 0, 0, 0};
+  const F4 zero = {0, 0, 0, 0};
+  for (std::size_t c = 0; c < padded_dim; c += 4) {
+    F4 qc, l, h;
+    std::memcpy(&qc, q + c, sizeof qc);
+    std::memcpy(&l, lo + c, sizeof l);
+    std::memcpy(&h, hi + c, sizeof h);
+    const F4 below = l - qc;
+    const F4 above = qc - h;
+    F4 gap = below > above ? below : above;
+    gap = gap > zero ? gap : zero;
+    acc += gap * gap;
+  }
+  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
+}
+
+/// Distances into d2[0..kLanes); returns whether any is <= limit.
+template <std::size_t D>
+inline bool block_distances(const float* block, const F4* qv, std::size_t dim, float limit, float* d2) {
+  const std::size_t n = D ? D : dim;
+  F4 a0 = {0, 0, 0, 0}, a1 = {0, 0, 0, 0};
+  for (std::size_t c = 0; c < n; ++c) {
+    F4 x0, x1;
+    std::memcpy(&x0, block + c * kLanes, sizeof x0);
+    std::memcpy(&x1, block + c * kLanes + 4, sizeof x1);
+    const F4 t0 = x0 - qv[c];
+    const F4 t1 = x1 - qv[c];
+    const F4 s0 = t0 * t0;
+    const F4 s1 = t1 * t1;
+    a0 += s0;
+    a1 += s1;
+  }
+  std::memcpy(d2, &a0, sizeof a0);
+  std::memcpy(d2 + 4, &a1, sizeof a1);
+  const F4 lim = {limit, limit, limit, limit};
+  const I4 pass = (a0 <= lim) | (a1 <= lim);
+  std::uint64_t bits[2];
+  std::memcpy(bits, &pass, sizeof bits);
+  return (bits[0] | bits[1]) != 0;
+}
+#else
+inline float box_distance(const float* q, const float* lo, const float* hi, std::size_t padded_dim) {
+  float acc = 0.0f;
+  for (std::size_t c = 0; c < padded_dim; ++c) {
+    const float gap = std::max(0.0f, std::max(lo[c] - q[c], q[c] - hi[c]));
+    acc += gap * gap;
+  }
+  return acc;
+}
+
+using QueryRegs = std::vector<float>;
+inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) { out.assign(q, q + dim); }
+
+template <std::size_t D>
+inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2) {
+  const std::size_t n = D ? D : dim;
+  float acc[kLanes] = {};
+  for (std::size_t c = 0; c < n; ++c) {
+    for (std::size_t j = 0; j < kLanes; ++j) {
+      const float t = block[c * kLanes + j] - qv[c];
+      const float sq = t * t;
+      acc[j] += sq;
+    }
+  }
+  bool any = false;
+  for (std::size_t j = 0; j < kLanes; ++j) {
+    d2[j] = acc[j];
+    any |= acc[j] <= limit;
+  }
+  return any;
+}
+#endif
+
 }  // namespace
 
+/// Scratch of one search (reused across queries to avoid allocation).
+struct SearchScratch {
+  KeyHeap heap;
+  std::vector<float> query;       // scaled query, zero-padded to padded_dim
+  QueryRegs qregs;                // the scaled query, broadcast for the block kernel
+  std::vector<double> offsets;    // per-dimension squared distance to the current cell
+  std::vector<RowIndex> seeds;    // sorted seed rows (tree positions)
+  std::vector<float> seed_block;  // kLanes gathered seed rows, block layout
+};
+
 struct KdTree::Impl {
-  std::vector<float> data;     // scaled rows, [n, dim]
-  std::vector<float> weights;  // per dimension
-  std::vector<float> scale;    // sqrt(weights), per dimension
+  std::size_t n = 0;
+  std::size_t dim = 0;
   std::size_t leaf_size = 0;
-  RowSource source;
-  std::unique_ptr<Index> index;
+  std::vector<float> weights;       // per dimension
+  std::vector<float> scale;         // sqrt(weights), per dimension
+  std::vector<float> blocks;        // scaled rows in tree order, block layout (see file comment)
+  std::vector<RowIndex> row_of;     // tree position -> original row
+  std::vector<RowIndex> position;   // original row -> tree position
+  std::vector<Node> nodes;          // preorder; nodes[0] is the root
+  std::vector<float> box_lo, box_hi;  // bounding box of all rows
+  std::size_t padded_dim = 0;         // dim rounded up to a multiple of 4
+  std::vector<float> leaf_box;        // per leaf: padded_dim lows, then padded_dim highs of its rows
 
-  // Scale and check one query into `out` (dim floats).
-  void prepare(const float* q, float* out, std::size_t query_row, bool batch) const {
-    for (std::size_t c = 0; c < source.dim; ++c) {
-      if (!std::isfinite(q[c])) {
-        std::ostringstream msg;
-        msg << "KdTree query";
-        if (batch) msg << " row " << query_row;
-        msg << " has " << describe_value(q[c]) << " in column " << c
-            << "; queries must be finite";
-        throw InvalidArgument(msg.str());
-      }
-      out[c] = q[c] * scale[c];
-      if (!std::isfinite(out[c])) {
-        std::ostringstream msg;
-        msg << "KdTree query";
-        if (batch) msg << " row " << query_row;
-        msg << " column " << c << " overflows float32 after weighting";
-        throw InvalidArgument(msg.str());
-      }
-    }
+  float value(std::size_t pos, std::size_t c) const {
+    return blocks[((pos / kLanes) * dim + c) * kLanes + pos % kLanes];
   }
 
-  void check_k(std::size_t k) const {
-    if (k == 0) throw InvalidArgument("KdTree query: k must be at least 1");
-    if (k > source.n) {
-      throw InvalidArgument("KdTree query: k = " + std::to_string(k) +
-                            " is larger than the database (" + std::to_string(source.n) +
-                            " rows)");
-    }
-  }
+  void build(const std::vector<float>& rows);
+  void prepare(const float* q, float* out, std::size_t query_row, bool batch) const;
+  void check_k(std::size_t k) const;
+  void search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds) const;
+};
 
-  // Search one prepared (scaled) query; leaves the sorted hits in heap.
-  void search(const float* scaled, std::size_t k, std::vector<Entry>& heap) const {
-    RankedResultSet result(k, heap);
-    index->findNeighbors(result, scaled, nf::exact_search());
-    result.sort();
+namespace {
+
+// ---------------------------------------------------------------- build
+
+struct Builder {
+  const std::vector<float>& rows;  // scaled, row-major, original order
+  std::size_t dim;
+  std::size_t leaf_size;
+  std::vector<RowIndex>& order;  // tree position -> original row (permuted in place)
+  std::vector<Node>& nodes;
+
+  float at(RowIndex r, std::size_t c) const { return rows[static_cast<std::size_t>(r) * dim + c]; }
+
+  std::uint32_t make(std::size_t begin, std::size_t end) {
+    const auto id = static_cast<std::uint32_t>(nodes.size());
+    nodes.emplace_back();
+    nodes[id].begin = static_cast<std::uint32_t>(begin);
+    nodes[id].end = static_cast<std::uint32_t>(end);
+    const std::size_t count = end - begin;
+    if (count <= leaf_size) return id;
+    // Split the widest side of the rows' bounding box at its middle (cells
+    // stay fat on rows that lie near a low-dimensional manifold), with the
+    // left child rounded to whole blocks when leaves are at least a block
+    // (leaves then start on block boundaries), and kept within [1/8, 7/8] of
+    // the rows so the depth stays logarithmic.
+    std::size_t c = 0;
+    float best_span = -1.0f, mid_value = 0.0f;
+    for (std::size_t col = 0; col < dim; ++col) {
+      float lo = at(order[begin], col), hi = lo;
+      for (std::size_t i = begin + 1; i < end; ++i) {
+        const float v = at(order[i], col);
+        lo = std::min(lo, v);
+        hi = std::max(hi, v);
+      }
+      if (hi - lo > best_span) {
+        best_span = hi - lo;
+        c = col;
+        mid_value = lo + 0.5f * (hi - lo);
+      }
+    }
+    std::size_t below = 0;
+    for (std::size_t i = begin; i < end; ++i) below += at(order[i], c) < mid_value;
+    std::size_t half = std::clamp(below, count / 8, count - count / 8);
+    if (leaf_size >= kLanes) half = (half + kLanes / 2) / kLanes * kLanes;
+    half = std::clamp<std::size_t>(half, leaf_size >= kLanes ? kLanes : 1, count - 1);
+    const auto mid = order.begin() + static_cast<std::ptrdiff_t>(begin + half);
+    std::nth_element(order.begin() + static_cast<std::ptrdiff_t>(begin), mid,
+                     order.begin() + static_cast<std::ptrdiff_t>(end),
+                     [&](RowIndex a, RowIndex b) { return at(a, c) < at(b, c); });
+    float lo = at(order[begin], c);
+    for (std::size_t i = begin + 1; i < begin + half; ++i) lo = std::max(lo, at(order[i], c));
+    float hi = at(order[begin + half], c);
+    for (std::size_t i = begin + half + 1; i < end; ++i) hi = std::min(hi, at(order[i], c));
+    make(begin, begin + half);
+    const std::uint32_t right = make(begin + half, end);
+    Node& node = nodes[id];
+    node.dim = static_cast<std::int32_t>(c);
+    node.lo = lo;
+    node.hi = hi;
+    node.right = right;
+    return id;
   }
 };
+
+// ---------------------------------------------------------------- search
+
+/// Thresholds derived from the current k-th hit. A row whose float squared
+/// distance d2 has sqrt(d2) <= kth satisfies d2 < next(kth)^2, next() being the
+/// next float up: `row` is a float at or above that square. `cell` bounds
+/// cells: a cell's computed lower bound may exceed a member row's computed
+/// squared distance by the rounding of both (relative (dim + 3) 2^-24 for the
+/// float sum, ~1e-15 for the double bound), covered by the factor.
+struct Thresholds {
+  float row = std::numeric_limits<float>::infinity();
+  double cell = std::numeric_limits<double>::infinity();
+
+  void update(Key kth, double slack) {
+    const float kth_distance = key_distance(kth);
+    if (!(kth_distance < std::numeric_limits<float>::infinity())) return;  // overflowed: keep +inf
+    const double next = next_up(kth_distance);
+    const double sq = next * next;
+    const float sq_float = static_cast<float>(sq);
+    row = sq_float < std::numeric_limits<float>::infinity() ? next_up(sq_float) : sq_float;
+    cell = sq * slack;
+  }
+
+ private:
+  // The next float above a finite f >= 0 (its bit pattern + 1).
+  static float next_up(float f) { return bits_float(float_bits(f) + 1); }
+};
+
+template <std::size_t D>
+class Searcher {
+ public:
+  Searcher(const KdTree::Impl& tree, SearchScratch& s, bool seeded)
+      : t_(tree), s_(s), q_(s.query.data()), qv_(s.qregs.data()), off_(s.offsets.data()), seeded_(seeded),
+        slack_(1.0 + static_cast<double>(tree.dim + 8) * std::ldexp(1.0, -22)) {
+    if (s_.heap.full()) th_.update(s_.heap.top(), slack_);
+  }
+
+  void run() {
+    const std::size_t dim = t_.dim;
+    double start = 0.0;
+    for (std::size_t c = 0; c < dim; ++c) {
+      const double v = q_[c];
+      double d = 0.0;
+      if (v < t_.box_lo[c]) d = t_.box_lo[c] - v;
+      if (v > t_.box_hi[c]) d = v - t_.box_hi[c];
+      off_[c] = d * d;
+      start += off_[c];
+    }
+    visit(0, start);
+  }
+
+  /// Offer row `pos` (tree order) with squared distance d2 (already <= th_.row).
+  void offer(float d2, std::size_t pos) {
+    const Key key = make_key(std::sqrt(d2), t_.row_of[pos]);
+    KeyHeap& heap = s_.heap;
+    if (!heap.full()) {
+      if (seeded_ && is_seed(static_cast<RowIndex>(pos))) return;
+      heap.push(key);
+      if (heap.full()) th_.update(heap.top(), slack_);
+    } else if (key < heap.top()) {
+      if (seeded_ && is_seed(static_cast<RowIndex>(pos))) return;
+      heap.replace_top(key);
+      th_.update(heap.top(), slack_);
+    }
+  }
+
+ private:
+  bool is_seed(RowIndex pos) const { return std::binary_search(s_.seeds.begin(), s_.seeds.end(), pos); }
+
+  void scan(const Node& leaf) {
+    const std::size_t dim = t_.dim;
+    // The leaf's bounding box is a much tighter bound than its cell on rows
+    // that lie near a low-dimensional manifold.
+    const float* lo = t_.leaf_box.data() + static_cast<std::size_t>(leaf.right) * 2 * t_.padded_dim;
+    if (static_cast<double>(box_distance(s_.query.data(), lo, lo + t_.padded_dim, t_.padded_dim)) > th_.cell) return;
+    float d2[kLanes];
+    const std::size_t first_block = leaf.begin / kLanes;
+    const std::size_t last_block = (leaf.end - 1) / kLanes;
+    for (std::size_t b = first_block; b <= last_block; ++b) {
+      if (!block_distances<D>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2)) continue;
+      const std::size_t base = b * kLanes;
+      const std::size_t j0 = std::max<std::size_t>(leaf.begin, base) - base;
+      const std::size_t j1 = std::min<std::size_t>(leaf.end, base + kLanes) - base;
+      for (std::size_t j = j0; j < j1; ++j) {
+        if (d2[j] <= th_.row) offer(d2[j], base + j);
+      }
+    }
+  }
+
+  void visit(std::uint32_t id, double mindist) {
+    const Node& node = t_.nodes[id];
+    if (node.dim < 0) {
+      scan(node);
+      return;
+    }
+    const auto c = static_cast<std::size_t>(node.dim);
+    const double v = q_[c];
+    const double to_lo = v - node.lo;  // > 0: the query is above the left child
+    const double to_hi = v - node.hi;  // < 0: the query is below the right child
+    std::uint32_t near_child, far_child;
+    double cut;
+    if (to_lo + to_hi < 0) {
+      near_child = id + 1;
+      far_child = node.right;
+      cut = to_hi * to_hi;
+    } else {
+      near_child = node.right;
+      far_child = id + 1;
+      cut = to_lo * to_lo;
+    }
+    visit(near_child, mindist);
+    const double saved = off_[c];
+    const double far_dist = mindist + cut - saved;
+    if (far_dist <= th_.cell) {
+      off_[c] = cut;
+      visit(far_child, far_dist);
+      off_[c] = saved;
+    }
+  }
+
+  const KdTree::Impl& t_;
+  SearchScratch& s_;
+  const float* q_;
+  const QueryRegs::value_type* qv_;
+  double* off_;
+  bool seeded_;
+  double slack_;
+  Thresholds th_;
+};
+
+template <std::size_t D>
+void run_search(const KdTree::Impl& tree, SearchScratch& s, bool seeded) {
+  Searcher<D>(tree, s, seeded).run();
+}
+
+/// Score the seeds (tree positions, sorted, unique) into the heap, through the
+/// same block kernel as the leaves.
+template <std::size_t D>
+void score_seeds(const KdTree::Impl& t, SearchScratch& s) {
+  const std::size_t dim = t.dim;
+  s.seed_block.assign(dim * kLanes, 0.0f);
+  float d2[kLanes];
+  const std::vector<RowIndex>& seeds = s.seeds;
+  for (std::size_t i = 0; i < seeds.size(); i += kLanes) {
+    const std::size_t m = std::min(kLanes, seeds.size() - i);
+    for (std::size_t j = 0; j < m; ++j) {
+      for (std::size_t c = 0; c < dim; ++c) s.seed_block[c * kLanes + j] = t.value(seeds[i + j], c);
+    }
+    block_distances<D>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2);
+    for (std::size_t j = 0; j < m; ++j) {
+      const Key key = make_key(std::sqrt(d2[j]), t.row_of[seeds[i + j]]);
+      if (!s.heap.full()) {
+        s.heap.push(key);
+      } else if (key < s.heap.top()) {
+        s.heap.replace_top(key);
+      }
+    }
+  }
+}
+
+template <std::size_t D>
+void search_dim(const KdTree::Impl& t, SearchScratch& s, bool seeded) {
+  if (seeded) score_seeds<D>(t, s);
+  run_search<D>(t, s, seeded);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- Impl
+
+void KdTree::Impl::build(const std::vector<float>& rows) {
+  std::vector<RowIndex> order(n);
+  std::iota(order.begin(), order.end(), RowIndex{0});
+  nodes.clear();
+  nodes.reserve(2 * (n / std::max<std::size_t>(1, leaf_size / 2) + 1));
+  Builder{rows, dim, leaf_size, order, nodes}.make(0, n);
+
+  const std::size_t n_blocks = (n + kLanes - 1) / kLanes;
+  blocks.assign(n_blocks * dim * kLanes, 0.0f);
+  position.resize(n);
+  for (std::size_t pos = 0; pos < n; ++pos) {
+    const RowIndex r = order[pos];
+    position[r] = static_cast<RowIndex>(pos);
+    float* dst = blocks.data() + (pos / kLanes) * dim * kLanes + pos % kLanes;
+    for (std::size_t c = 0; c < dim; ++c) dst[c * kLanes] = rows[static_cast<std::size_t>(r) * dim + c];
+  }
+  row_of = std::move(order);
+
+  std::size_t n_leaves = 0;
+  for (Node& node : nodes) {
+    if (node.dim >= 0) continue;
+    node.right = static_cast<std::uint32_t>(n_leaves++);
+  }
+  padded_dim = (dim + 3) / 4 * 4;
+  leaf_box.assign(n_leaves * 2 * padded_dim, 0.0f);
+  for (const Node& node : nodes) {
+    if (node.dim >= 0) continue;
+    float* lo = leaf_box.data() + static_cast<std::size_t>(node.right) * 2 * padded_dim;
+    float* hi = lo + padded_dim;
+    for (std::size_t c = dim; c < padded_dim; ++c) {
+      lo[c] = -std::numeric_limits<float>::infinity();
+      hi[c] = std::numeric_limits<float>::infinity();
+    }
+    for (std::size_t c = 0; c < dim; ++c) lo[c] = hi[c] = value(node.begin, c);
+    for (std::size_t pos = node.begin + 1; pos < node.end; ++pos) {
+      for (std::size_t c = 0; c < dim; ++c) {
+        lo[c] = std::min(lo[c], value(pos, c));
+        hi[c] = std::max(hi[c], value(pos, c));
+      }
+    }
+  }
+
+  box_lo.assign(rows.begin(), rows.begin() + static_cast<std::ptrdiff_t>(dim));
+  box_hi = box_lo;
+  for (std::size_t r = 1; r < n; ++r) {
+    for (std::size_t c = 0; c < dim; ++c) {
+      box_lo[c] = std::min(box_lo[c], rows[r * dim + c]);
+      box_hi[c] = std::max(box_hi[c], rows[r * dim + c]);
+    }
+  }
+}
+
+void KdTree::Impl::prepare(const float* q, float* out, std::size_t query_row, bool batch) const {
+  for (std::size_t c = 0; c < dim; ++c) {
+    if (!std::isfinite(q[c])) {
+      std::ostringstream msg;
+      msg << "KdTree query";
+      if (batch) msg << " row " << query_row;
+      msg << " has " << describe_value(q[c]) << " in column " << c << "; queries must be finite";
+      throw InvalidArgument(msg.str());
+    }
+    out[c] = q[c] * scale[c];
+    if (!std::isfinite(out[c])) {
+      std::ostringstream msg;
+      msg << "KdTree query";
+      if (batch) msg << " row " << query_row;
+      msg << " column " << c << " overflows float32 after weighting";
+      throw InvalidArgument(msg.str());
+    }
+  }
+}
+
+void KdTree::Impl::check_k(std::size_t k) const {
+  if (k == 0) throw InvalidArgument("KdTree query: k must be at least 1");
+  if (k > n) {
+    throw InvalidArgument("KdTree query: k = " + std::to_string(k) + " is larger than the database (" +
+                          std::to_string(n) + " rows)");
+  }
+}
+
+// `s.query` holds the scaled query; leaves the sorted keys in s.heap.
+void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds) const {
+  s.heap.reset(k);
+  s.offsets.resize(dim);
+  s.seeds.clear();
+  for (std::size_t i = 0; i < n_seeds; ++i) {
+    const std::int64_t r = seeds[i];
+    if (r < 0 || static_cast<std::uint64_t>(r) >= n) {
+      throw InvalidArgument("KdTree query: seed index " + std::to_string(r) + " is out of range (the tree has " +
+                            std::to_string(n) + " rows)");
+    }
+    s.seeds.push_back(position[static_cast<std::size_t>(r)]);
+  }
+  std::sort(s.seeds.begin(), s.seeds.end());
+  s.seeds.erase(std::unique(s.seeds.begin(), s.seeds.end()), s.seeds.end());
+  const bool seeded = !s.seeds.empty();
+  broadcast_query(s.query.data(), dim, s.qregs);
+  switch (dim) {
+    case 3: search_dim<3>(*this, s, seeded); break;
+    case 6: search_dim<6>(*this, s, seeded); break;
+    case 9: search_dim<9>(*this, s, seeded); break;
+    case 12: search_dim<12>(*this, s, seeded); break;
+    case 15: search_dim<15>(*this, s, seeded); break;
+    case 18: search_dim<18>(*this, s, seeded); break;
+    case 21: search_dim<21>(*this, s, seeded); break;
+    default: search_dim<0>(*this, s, seeded); break;
+  }
+}
+
+// ---------------------------------------------------------------- KdTree
 
 KdTree::KdTree(const float* data, std::size_t n, std::size_t dim, std::vector<float> weights,
                std::size_t leaf_size)
@@ -235,46 +652,45 @@ KdTree::KdTree(const float* data, std::size_t n, std::size_t dim, std::vector<fl
   for (std::size_t c = 0; c < dim; ++c) {
     if (!std::isfinite(per_dim[c]) || per_dim[c] < 0.0f) {
       std::ostringstream msg;
-      msg << "KdTree: weight of column " << c << " is " << per_dim[c]
-          << "; weights must be finite and >= 0";
+      msg << "KdTree: weight of column " << c << " is " << per_dim[c] << "; weights must be finite and >= 0";
       throw InvalidArgument(msg.str());
     }
   }
 
   Impl& im = *impl_;
+  im.n = n;
+  im.dim = dim;
   im.weights = std::move(per_dim);
   im.scale.resize(dim);
   for (std::size_t c = 0; c < dim; ++c) im.scale[c] = std::sqrt(im.weights[c]);
   im.leaf_size = leaf_size;
 
-  im.data.resize(n * dim);
+  // The weights are folded into the rows once.
+  std::vector<float> rows(n * dim);
   for (std::size_t r = 0; r < n; ++r) {
     const float* src = data + r * dim;
-    float* dst = im.data.data() + r * dim;
+    float* dst = rows.data() + r * dim;
     for (std::size_t c = 0; c < dim; ++c) {
       if (!std::isfinite(src[c])) {
-        throw InvalidArgument("KdTree: data row " + std::to_string(r) + " has " +
-                              describe_value(src[c]) + " in column " + std::to_string(c) +
-                              "; the database must be finite");
+        throw InvalidArgument("KdTree: data row " + std::to_string(r) + " has " + describe_value(src[c]) +
+                              " in column " + std::to_string(c) + "; the database must be finite");
       }
       dst[c] = src[c] * im.scale[c];
       if (!std::isfinite(dst[c])) {
-        throw InvalidArgument("KdTree: data row " + std::to_string(r) + " column " +
-                              std::to_string(c) + " overflows float32 after weighting");
+        throw InvalidArgument("KdTree: data row " + std::to_string(r) + " column " + std::to_string(c) +
+                              " overflows float32 after weighting");
       }
     }
   }
-  im.source = RowSource{im.data.data(), n, dim};
-  im.index = std::make_unique<Index>(static_cast<std::int32_t>(dim), im.source,
-                                     nf::index_params(leaf_size));
+  im.build(rows);
 }
 
 KdTree::~KdTree() = default;
 KdTree::KdTree(KdTree&&) noexcept = default;
 KdTree& KdTree::operator=(KdTree&&) noexcept = default;
 
-std::size_t KdTree::size() const noexcept { return impl_ ? impl_->source.n : 0; }
-std::size_t KdTree::dim() const noexcept { return impl_ ? impl_->source.dim : 0; }
+std::size_t KdTree::size() const noexcept { return impl_ ? impl_->n : 0; }
+std::size_t KdTree::dim() const noexcept { return impl_ ? impl_->dim : 0; }
 std::size_t KdTree::leaf_size() const noexcept { return impl_ ? impl_->leaf_size : 0; }
 const std::vector<float>& KdTree::weights() const noexcept {
   static const std::vector<float> none;
@@ -288,32 +704,44 @@ std::vector<Hit> KdTree::query(const float* q, std::size_t k) const {
 }
 
 void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out) const {
-  if (!impl_) throw InvalidArgument("KdTree: use of a moved-from tree");
-  if (q == nullptr) throw InvalidArgument("KdTree query: null query pointer");
-  const Impl& im = *impl_;
-  im.check_k(k);
-  std::vector<float> scaled(im.source.dim);
-  im.prepare(q, scaled.data(), 0, false);
-  std::vector<Entry> heap;
-  im.search(scaled.data(), k, heap);
-  out.resize(k);
-  for (std::size_t i = 0; i < k; ++i) out[i] = Hit{static_cast<std::int64_t>(heap[i].index), heap[i].key};
+  query(q, k, out, nullptr, 0);
 }
 
-std::vector<Hit> KdTree::query_batch(const float* q, std::size_t m, std::size_t k,
-                                     unsigned threads) const {
+void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
+                   std::size_t n_seeds) const {
+  SearchScratch scratch;
+  query_with(q, k, out, seed_indices, n_seeds, scratch);
+}
+
+void KdTree::query_with(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
+                        std::size_t n_seeds, SearchScratch& scratch) const {
+  if (!impl_) throw InvalidArgument("KdTree: use of a moved-from tree");
+  if (q == nullptr) throw InvalidArgument("KdTree query: null query pointer");
+  if (n_seeds > 0 && seed_indices == nullptr) throw InvalidArgument("KdTree query: null seed pointer");
+  const Impl& im = *impl_;
+  im.check_k(k);
+  scratch.query.assign(im.padded_dim, 0.0f);  // padding columns: see box_distance
+  im.prepare(q, scratch.query.data(), 0, false);
+  im.search(k, scratch, seed_indices, n_seeds);
+  const std::vector<Key>& keys = scratch.heap.sorted();
+  out.resize(k);
+  for (std::size_t i = 0; i < k; ++i) out[i] = Hit{static_cast<std::int64_t>(key_row(keys[i])), key_distance(keys[i])};
+}
+
+std::vector<Hit> KdTree::query_batch(const float* q, std::size_t m, std::size_t k, unsigned threads,
+                                     bool warm_start) const {
   if (!impl_) throw InvalidArgument("KdTree: use of a moved-from tree");
   impl_->check_k(k);
   std::vector<std::int64_t> indices(m * k);
   std::vector<float> distances(m * k);
-  query_batch(q, m, k, indices.data(), distances.data(), threads);
+  query_batch(q, m, k, indices.data(), distances.data(), threads, warm_start);
   std::vector<Hit> out(m * k);
   for (std::size_t i = 0; i < m * k; ++i) out[i] = Hit{indices[i], distances[i]};
   return out;
 }
 
-void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int64_t* indices,
-                         float* distances, unsigned threads) const {
+void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int64_t* indices, float* distances,
+                         unsigned threads, bool warm_start) const {
   if (!impl_) throw InvalidArgument("KdTree: use of a moved-from tree");
   const Impl& im = *impl_;
   im.check_k(k);
@@ -321,7 +749,7 @@ void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int6
   if (q == nullptr || indices == nullptr || distances == nullptr) {
     throw InvalidArgument("KdTree query_batch: null pointer");
   }
-  const std::size_t dim = im.source.dim;
+  const std::size_t dim = im.dim;
 
   // Validate and scale every query first: no search starts on bad input.
   std::vector<float> scaled(m * dim);
@@ -330,23 +758,29 @@ void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int6
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
   const std::size_t n_workers = std::min<std::size_t>(threads, m);
 
-  constexpr std::size_t kChunk = 8;
+  // Chunks of consecutive queries: with warm_start each query is seeded with
+  // the hits of the one before it in the chunk.
+  const std::size_t chunk = warm_start ? std::max<std::size_t>(8, m / (4 * n_workers) + 1) : 8;
   std::atomic<std::size_t> next{0};
   std::exception_ptr failure;
   std::mutex failure_mutex;
 
   auto work = [&]() {
     try {
-      std::vector<Entry> heap;
+      SearchScratch s;
       for (;;) {
-        const std::size_t begin = next.fetch_add(kChunk);
+        const std::size_t begin = next.fetch_add(chunk);
         if (begin >= m) break;
-        const std::size_t end = std::min(m, begin + kChunk);
+        const std::size_t end = std::min(m, begin + chunk);
         for (std::size_t i = begin; i < end; ++i) {
-          im.search(scaled.data() + i * dim, k, heap);
+          s.query.assign(im.padded_dim, 0.0f);  // padding columns: see box_distance
+          std::copy_n(scaled.begin() + static_cast<std::ptrdiff_t>(i * dim), dim, s.query.begin());
+          const bool seeded = warm_start && i > begin;
+          im.search(k, s, seeded ? indices + (i - 1) * k : nullptr, seeded ? k : 0);
+          const std::vector<Key>& keys = s.heap.sorted();
           for (std::size_t j = 0; j < k; ++j) {
-            indices[i * k + j] = static_cast<std::int64_t>(heap[j].index);
-            distances[i * k + j] = heap[j].key;
+            indices[i * k + j] = static_cast<std::int64_t>(key_row(keys[j]));
+            distances[i * k + j] = key_distance(keys[j]);
           }
         }
       }
@@ -374,5 +808,27 @@ void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int6
   }
   if (failure) std::rethrow_exception(failure);
 }
+
+// ---------------------------------------------------------------- KnnSession
+
+KnnSession::KnnSession(const KdTree& tree) : tree_(&tree), scratch_(std::make_unique<SearchScratch>()) {}
+KnnSession::~KnnSession() = default;
+KnnSession::KnnSession(KnnSession&&) noexcept = default;
+KnnSession& KnnSession::operator=(KnnSession&&) noexcept = default;
+
+void KnnSession::query(const float* q, std::size_t k, std::vector<Hit>& out) {
+  seeds_.resize(previous_.size());
+  for (std::size_t i = 0; i < previous_.size(); ++i) seeds_[i] = previous_[i].index;
+  tree_->query_with(q, k, out, seeds_.data(), seeds_.size(), *scratch_);
+  previous_ = out;
+}
+
+std::vector<Hit> KnnSession::query(const float* q, std::size_t k) {
+  std::vector<Hit> out;
+  query(q, k, out);
+  return out;
+}
+
+void KnnSession::reset() noexcept { previous_.clear(); }
 
 }  // namespace sparsemocap

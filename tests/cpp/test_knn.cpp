@@ -28,9 +28,9 @@ std::vector<float> expand_weights(const std::vector<float>& w, std::size_t dim) 
   return out;
 }
 
-// Brute force per the documented arithmetic: scale by float(sqrt(w)), sum the
-// squared double differences in column order, sqrt, round to float, then rank
-// by (distance, index).
+// Brute force per the documented arithmetic: scale by sqrtf(w), sum the
+// squared float differences in column order in float, sqrtf, then rank by
+// (distance, index).
 std::vector<Hit> brute_force(const std::vector<float>& data, std::size_t dim,
                              const std::vector<float>& weights, const float* q, std::size_t k) {
   const std::vector<float> w = expand_weights(weights, dim);
@@ -42,13 +42,14 @@ std::vector<Hit> brute_force(const std::vector<float>& data, std::size_t dim,
   const std::size_t n = data.size() / dim;
   std::vector<Hit> all(n);
   for (std::size_t r = 0; r < n; ++r) {
-    double acc = 0.0;
+    float acc = 0.0f;
     for (std::size_t c = 0; c < dim; ++c) {
       const float x = data[r * dim + c] * s[c];
-      const double d = static_cast<double>(qs[c]) - static_cast<double>(x);
-      acc += d * d;
+      const float d = x - qs[c];
+      const float sq = d * d;  // two statements: no fused multiply-add
+      acc += sq;
     }
-    all[r] = Hit{static_cast<std::int64_t>(r), static_cast<float>(std::sqrt(acc))};
+    all[r] = Hit{static_cast<std::int64_t>(r), std::sqrt(acc)};
   }
   std::sort(all.begin(), all.end(), [](const Hit& a, const Hit& b) {
     return a.distance < b.distance || (a.distance == b.distance && a.index < b.index);
@@ -126,6 +127,37 @@ void check_case(const Case& c, std::uint32_t seed, std::size_t leaf = KdTree::kD
     const std::vector<Hit> row(batch.begin() + static_cast<std::ptrdiff_t>(i * c.k),
                                batch.begin() + static_cast<std::ptrdiff_t>((i + 1) * c.k));
     expect_equal_hits(row, tree.query(queries.data() + i * c.dim, c.k), "batch row " + std::to_string(i));
+  }
+  // Warm starts change nothing: seeded with the previous query's hits, with
+  // arbitrary rows (duplicates included), with every row; a session; a
+  // warm-started batch.
+  sparsemocap::KnnSession session(tree);
+  const auto warm_batch = tree.query_batch(queries.data(), m, c.k, 2, true);
+  std::vector<Hit> previous;
+  std::mt19937 rng(seed + 7);
+  std::uniform_int_distribution<std::int64_t> any_row(0, static_cast<std::int64_t>(c.n) - 1);
+  std::vector<std::int64_t> every_row(c.n);
+  for (std::size_t r = 0; r < c.n; ++r) every_row[r] = static_cast<std::int64_t>(r);
+  for (std::size_t i = 0; i < m; ++i) {
+    const float* q = queries.data() + i * c.dim;
+    const std::vector<Hit> plain = tree.query(q, c.k);
+    const std::string where = "warm start, query " + std::to_string(i);
+    std::vector<std::int64_t> seeds;
+    for (const Hit& h : previous) seeds.push_back(h.index);
+    std::vector<Hit> got;
+    tree.query(q, c.k, got, seeds.data(), seeds.size());
+    expect_equal_hits(got, plain, where + " (previous hits)");
+    std::vector<std::int64_t> random_seeds(2 * c.k + 3);
+    for (auto& r : random_seeds) r = any_row(rng);
+    tree.query(q, c.k, got, random_seeds.data(), random_seeds.size());
+    expect_equal_hits(got, plain, where + " (random rows)");
+    tree.query(q, c.k, got, every_row.data(), every_row.size());
+    expect_equal_hits(got, plain, where + " (every row)");
+    expect_equal_hits(session.query(q, c.k), plain, where + " (session)");
+    const std::vector<Hit> row(warm_batch.begin() + static_cast<std::ptrdiff_t>(i * c.k),
+                               warm_batch.begin() + static_cast<std::ptrdiff_t>((i + 1) * c.k));
+    expect_equal_hits(row, plain, where + " (batch)");
+    previous = plain;
   }
 }
 
@@ -280,6 +312,53 @@ TEST(KdTree, RefusesBadInput) {
   // Every InvalidArgument is a sparsemocap::Error and a std::runtime_error.
   EXPECT_THROW(tree.query(q.data(), 1), sparsemocap::Error);
   EXPECT_THROW(tree.query(q.data(), 1), std::runtime_error);
+}
+
+TEST(KdTree, EqualsBruteForceAtEveryLeafSize) {
+  std::uint32_t seed = 700;
+  for (std::size_t leaf : {1u, 3u, 7u, 8u, 9u, 16u, 24u, 33u, 64u}) {
+    check_case({1500, 12, 40, {1, 2, 0.5f, 3}, false}, seed++, leaf);
+    check_case({1500, 6, 100, {}, true}, seed++, leaf);
+  }
+}
+
+// A smooth stream of readings (a random walk near the data), as the online
+// reconstruction queries: the session's warm-started results equal the plain
+// query's at every frame, for several leaf sizes, on rows with many ties too.
+TEST(KnnSession, StreamEqualsPlainQuery) {
+  for (bool duplicates : {false, true}) {
+    for (std::size_t leaf : {4u, 16u, 32u}) {
+      const std::size_t n = 5000, dim = 12;
+      const auto data = duplicates ? rows_with_duplicates(n, dim, 800) : random_rows(n, dim, 800);
+      KdTree tree(data.data(), n, dim, {1.0f, 0.5f, 2.0f, 1.0f}, leaf);
+      sparsemocap::KnnSession session(tree);
+      std::mt19937 rng(801);
+      std::normal_distribution<float> step(0.0f, duplicates ? 0.0f : 0.2f);
+      std::vector<float> q(data.begin(), data.begin() + dim);
+      std::vector<Hit> warm, plain;
+      for (int frame = 0; frame < 150; ++frame) {
+        for (auto& x : q) x += step(rng);
+        if (frame == 75) session.reset();
+        const std::size_t k = frame < 100 ? 64 : 7;  // k may change between frames
+        session.query(q.data(), k, warm);
+        tree.query(q.data(), k, plain);
+        expect_equal_hits(warm, plain, "frame " + std::to_string(frame) + " leaf " + std::to_string(leaf));
+      }
+    }
+  }
+}
+
+TEST(KnnSession, RefusesBadSeeds) {
+  const auto data = random_rows(10, 3, 900);
+  KdTree tree(data.data(), 10, 3);
+  const std::vector<float> q(3, 0.0f);
+  std::vector<Hit> out;
+  const std::vector<std::int64_t> bad = {0, 10};
+  EXPECT_NE(error_of([&] { tree.query(q.data(), 2, out, bad.data(), bad.size()); }).find("seed index 10"),
+            std::string::npos);
+  const std::vector<std::int64_t> negative = {-1};
+  EXPECT_NE(error_of([&] { tree.query(q.data(), 2, out, negative.data(), 1); }).find("out of range"),
+            std::string::npos);
 }
 
 TEST(KdTree, MovedTreeStillWorks) {

@@ -4,20 +4,28 @@
 // Metric. Weighted Euclidean distance
 //     d(q, x) = sqrt( sum_i w_i (q_i - x_i)^2 )
 // with one weight per dimension or one per sensor (a 3-column block). The
-// tree stores the rows scaled by sqrt(w_i) (rounded to float) and scales each
-// query the same way, so the reported distance is the plain Euclidean
-// distance between the scaled vectors: NOT squared. Arithmetic, fixed so that
-// a brute-force loop can reproduce it bit for bit:
-//     s_i  = float(sqrt(float(w_i)))                   (per dimension)
-//     x'_i = float(x_i * s_i),  q'_i = float(q_i * s_i)
-//     d2   = sum over i = 0..D-1, in order, in double, of (double(q'_i) - double(x'_i))^2
-//     distance = float(sqrt(d2))
+// tree stores the rows scaled by sqrt(w_i) (rounded to float; the weights are
+// folded into the rows once, at build) and scales each query the same way, so
+// the reported distance is the plain Euclidean distance between the scaled
+// vectors: NOT squared. Arithmetic, fixed so that a brute-force loop can
+// reproduce it bit for bit (all in float32, no fused multiply-add):
+//     s_i  = sqrtf(w_i)                                 (per dimension)
+//     x'_i = x_i * s_i,  q'_i = q_i * s_i
+//     t_i  = x'_i - q'_i;   d2 = ((t_0*t_0 + t_1*t_1) + t_2*t_2) + ...   (i = 0..D-1 in order, from 0.0f)
+//     distance = sqrtf(d2)
+// Squared distances above FLT_MAX (coordinates beyond ~1e18 apart) are +inf.
 //
 // Order and ties. Hits are sorted by (distance, index) ascending, where
 // distance is the reported float value. The k hits are exactly the first k
 // rows of the whole database in that order, so ties (equal float distances,
 // e.g. duplicate rows) are resolved by ascending row index, deterministically
 // and identically to a brute-force scan, also at the k-th boundary.
+//
+// Warm start. A query may be given seed rows (any rows; typically the previous
+// frame's hits, whose distances to the new reading bound the new k-th
+// distance from above, so the search prunes most of the tree at once). Seeds
+// change only the work, never the result: it is the same k hits, ties
+// included. KnnSession keeps the previous hits and seeds every query with them.
 //
 // Threads. A built KdTree is immutable: query() and query_batch() are const
 // and may be called from any number of threads at once.
@@ -29,6 +37,9 @@
 #include <vector>
 
 namespace sparsemocap {
+
+struct SearchScratch;  // per-search buffers (private to knn.cpp)
+class KnnSession;
 
 /// One search result: a row of the database and its distance to the query.
 struct Hit {
@@ -44,7 +55,7 @@ struct Hit {
 class KdTree {
  public:
   /// Default maximum number of rows in a leaf of the tree.
-  static constexpr std::size_t kDefaultLeafSize = 16;
+  static constexpr std::size_t kDefaultLeafSize = 32;
 
   /// Build a tree over `n` rows of `dim` floats (row-major, `data[r*dim + c]`).
   /// The rows are copied (and scaled by the weights); `data` may be freed
@@ -83,21 +94,65 @@ class KdTree {
   /// As query(), writing into `out` (resized to k) to reuse its storage.
   void query(const float* q, std::size_t k, std::vector<Hit>& out) const;
 
+  /// As query(), with a warm start from `n_seed` seed rows (indices into the
+  /// data; duplicates allowed, any count): the search starts from their
+  /// distances to `q` and returns exactly what query(q, k, out) returns.
+  /// Throws InvalidArgument for a seed index outside [0, size()).
+  void query(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
+             std::size_t n_seed) const;
+
   /// k nearest rows of each of `m` queries (row-major [m, dim]); the result
   /// is [m, k] row-major: hits of query i at [i*k, (i+1)*k). `threads` worker
   /// threads share the queries (0 = std::thread::hardware_concurrency()).
-  /// Every query is validated before any search starts.
-  std::vector<Hit> query_batch(const float* q, std::size_t m, std::size_t k,
-                               unsigned threads = 1) const;
+  /// Every query is validated before any search starts. `warm_start`: the
+  /// queries are consecutive frames of a stream; each is seeded with the hits
+  /// of the query before it (same results, less work on such streams).
+  std::vector<Hit> query_batch(const float* q, std::size_t m, std::size_t k, unsigned threads = 1,
+                               bool warm_start = false) const;
 
   /// As query_batch(), writing indices and distances into two caller-owned
   /// arrays of m*k elements each (the layout of the Python binding).
-  void query_batch(const float* q, std::size_t m, std::size_t k, std::int64_t* indices,
-                   float* distances, unsigned threads = 1) const;
+  void query_batch(const float* q, std::size_t m, std::size_t k, std::int64_t* indices, float* distances,
+                   unsigned threads = 1, bool warm_start = false) const;
+
+  struct Impl;  ///< opaque (defined in knn.cpp)
 
  private:
-  struct Impl;
+  friend class KnnSession;
+  void query_with(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
+                  std::size_t n_seed, SearchScratch& scratch) const;
   std::unique_ptr<Impl> impl_;
+};
+
+/// Online search of one stream of readings: every query is warm-started from
+/// the previous query's hits (see "Warm start" above), and the buffers are
+/// reused. Results equal KdTree::query exactly. The tree must outlive the
+/// session. One session per stream and per thread (not thread-safe); many
+/// sessions may share one tree.
+class KnnSession {
+ public:
+  explicit KnnSession(const KdTree& tree);
+  ~KnnSession();
+  KnnSession(KnnSession&&) noexcept;
+  KnnSession& operator=(KnnSession&&) noexcept;
+  KnnSession(const KnnSession&) = delete;
+  KnnSession& operator=(const KnnSession&) = delete;
+
+  /// The k nearest rows of `q`, as KdTree::query(q, k, out).
+  void query(const float* q, std::size_t k, std::vector<Hit>& out);
+  std::vector<Hit> query(const float* q, std::size_t k);
+
+  /// Forget the previous hits (e.g. at a cut in the stream); the next query
+  /// starts cold. Never needed for correctness.
+  void reset() noexcept;
+
+  const KdTree& tree() const noexcept { return *tree_; }
+
+ private:
+  const KdTree* tree_;
+  std::unique_ptr<SearchScratch> scratch_;
+  std::vector<Hit> previous_;
+  std::vector<std::int64_t> seeds_;
 };
 
 }  // namespace sparsemocap

@@ -1,0 +1,98 @@
+// Profiling driver for sparsemocap::KdTree, for callgrind instruction counts
+// and quick native timings of one query at a time, as the online step does.
+//
+//   knn_profile ROWS.f32 QUERIES.f32 K MODE [LEAF_SIZE] [REPEAT]
+//
+// ROWS/QUERIES: raw files written by bench/search_data.py (uint64 n, uint64
+// dim, then n*dim float32). MODE: "plain" (KdTree::query per frame), "warm"
+// (KnnSession, seeded with the previous frame's hits) or "batch".
+// Under callgrind, count only the searches:
+//   valgrind --tool=callgrind --collect-atstart=no --toggle-collect='run_queries*'
+//     (continued)  ./knn_profile rows.f32 queries.f32 256 plain
+#include <chrono>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "sparsemocap/knn.hpp"
+
+namespace {
+
+struct Matrix {
+  std::uint64_t n = 0, dim = 0;
+  std::vector<float> values;
+};
+
+Matrix load(const char* path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(std::string(path) + ": cannot be read");
+  Matrix m;
+  in.read(reinterpret_cast<char*>(&m.n), 8);
+  in.read(reinterpret_cast<char*>(&m.dim), 8);
+  m.values.resize(m.n * m.dim);
+  in.read(reinterpret_cast<char*>(m.values.data()), static_cast<std::streamsize>(m.values.size() * 4));
+  if (!in) throw std::runtime_error(std::string(path) + ": truncated");
+  return m;
+}
+
+// Returns a checksum of the hits so that the work cannot be optimised away
+// and plain/warm runs can be compared.
+__attribute__((noinline)) std::uint64_t run_queries(const sparsemocap::KdTree& tree, const Matrix& q,
+                                                    std::size_t k, const std::string& mode) {
+  std::uint64_t sum = 0;
+  std::vector<sparsemocap::Hit> hits;
+  if (mode == "batch") {
+    hits = tree.query_batch(q.values.data(), q.n, k, 1);
+    for (const auto& h : hits) sum = sum * 1000003u + static_cast<std::uint64_t>(h.index);
+    return sum;
+  }
+  sparsemocap::KnnSession session(tree);
+  for (std::uint64_t i = 0; i < q.n; ++i) {
+    const float* row = q.values.data() + i * q.dim;
+    if (mode == "warm") {
+      session.query(row, k, hits);
+    } else {
+      tree.query(row, k, hits);
+    }
+    for (const auto& h : hits) sum = sum * 1000003u + static_cast<std::uint64_t>(h.index);
+  }
+  return sum;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 5) {
+    std::fprintf(stderr, "usage: %s ROWS.f32 QUERIES.f32 K plain|warm|batch [LEAF_SIZE] [REPEAT]\n", argv[0]);
+    return 2;
+  }
+  const Matrix rows = load(argv[1]);
+  const Matrix queries = load(argv[2]);
+  const auto k = static_cast<std::size_t>(std::atoll(argv[3]));
+  const std::string mode = argv[4];
+  const std::size_t leaf = argc > 5 ? static_cast<std::size_t>(std::atoll(argv[5]))
+                                    : sparsemocap::KdTree::kDefaultLeafSize;
+  const int repeat = argc > 6 ? std::atoi(argv[6]) : 1;
+  const auto t0 = std::chrono::steady_clock::now();
+  const sparsemocap::KdTree tree(rows.values.data(), rows.n, rows.dim, {}, leaf);
+  const auto t1 = std::chrono::steady_clock::now();
+  std::uint64_t sum = 0;
+  double best = 1e30;
+  for (int r = 0; r < repeat; ++r) {
+    const auto a = std::chrono::steady_clock::now();
+    sum = run_queries(tree, queries, k, mode);
+    const auto b = std::chrono::steady_clock::now();
+    best = std::min(best, std::chrono::duration<double>(b - a).count());
+  }
+  std::printf("rows %llu dim %llu queries %llu k %zu mode %s leaf %zu: build %.1f ms, %.1f us/query, "
+              "checksum %016llx\n",
+              static_cast<unsigned long long>(rows.n), static_cast<unsigned long long>(rows.dim),
+              static_cast<unsigned long long>(queries.n), k, mode.c_str(), leaf,
+              1e3 * std::chrono::duration<double>(t1 - t0).count(), 1e6 * best / static_cast<double>(queries.n),
+              static_cast<unsigned long long>(sum));
+  return 0;
+}
