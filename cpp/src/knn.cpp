@@ -20,10 +20,13 @@
 // distance (see Thresholds) so that every row that could still enter is
 // compared exactly.
 //
-// Warm start. Seed rows (e.g. the previous frame's hits) are scored first
-// and fill the heap, so the search starts with a tight bound; a seed met again
-// in the tree is skipped (it is already in the heap, or was evicted by k better
-// rows and cannot re-enter). The result is the same set of k keys.
+// Warm start. Seed rows (e.g. the previous frame's hits) are scored first;
+// the k-th smallest of their keys is an upper bound of the true k-th key, so
+// the search prunes with it from the start (before its own heap is full).
+// The seeds are not put in the heap: the tree search meets them again, and
+// every row within the bound is admitted, so the result is the same set of k
+// keys. (Filling the heap with the seeds instead costs more than it saves: a
+// sift per seed, and a duplicate check per admitted row.)
 #include "sparsemocap/knn.hpp"
 
 #include <algorithm>
@@ -248,7 +251,8 @@ struct SearchScratch {
   std::vector<float> query;       // scaled query, zero-padded to padded_dim
   QueryRegs qregs;                // the scaled query, broadcast for the block kernel
   std::vector<double> offsets;    // per-dimension squared distance to the current cell
-  std::vector<RowIndex> seeds;    // sorted seed rows (tree positions)
+  std::vector<RowIndex> seed_positions;  // seed rows (tree positions)
+  std::vector<Key> seed_keys;     // keys of the seed rows
   std::vector<float> seed_block;  // kLanes gathered seed rows, block layout
 };
 
@@ -273,7 +277,8 @@ struct KdTree::Impl {
   void build(const std::vector<float>& rows);
   void prepare(const float* q, float* out, std::size_t query_row, bool batch) const;
   void check_k(std::size_t k) const;
-  void search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds) const;
+  void search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds,
+              bool distinct_seeds = false) const;
 };
 
 namespace {
@@ -370,10 +375,12 @@ struct Thresholds {
 template <std::size_t D>
 class Searcher {
  public:
-  Searcher(const KdTree::Impl& tree, SearchScratch& s, bool seeded)
-      : t_(tree), s_(s), q_(s.query.data()), qv_(s.qregs.data()), off_(s.offsets.data()), seeded_(seeded),
+  /// `cap`: a key known to be >= the true k-th key (a warm start), or the
+  /// largest key (none).
+  Searcher(const KdTree::Impl& tree, SearchScratch& s, Key cap)
+      : t_(tree), s_(s), q_(s.query.data()), qv_(s.qregs.data()), off_(s.offsets.data()), cap_(cap),
         slack_(1.0 + static_cast<double>(tree.dim + 8) * std::ldexp(1.0, -22)) {
-    if (s_.heap.full()) th_.update(s_.heap.top(), slack_);
+    if (cap_ != kNoCap) th_.update(cap_, slack_);
   }
 
   void run() {
@@ -390,23 +397,21 @@ class Searcher {
     visit(0, start);
   }
 
+  static constexpr Key kNoCap = std::numeric_limits<Key>::max();
+
+ private:
   /// Offer row `pos` (tree order) with squared distance d2 (already <= th_.row).
   void offer(float d2, std::size_t pos) {
     const Key key = make_key(std::sqrt(d2), t_.row_of[pos]);
     KeyHeap& heap = s_.heap;
     if (!heap.full()) {
-      if (seeded_ && is_seed(static_cast<RowIndex>(pos))) return;
       heap.push(key);
-      if (heap.full()) th_.update(heap.top(), slack_);
+      if (heap.full() && heap.top() < cap_) th_.update(heap.top(), slack_);
     } else if (key < heap.top()) {
-      if (seeded_ && is_seed(static_cast<RowIndex>(pos))) return;
       heap.replace_top(key);
-      th_.update(heap.top(), slack_);
+      if (heap.top() < cap_) th_.update(heap.top(), slack_);
     }
   }
-
- private:
-  bool is_seed(RowIndex pos) const { return std::binary_search(s_.seeds.begin(), s_.seeds.end(), pos); }
 
   void scan(const Node& leaf) {
     const std::size_t dim = t_.dim;
@@ -464,45 +469,44 @@ class Searcher {
   const float* q_;
   const QueryRegs::value_type* qv_;
   double* off_;
-  bool seeded_;
+  Key cap_;
   double slack_;
   Thresholds th_;
 };
 
+/// The k-th smallest key of the seed rows (tree positions in s.seed_keys'
+/// place: see Impl::search), scored through the same block kernel as the
+/// leaves, or kNoCap when there are fewer than k distinct seeds.
 template <std::size_t D>
-void run_search(const KdTree::Impl& tree, SearchScratch& s, bool seeded) {
-  Searcher<D>(tree, s, seeded).run();
-}
-
-/// Score the seeds (tree positions, sorted, unique) into the heap, through the
-/// same block kernel as the leaves.
-template <std::size_t D>
-void score_seeds(const KdTree::Impl& t, SearchScratch& s) {
+Key seed_cap(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex>& positions, std::size_t k,
+             bool distinct) {
   const std::size_t dim = t.dim;
   s.seed_block.assign(dim * kLanes, 0.0f);
+  s.seed_keys.clear();
   float d2[kLanes];
-  const std::vector<RowIndex>& seeds = s.seeds;
-  for (std::size_t i = 0; i < seeds.size(); i += kLanes) {
-    const std::size_t m = std::min(kLanes, seeds.size() - i);
+  for (std::size_t i = 0; i < positions.size(); i += kLanes) {
+    const std::size_t m = std::min(kLanes, positions.size() - i);
     for (std::size_t j = 0; j < m; ++j) {
-      for (std::size_t c = 0; c < dim; ++c) s.seed_block[c * kLanes + j] = t.value(seeds[i + j], c);
+      for (std::size_t c = 0; c < dim; ++c) s.seed_block[c * kLanes + j] = t.value(positions[i + j], c);
     }
     block_distances<D>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2);
-    for (std::size_t j = 0; j < m; ++j) {
-      const Key key = make_key(std::sqrt(d2[j]), t.row_of[seeds[i + j]]);
-      if (!s.heap.full()) {
-        s.heap.push(key);
-      } else if (key < s.heap.top()) {
-        s.heap.replace_top(key);
-      }
-    }
+    for (std::size_t j = 0; j < m; ++j) s.seed_keys.push_back(make_key(std::sqrt(d2[j]), t.row_of[positions[i + j]]));
   }
+  std::vector<Key>& keys = s.seed_keys;
+  if (!distinct) {  // a key names its row: equal keys are repeated seeds
+    std::sort(keys.begin(), keys.end());
+    keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+  }
+  if (keys.size() < k) return Searcher<D>::kNoCap;
+  std::nth_element(keys.begin(), keys.begin() + static_cast<std::ptrdiff_t>(k - 1), keys.end());
+  return keys[k - 1];
 }
 
 template <std::size_t D>
-void search_dim(const KdTree::Impl& t, SearchScratch& s, bool seeded) {
-  if (seeded) score_seeds<D>(t, s);
-  run_search<D>(t, s, seeded);
+void search_dim(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex>& seeds, std::size_t k,
+                bool distinct) {
+  const Key cap = seeds.size() >= k ? seed_cap<D>(t, s, seeds, k, distinct) : Searcher<D>::kNoCap;
+  Searcher<D>(t, s, cap).run();
 }
 
 }  // namespace
@@ -590,31 +594,30 @@ void KdTree::Impl::check_k(std::size_t k) const {
 }
 
 // `s.query` holds the scaled query; leaves the sorted keys in s.heap.
-void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds) const {
+void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds,
+                          bool distinct_seeds) const {
   s.heap.reset(k);
   s.offsets.resize(dim);
-  s.seeds.clear();
+  s.seed_positions.clear();
   for (std::size_t i = 0; i < n_seeds; ++i) {
     const std::int64_t r = seeds[i];
     if (r < 0 || static_cast<std::uint64_t>(r) >= n) {
       throw InvalidArgument("KdTree query: seed index " + std::to_string(r) + " is out of range (the tree has " +
                             std::to_string(n) + " rows)");
     }
-    s.seeds.push_back(position[static_cast<std::size_t>(r)]);
+    s.seed_positions.push_back(position[static_cast<std::size_t>(r)]);
   }
-  std::sort(s.seeds.begin(), s.seeds.end());
-  s.seeds.erase(std::unique(s.seeds.begin(), s.seeds.end()), s.seeds.end());
-  const bool seeded = !s.seeds.empty();
   broadcast_query(s.query.data(), dim, s.qregs);
+  const auto& sp = s.seed_positions;
   switch (dim) {
-    case 3: search_dim<3>(*this, s, seeded); break;
-    case 6: search_dim<6>(*this, s, seeded); break;
-    case 9: search_dim<9>(*this, s, seeded); break;
-    case 12: search_dim<12>(*this, s, seeded); break;
-    case 15: search_dim<15>(*this, s, seeded); break;
-    case 18: search_dim<18>(*this, s, seeded); break;
-    case 21: search_dim<21>(*this, s, seeded); break;
-    default: search_dim<0>(*this, s, seeded); break;
+    case 3: search_dim<3>(*this, s, sp, k, distinct_seeds); break;
+    case 6: search_dim<6>(*this, s, sp, k, distinct_seeds); break;
+    case 9: search_dim<9>(*this, s, sp, k, distinct_seeds); break;
+    case 12: search_dim<12>(*this, s, sp, k, distinct_seeds); break;
+    case 15: search_dim<15>(*this, s, sp, k, distinct_seeds); break;
+    case 18: search_dim<18>(*this, s, sp, k, distinct_seeds); break;
+    case 21: search_dim<21>(*this, s, sp, k, distinct_seeds); break;
+    default: search_dim<0>(*this, s, sp, k, distinct_seeds); break;
   }
 }
 
@@ -710,11 +713,11 @@ void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out) const {
 void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
                    std::size_t n_seeds) const {
   SearchScratch scratch;
-  query_with(q, k, out, seed_indices, n_seeds, scratch);
+  query_with(q, k, out, seed_indices, n_seeds, false, scratch);
 }
 
 void KdTree::query_with(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
-                        std::size_t n_seeds, SearchScratch& scratch) const {
+                        std::size_t n_seeds, bool distinct_seeds, SearchScratch& scratch) const {
   if (!impl_) throw InvalidArgument("KdTree: use of a moved-from tree");
   if (q == nullptr) throw InvalidArgument("KdTree query: null query pointer");
   if (n_seeds > 0 && seed_indices == nullptr) throw InvalidArgument("KdTree query: null seed pointer");
@@ -722,7 +725,7 @@ void KdTree::query_with(const float* q, std::size_t k, std::vector<Hit>& out, co
   im.check_k(k);
   scratch.query.assign(im.padded_dim, 0.0f);  // padding columns: see box_distance
   im.prepare(q, scratch.query.data(), 0, false);
-  im.search(k, scratch, seed_indices, n_seeds);
+  im.search(k, scratch, seed_indices, n_seeds, distinct_seeds);
   const std::vector<Key>& keys = scratch.heap.sorted();
   out.resize(k);
   for (std::size_t i = 0; i < k; ++i) out[i] = Hit{static_cast<std::int64_t>(key_row(keys[i])), key_distance(keys[i])};
@@ -776,7 +779,7 @@ void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int6
           s.query.assign(im.padded_dim, 0.0f);  // padding columns: see box_distance
           std::copy_n(scaled.begin() + static_cast<std::ptrdiff_t>(i * dim), dim, s.query.begin());
           const bool seeded = warm_start && i > begin;
-          im.search(k, s, seeded ? indices + (i - 1) * k : nullptr, seeded ? k : 0);
+          im.search(k, s, seeded ? indices + (i - 1) * k : nullptr, seeded ? k : 0, true);
           const std::vector<Key>& keys = s.heap.sorted();
           for (std::size_t j = 0; j < k; ++j) {
             indices[i * k + j] = static_cast<std::int64_t>(key_row(keys[j]));
@@ -819,7 +822,7 @@ KnnSession& KnnSession::operator=(KnnSession&&) noexcept = default;
 void KnnSession::query(const float* q, std::size_t k, std::vector<Hit>& out) {
   seeds_.resize(previous_.size());
   for (std::size_t i = 0; i < previous_.size(); ++i) seeds_[i] = previous_[i].index;
-  tree_->query_with(q, k, out, seeds_.data(), seeds_.size(), *scratch_);
+  tree_->query_with(q, k, out, seeds_.data(), seeds_.size(), true, *scratch_);  // hits are distinct rows
   previous_ = out;
 }
 

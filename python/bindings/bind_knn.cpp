@@ -44,7 +44,10 @@ std::unique_ptr<KdTree> make_tree(const FloatArray& data, const std::optional<Fl
   return std::make_unique<KdTree>(ptr, n, dim, std::move(w), static_cast<std::size_t>(leaf_size));
 }
 
-py::tuple query(const KdTree& tree, const FloatArray& q, std::int64_t k, std::int64_t threads) {
+using IndexArray = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
+
+py::tuple query(const KdTree& tree, const FloatArray& q, std::int64_t k, std::int64_t threads, bool warm_start,
+                const std::optional<IndexArray>& seeds) {
   if (k < 1) throw InvalidArgument("KdTree query: k must be at least 1, got " + std::to_string(k));
   if (threads < 0) throw InvalidArgument("KdTree query: threads must be >= 0 (0 = all cores)");
   const auto dim = static_cast<py::ssize_t>(tree.dim());
@@ -74,13 +77,53 @@ py::tuple query(const KdTree& tree, const FloatArray& q, std::int64_t k, std::in
   const float* qp = q.data();
   std::int64_t* ip = indices.mutable_data();
   float* dp = distances.mutable_data();
+  if (seeds) {
+    if (!single) throw InvalidArgument("KdTree query: seeds are for a single [D] query");
+    std::vector<Hit> hits;
+    {
+      py::gil_scoped_release release;
+      tree.query(qp, static_cast<std::size_t>(k), hits, seeds->data(), static_cast<std::size_t>(seeds->size()));
+    }
+    for (std::size_t i = 0; i < hits.size(); ++i) {
+      ip[i] = hits[i].index;
+      dp[i] = hits[i].distance;
+    }
+    return py::make_tuple(std::move(indices), std::move(distances));
+  }
   {
     py::gil_scoped_release release;
     tree.query_batch(qp, static_cast<std::size_t>(m), static_cast<std::size_t>(k), ip, dp,
-                     static_cast<unsigned>(threads));
+                     static_cast<unsigned>(threads), warm_start);
   }
   return py::make_tuple(std::move(indices), std::move(distances));
 }
+
+py::tuple session_query(KnnSession& session, const FloatArray& q, std::int64_t k, std::vector<Hit>& hits) {
+  if (k < 1) throw InvalidArgument("KnnSession query: k must be at least 1, got " + std::to_string(k));
+  if (q.ndim() != 1 || q.shape(0) != static_cast<py::ssize_t>(session.tree().dim())) {
+    throw InvalidArgument("KnnSession query: q must be one [D] reading, D = " + std::to_string(session.tree().dim()));
+  }
+  {
+    py::gil_scoped_release release;
+    session.query(q.data(), static_cast<std::size_t>(k), hits);
+  }
+  py::array_t<std::int64_t> indices(static_cast<py::ssize_t>(hits.size()));
+  py::array_t<float> distances(static_cast<py::ssize_t>(hits.size()));
+  std::int64_t* ip = indices.mutable_data();
+  float* dp = distances.mutable_data();
+  for (std::size_t i = 0; i < hits.size(); ++i) {
+    ip[i] = hits[i].index;
+    dp[i] = hits[i].distance;
+  }
+  return py::make_tuple(std::move(indices), std::move(distances));
+}
+
+/// A session and its hit buffer (reused across frames).
+struct PySession {
+  KnnSession session;
+  std::vector<Hit> hits;
+  explicit PySession(const KdTree& tree) : session(tree) {}
+};
 
 }  // namespace
 
@@ -103,11 +146,16 @@ shapes or weights.
 )doc")
       .def(py::init(&make_tree), "data"_a, "weights"_a = py::none(),
            "leaf_size"_a = static_cast<std::int64_t>(KdTree::kDefaultLeafSize))
-      .def("query", &query, "q"_a, "k"_a, "threads"_a = 1, R"doc(
+      .def("query", &query, "q"_a, "k"_a, "threads"_a = 1, "warm_start"_a = false, "seeds"_a = py::none(),
+           R"doc(
 The k nearest rows of each query.
 
 q: [D] (one query) or [M, D]. k: 1 <= k <= size (a larger k raises).
 threads: worker threads for M queries (0 = all cores); the GIL is released.
+warm_start: the M queries are consecutive frames; seed each with the hits of
+    the one before (same results).
+seeds: for a [D] query, rows whose distances start the search (any rows, e.g.
+    the previous frame's hits; same results).
 Returns (indices int64, distances float32), each [k] for a [D] query or
 [M, k] for [M, D] queries.
 )doc")
@@ -126,6 +174,19 @@ Returns (indices int64, distances float32), each [k] for a [D] query or
         return "<sparsemocap._core.KdTree size=" + std::to_string(t.size()) + " dim=" + std::to_string(t.dim()) +
                " leaf_size=" + std::to_string(t.leaf_size()) + ">";
       });
+
+  py::class_<PySession>(m, "KnnSession", R"doc(
+Online search of one stream: each query is warm-started from the previous
+query's hits. Results equal KdTree.query exactly.
+
+KnnSession(tree); session.query(q, k) -> (indices [k], distances [k]);
+session.reset() forgets the previous hits. Keeps the tree alive.
+)doc")
+      .def(py::init<const KdTree&>(), "tree"_a, py::keep_alive<1, 2>())
+      .def(
+          "query", [](PySession& s, const FloatArray& q, std::int64_t k) { return session_query(s.session, q, k, s.hits); },
+          "q"_a, "k"_a)
+      .def("reset", [](PySession& s) { s.session.reset(); });
 }
 
 }  // namespace sparsemocap::bindings

@@ -207,3 +207,47 @@ def test_tree_keeps_its_own_copy():
     np.testing.assert_array_equal(before[0], after[0])
     np.testing.assert_array_equal(before[1], after[1])
     assert after[1][0] == 0.0
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(1, 400), sensors=st.integers(1, 4), data=st.data())
+def test_warm_start_equals_plain_query(n, sensors, data):
+    """Seeds (any rows, repeated ones included), a session over a stream and a
+    warm-started batch return exactly the plain query's hits, ties included."""
+    dim = 3 * sensors
+    rows = data.draw(hnp.arrays(np.float32, (n, dim), elements=finite))
+    if data.draw(st.booleans()):
+        rows = np.round(rows / 25.0).astype(np.float32)  # many exact ties
+    tree = _core.KdTree(rows, leaf_size=data.draw(st.integers(1, 40)))
+    k = data.draw(st.integers(1, n))
+    # A stream: a random walk from a row, as consecutive sensor readings.
+    steps = data.draw(hnp.arrays(np.float32, (12, dim), elements=st.floats(-3, 3, width=32)))
+    stream = (rows[data.draw(st.integers(0, n - 1))] + np.cumsum(steps, axis=0)).astype(np.float32)
+    plain_i, plain_d = tree.query(stream, k)
+    session = _core.KnnSession(tree)
+    for t, q in enumerate(stream):
+        i, d = session.query(q, k)
+        np.testing.assert_array_equal(i, plain_i[t])
+        np.testing.assert_array_equal(d, plain_d[t])
+        seeds = data.draw(
+            hnp.arrays(np.int64, data.draw(st.integers(0, 2 * k)), elements=st.integers(0, n - 1))
+        )
+        i, d = tree.query(q, k, seeds=seeds)
+        np.testing.assert_array_equal(i, plain_i[t])
+        np.testing.assert_array_equal(d, plain_d[t])
+    warm_i, warm_d = tree.query(stream, k, warm_start=True)
+    np.testing.assert_array_equal(warm_i, plain_i)
+    np.testing.assert_array_equal(warm_d, plain_d)
+    ref_i, ref_d = brute_force(rows, None, stream, k)
+    assert_matches(plain_i, plain_d, ref_i, ref_d, rows, None, stream)
+
+
+def test_warm_start_errors():
+    data = np.random.default_rng(6).normal(size=(10, 3)).astype(np.float32)
+    tree = _core.KdTree(data)
+    with pytest.raises(ValueError, match="seed index 10"):
+        tree.query(np.zeros(3, np.float32), 2, seeds=np.array([0, 10]))
+    with pytest.raises(ValueError, match="single"):
+        tree.query(np.zeros((2, 3), np.float32), 2, seeds=np.array([0]))
+    with pytest.raises(ValueError, match="one \\[D\\] reading"):
+        _core.KnnSession(tree).query(np.zeros(4, np.float32), 2)

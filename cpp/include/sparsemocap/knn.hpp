@@ -120,7 +120,7 @@ class KdTree {
  private:
   friend class KnnSession;
   void query_with(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
-                  std::size_t n_seed, SearchScratch& scratch) const;
+                  std::size_t n_seed, bool distinct_seeds, SearchScratch& scratch) const;
   std::unique_ptr<Impl> impl_;
 };
 
