@@ -1,0 +1,105 @@
+"""Per-frame latency of the whole online step (sparsemocap.Reconstructor.push).
+
+    python bench/bench_latency.py DB_DIR [--k 256] [--window 8] [--frames 1500]
+
+For each pose mode (select, optimise) and sensor set (4: wrists and ankles;
+6: plus head and pelvis), the held-out Bandai takes of bench/search_data.py
+are streamed frame by frame through one Reconstructor (single thread):
+in-class takes (walk/run/dash, classes the database holds) and out-of-class
+takes (bow/dance/kick, classes it lacks). Each push is timed (the C++ step
+and the binding); prints median / p99 / max in ms and the share of the frame
+spent in the k-NN search (the Reconstructor's own counters).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from sparsemocap.database import MotionDatabase
+from sparsemocap.reconstruction import Reconstructor
+
+try:
+    from search_data import SENSORS4, SENSORS6, heldout_files
+except ImportError:
+    from bench.search_data import SENSORS4, SENSORS6, heldout_files
+
+from sparsemocap.mocap_files import load_motion
+from sparsemocap.sites import default_sites
+from sparsemocap.virtual_sensors import simulate
+
+
+def readings(group: str, sensors: list[str], fps: float, limit: int) -> list[np.ndarray]:
+    """[T, S, 3] float64 readings of each held-out take of ``group``, ``limit`` frames in all."""
+    out, total = [], 0
+    for f in heldout_files(group):
+        motion = load_motion(f)
+        sig = simulate(motion, default_sites(motion.skeleton, sensors), fps_out=fps)
+        out.append(np.asarray(sig.values, np.float64))
+        total += len(out[-1])
+        if total >= limit:
+            break
+    return out
+
+
+def run(db: MotionDatabase, takes: list[np.ndarray], sensors: list[str], mode: str, k: int, w: int) -> dict:
+    rec = Reconstructor(db, sensors, k=k, window=w, mode=mode)
+    core = rec._core  # the C++ step itself (the Python wrapper adds a FramePose per frame)
+    times = []
+    for take in takes:
+        rec.reset()
+        for frame in take:
+            t0 = time.perf_counter()
+            core.push(frame)
+            times.append(time.perf_counter() - t0)
+    st = rec._core.stats
+    t = np.array(times) * 1e3
+    share = None
+    parts = [st.get(f"{key}_seconds_per_frame") for key in ("search", "graph", "pose")]
+    if all(isinstance(p, float) for p in parts) and sum(parts) > 0:
+        share = parts[0] / sum(parts)
+    return {
+        "frames": len(t),
+        "median": float(np.median(t)),
+        "p99": float(np.percentile(t, 99)),
+        "max": float(t.max()),
+        "share": share,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("db")
+    ap.add_argument("--k", type=int, default=256)
+    ap.add_argument("--window", type=int, default=8)
+    ap.add_argument("--frames", type=int, default=1500, help="frames per take group")
+    ap.add_argument("--modes", nargs="+", default=["select", "optimise"])
+    args = ap.parse_args()
+    db = MotionDatabase.open(args.db, verify=False)
+    print(
+        f"database {args.db}: {db.n_frames} frames; k={args.k}, w={args.window}; single thread; "
+        f"{platform.machine()}, {os.cpu_count()} cores (shared)"
+    )
+    print("| mode | sensors | take | frames | median ms | p99 ms | max ms | p99/median | search share |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for sensors in (SENSORS4, SENSORS6):
+        streams = {
+            label: readings(group, sensors, db.fps, args.frames)
+            for group, label in (("heldout-in", "in-class"), ("heldout-out", "out-of-class"))
+        }
+        for mode in args.modes:
+            for label, takes in streams.items():
+                r = run(db, takes, sensors, mode, args.k, args.window)
+                share = "" if r["share"] is None else f"{r['share']:.0%}"
+                print(
+                    f"| {mode} | {len(sensors)} | {label} | {r['frames']} | {r['median']:.3f} | "
+                    f"{r['p99']:.3f} | {r['max']:.3f} | {r['p99'] / r['median']:.1f} | {share} |"
+                )
+
+
+if __name__ == "__main__":
+    main()
