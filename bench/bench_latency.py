@@ -49,6 +49,7 @@ def readings(group: str, sensors: list[str], fps: float, limit: int) -> list[np.
 def run(db: MotionDatabase, takes: list[np.ndarray], sensors: list[str], mode: str, k: int, w: int) -> dict:
     rec = Reconstructor(db, sensors, k=k, window=w, mode=mode)
     core = rec._core  # the C++ step itself (the Python wrapper adds a FramePose per frame)
+    core.push(takes[0][0])  # the first push builds the sensor subset's tree: not a per-frame cost
     times = []
     for take in takes:
         rec.reset()
