@@ -5,15 +5,17 @@
 // range of positions) and stored in blocks of kLanes rows, column-major inside
 // a block: block b holds value (row b*kLanes + j, column c) at
 // [(b*dim + c)*kLanes + j]. A leaf's distances are then computed kLanes at a
-// time with one multiply and one add per column and lane (the compiler turns
-// the lane loop into SIMD), summed per row in column order, so the same row
-// gives the same float in every code path (leaf scan, seeds, brute force).
-// Splits put a multiple of kLanes rows into the left child, so leaves start at
-// block boundaries and only the very last block has padding.
+// time (the vector kernel below: a subtract, a multiply and an add per column
+// for 4 lanes at once), summed per row in column order, so the same row gives
+// the same float in every code path (leaf scan, seeds, brute force). A node
+// splits the widest side of its rows' bounding box at the middle, with the
+// left child rounded to whole blocks, so leaves start at block boundaries and
+// only the very last block has padding. Every leaf keeps its rows' bounding
+// box. (Measured choices: docs/performance.md.)
 //
 // Search. Depth first, nearer child first, with nanoflann's incremental
 // squared distance from the query to each cell (per-dimension offsets in
-// double). The result set is a bounded max-heap of (distance, row) packed into
+// double); a leaf is scanned only if its bounding box is within the bound. The result set is a bounded max-heap of (distance, row) packed into
 // one 64-bit key, so comparing two hits is one integer comparison and the order
 // is total: the k smallest keys are exactly brute force's first k hits. Cells
 // and rows are pruned against a bound slightly above the squared k-th
