@@ -797,7 +797,7 @@ class MotionDatabase:
     # -- opening -----------------------------------------------------------
     @classmethod
     def open(
-        cls, path: str | Path, verify: bool = True, expect_skeleton: Skeleton | None = None
+        cls, path: str | Path, verify: bool = False, expect_skeleton: Skeleton | None = None
     ) -> MotionDatabase:
         """Open a database; refuse a missing, damaged or mismatched one.
 
@@ -807,7 +807,12 @@ class MotionDatabase:
 
         Args:
             path: the database directory.
-            verify: check the SHA-256 of every array (reads every byte).
+            verify: also check the SHA-256 of every array (reads every
+                byte; ``sparsemocap info`` does). Every open checks what is
+                cheap — the manifest, each array's header, dtype, shape and
+                file size — so a truncated or swapped-shape file is always
+                refused; content checksums cost a full read of a database
+                that can be hundreds of MB (docs/database-format.md).
             expect_skeleton: refuse unless the database's skeleton has the
                 same node names and parents.
 

@@ -137,8 +137,9 @@ def test_altered_array_refused(small_db: MotionDatabase, tmp_path: Path) -> None
     data = bytearray(f.read_bytes())
     data[-5] ^= 0xFF
     f.write_bytes(bytes(data))
+    MotionDatabase.open(path)  # the cheap checks pass: same header, shape and size
     with pytest.raises(DatabaseError, match=r"accelerations\.npy: SHA-256"):
-        MotionDatabase.open(path)
+        MotionDatabase.open(path, verify=True)
     assert any("accelerations.npy" in p for p in verify_database(path))
 
 
