@@ -1,0 +1,281 @@
+"""Research harness of issue 10: score reconstruction variants on the HDM05 folds.
+
+Folds (never select on a test take: every variant is scored on the same
+held-out takes, and a setting is chosen only by comparing whole-fold means):
+
+* ``lopo`` — leave one performer out over bd / bk / dg: per performer the
+  database built without them (``ExperimentRunner`` fold databases, cached
+  in ``--cache``).
+* ``loto`` — leave one take out: the database of every take, each test take
+  searched without its own clip (the rows of its clip are left out of the
+  k-d tree; graph and poses use the whole database's arrays with the global
+  row numbers, which is what ``subset_database`` gives up to renumbering).
+
+Subsets: ``screen`` = every third take of each performer (in the order of
+``discover``), ``full`` = all 189 takes.
+
+Every run reports, besides the variant's error (the project's metric,
+``evaluation.metrics.evaluate_take``, pooled over frames) and jitter, the
+oracle floor of the same database rows and the *best-of-k*: per frame the
+hit among the variant's k-NN hits closest to the truth (so the distance
+between what the search offers and what the variant picks is always
+visible), and the single-frame nearest neighbour of the variant's features.
+
+    python bench/accuracy/harness.py --variant default --protocol lopo loto --subset screen
+    python bench/accuracy/harness.py --variant default --set blend=8 --set alpha_out=0.3
+
+Results are appended to ``bench/accuracy/results.jsonl`` (one line per run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sparsemocap.database import MotionDatabase
+from sparsemocap.evaluation.baselines import RetargetedPoses
+from sparsemocap.evaluation.experiments import ExperimentRunner, prepare_takes
+from sparsemocap.evaluation.metrics import evaluate_take, heading_frame_positions, summarize
+from sparsemocap.skeleton import Motion
+
+DATA = os.environ.get("SPARSEMOCAP_HDM05", "/work/shared/data/hdm05")
+CACHE = os.environ.get("ACCURACY_CACHE", "/tmp/accuracy-cache")
+SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
+HERE = Path(__file__).resolve().parent
+
+
+@dataclass(eq=False)
+class Take:
+    """A held-out take: truth at the database rate and every site's readings."""
+
+    name: str
+    performer: str
+    motion_class: str
+    source: str
+    truth: Motion
+    values: np.ndarray  # [T, n_sites, 3] specific force, every database site
+    site_names: tuple[str, ...]
+    orientations: np.ndarray | None = None  # [T, n_sites, 4] sensor -> world (simulated), if any
+    oracle_cm: np.ndarray | None = None  # [T] oracle floor per frame
+    truth_vectors: np.ndarray | None = None  # [T, 3E] heading-frame evaluated points
+
+    @property
+    def n_frames(self) -> int:
+        return self.truth.n_frames
+
+    def readings(self, sensors) -> np.ndarray:
+        idx = [self.site_names.index(s) for s in sensors]
+        return self.values[:, idx]
+
+
+@dataclass(eq=False)
+class Fold:
+    """A database and the takes tested against it."""
+
+    name: str
+    protocol: str
+    db: MotionDatabase
+    takes: list[Take]
+    poses: dict = field(default_factory=dict)  # skeleton key -> RetargetedPoses of the whole db
+    cache: dict = field(default_factory=dict)  # per-fold memo for variants (features, trees)
+
+    def rows_for(self, take: Take) -> np.ndarray | None:
+        """Database rows the take may use: all (lopo) or all but its own clip (loto)."""
+        if self.protocol == "lopo":
+            return None
+        own = [
+            i
+            for i, c in enumerate(self.db.clips)
+            if c.name == take.name or (c.source and str(Path(c.source).resolve()) == take.source)
+        ]
+        return np.flatnonzero(~np.isin(np.asarray(self.db.clip_index), own))
+
+    def poses_for(self, take: Take) -> RetargetedPoses:
+        sk = take.truth.skeleton
+        key = (sk.names, sk.offsets.tobytes())
+        if key not in self.poses:
+            self.poses[key] = RetargetedPoses(self.db, sk, "all")
+        return self.poses[key]
+
+
+def _prepare(db: MotionDatabase, files) -> list[Take]:
+    out = []
+    for p in prepare_takes(files, db):
+        s = p.signals
+        ori = getattr(s, "orientations", None)
+        out.append(
+            Take(
+                p.name,
+                p.performer,
+                p.motion_class,
+                p.source,
+                p.truth,
+                np.asarray(s.values, dtype=np.float64),
+                tuple(s.sites),
+                None if ori is None else np.asarray(ori, dtype=np.float64),
+            )
+        )
+    return out
+
+
+def load_folds(protocol: str, cache: str = CACHE) -> list[Fold]:
+    """The folds of a protocol with prepared takes and per-frame oracle (cached as pickles)."""
+    runner = ExperimentRunner([DATA], "lopo" if protocol == "lopo" else "loto", cache=cache, jobs=1)
+    folds = []
+    if protocol == "lopo":
+        groups = [(f.name, runner.database_path(f.name), f.test) for f in runner.folds]
+    else:
+        path = runner.database_path(runner.folds[0].name)
+        groups = [("all", path, tuple(f for fold in runner.folds for f in fold.test))]
+    for name, path, files in groups:
+        db = MotionDatabase.open(path, verify=False)
+        pkl = Path(cache) / f"takes-{protocol}-{name}-{Path(path).name}.pkl"
+        fold = Fold(name, protocol, db, [])
+        if pkl.is_file():
+            with open(pkl, "rb") as fh:
+                fold.takes = pickle.load(fh)
+        else:
+            fold.takes = _prepare(db, files)
+            for take in fold.takes:
+                poses = fold.poses_for(take)
+                rows = fold.rows_for(take)
+                mask = None
+                if rows is not None:
+                    mask = np.zeros(db.n_frames, dtype=bool)
+                    mask[rows] = True
+                _, take.oracle_cm = poses.query(take.truth, mask)
+                take.truth_vectors = heading_frame_positions(
+                    take.truth.skeleton, take.truth.rotations, poses.nodes
+                ).reshape(take.n_frames, -1)
+            with open(pkl, "wb") as fh:
+                pickle.dump(fold.takes, fh)
+        folds.append(fold)
+    return folds
+
+
+def subset(takes: list[Take], which: str) -> list[Take]:
+    """``full``: all; ``screen``: every third take of each performer."""
+    if which == "full":
+        return list(takes)
+    out = []
+    for perf in sorted({t.performer for t in takes}):
+        out += [t for t in takes if t.performer == perf][::3]
+    return out
+
+
+def best_of_k_cm(fold: Fold, take: Take, hits: np.ndarray) -> np.ndarray:
+    """Per frame, the RMS error (cm) of the hit closest to the truth."""
+    poses = fold.poses_for(take)
+    assert poses.rows.size == fold.db.n_frames
+    out = np.empty(take.n_frames)
+    e = poses.nodes.size
+    for t in range(take.n_frames):
+        d = poses.vectors[hits[t]] - take.truth_vectors[t]
+        out[t] = np.sqrt(np.min(np.einsum("kd,kd->k", d, d)) / e) * 100.0
+    return out
+
+
+def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, log=print) -> dict:
+    """Run ``variant`` on the protocol's (subset of) takes; pooled and per-performer numbers."""
+    folds = folds if folds is not None else load_folds(protocol)
+    t0 = time.perf_counter()
+    metrics, oracle, bestk, nn, extra = [], [], [], [], {}
+    for fold in folds:
+        variant.prepare_fold(fold)
+        for take in subset(fold.takes, which):
+            rows = fold.rows_for(take)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                out = variant.run_take(fold, take, rows)
+            m = evaluate_take(take.truth, out["rotations"], name=take.name)
+            m.performer = take.performer  # for the per-fold table
+            metrics.append(m)
+            oracle.append(take.oracle_cm)
+            if out.get("hits") is not None:
+                bestk.append(best_of_k_cm(fold, take, out["hits"]))
+                nn_rot = fold.db.rotations[out["hits"][:, 0]].astype(np.float64)
+                nn.append(evaluate_take(take.truth, nn_rot).per_frame_rms_cm)
+            for key, value in out.get("extra", {}).items():
+                extra.setdefault(key, []).append(value)
+    s = summarize(metrics)
+    per_perf = {}
+    for perf in sorted({m.performer for m in metrics}):
+        per_perf[perf] = summarize([m for m in metrics if m.performer == perf]).rms_cm
+    res = {
+        "protocol": protocol,
+        "subset": which,
+        "rms_cm": s.rms_cm,
+        "reduced_cm": s.rms_reduced_cm,
+        "jitter": s.jitter_reconstructed,
+        "jitter_truth": s.jitter_truth,
+        "oracle_cm": float(np.concatenate(oracle).mean()),
+        "best_of_k_cm": float(np.concatenate(bestk).mean()) if bestk else None,
+        "nn_cm": float(np.concatenate(nn).mean()) if nn else None,
+        "per_performer": per_perf,
+        "frames": s.n_frames,
+        "takes": s.n_takes,
+        "seconds": time.perf_counter() - t0,
+    }
+    for key, values in extra.items():
+        res[key] = float(np.mean(values))
+    return res
+
+
+def _parse_value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    if text in ("True", "False", "None"):
+        return {"True": True, "False": False, "None": None}[text]
+    if "," in text:
+        return [_parse_value(x) for x in text.split(",")]
+    return text
+
+
+def main(argv=None) -> int:
+    sys.path.insert(0, str(HERE))
+    import variants  # noqa: PLC0415 (the variants live next to the harness)
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variant", default="default", choices=sorted(variants.VARIANTS))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="variant option")
+    ap.add_argument("--protocol", nargs="+", default=["lopo"], choices=["lopo", "loto"])
+    ap.add_argument("--subset", default="screen", choices=["screen", "full"])
+    ap.add_argument("--label", default="", help="name of the run in results.jsonl")
+    ap.add_argument("--out", default=str(HERE / "results.jsonl"))
+    args = ap.parse_args(argv)
+    options = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        options[key] = _parse_value(value)
+    for protocol in args.protocol:
+        variant = variants.VARIANTS[args.variant](**options)
+        res = score(variant, protocol, args.subset)
+        res.update(variant=args.variant, options=options, label=args.label)
+        line = (
+            f"{args.label or args.variant} {options} {protocol}/{args.subset}: {res['rms_cm']:.2f} cm "
+            f"(reduced {res['reduced_cm']:.2f}; per performer "
+            + " ".join(f"{k} {v:.2f}" for k, v in res["per_performer"].items())
+            + f") jitter {res['jitter']:.0f} (truth {res['jitter_truth']:.0f}) oracle {res['oracle_cm']:.2f}"
+            + (f" best-of-k {res['best_of_k_cm']:.2f} nn {res['nn_cm']:.2f}" if res["best_of_k_cm"] else "")
+            + f" [{res['frames']} frames, {res['seconds']:.0f} s]"
+        )
+        print(line, flush=True)
+        with open(args.out, "a") as fh:
+            fh.write(json.dumps(res) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,272 @@
+"""Reconstruction variants scored by ``harness.py`` (issue 10 research).
+
+:class:`Olng` re-implements the Reconstructor's per-frame loop in ``select``
+mode (k-NN search, neighbourhood graph, blend of the best paths, causal
+rotation filter) on the ``_core`` classes directly, with switches for what
+issue 10 asks to try.  With its defaults it is the Reconstructor (checked
+against it by ``--variant reference``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import lfilter
+
+from sparsemocap import _core
+from sparsemocap.evaluation.experiments import subset_database
+from sparsemocap.reconstruction import Reconstructor, _blend_quaternions, quat_multiply
+from sparsemocap.smoothing import CausalRotationFilter
+from sparsemocap.virtual_sensors import SensorSignals
+
+SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
+
+
+def ema(x: np.ndarray, alpha: float) -> np.ndarray:
+    """Causal exponential low-pass along axis 0, started at the first sample."""
+    zi = (1.0 - alpha) * x[:1]
+    y, _ = lfilter([alpha], [1.0, alpha - 1.0], x, axis=0, zi=zi)
+    return y
+
+
+def per_clip(db, x: np.ndarray, fn) -> np.ndarray:
+    """``fn`` applied to each clip's rows of ``x`` separately (causal per clip)."""
+    out = np.empty_like(x, dtype=np.float64)
+    for c in db.clips:
+        out[c.start : c.start + c.length] = fn(x[c.start : c.start + c.length])
+    return out
+
+
+class OneEuro:
+    """One-euro filter (Casiez et al. 2012) on quaternion frames [J, 4], per joint:
+    the cut-off rises with the angular speed, so slow motion is smoothed hard
+    and fast motion follows with little lag."""
+
+    def __init__(self, fps: float, min_cutoff: float = 1.0, beta: float = 0.5, d_cutoff: float = 1.0):
+        self.fps, self.min_cutoff, self.beta, self.d_cutoff = fps, min_cutoff, beta, d_cutoff
+        self.q = None
+        self.speed = None
+
+    @staticmethod
+    def _alpha(cutoff, fps):
+        tau = 1.0 / (2 * math.pi * cutoff)
+        return 1.0 / (1.0 + tau * fps)
+
+    def __call__(self, quats: np.ndarray) -> np.ndarray:
+        quats = quats / np.linalg.norm(quats, axis=-1, keepdims=True)
+        if self.q is None:
+            self.q = quats.copy()
+            self.speed = np.zeros(quats.shape[0])
+            return self.q.copy()
+        signs = np.where(np.sum(self.q * quats, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+        cur = signs * quats
+        # angular speed (rad/s) of the raw input relative to the filtered state
+        dot = np.clip(np.abs(np.sum(self.q * cur, axis=-1)), 0, 1)
+        raw_speed = 2 * np.arccos(dot) * self.fps
+        ad = self._alpha(self.d_cutoff, self.fps)
+        self.speed = ad * raw_speed + (1 - ad) * self.speed
+        cutoff = self.min_cutoff + self.beta * self.speed
+        a = 1.0 / (1.0 + self.fps / (2 * math.pi * cutoff))
+        mixed = (1 - a[:, None]) * self.q + a[:, None] * cur
+        self.q = mixed / np.linalg.norm(mixed, axis=-1, keepdims=True)
+        return self.q.copy()
+
+
+class Olng:
+    """The Reconstructor's select mode with research switches.
+
+    Options (defaults = the Reconstructor's defaults):
+        k, window, max_step, n_paths, blend, reconstruct, trigger, rec_weight: search and graph.
+        alpha_out: causal rotation filter gain (1 = off); out_filter "ema" | "euro"
+            (euro_min_cutoff Hz, euro_beta).
+        feat: "raw" | "lp" | "raw+lp"; lp_alpha (the low-pass gain), lp_weight
+            (weight of the low-passed block, per feature, squared-distance units).
+        sensor_weights: k-NN weight per sensor (4 values).
+        blend_weights: "inv" (1/cost) | "kernel" (exp(-cost^2/sigma^2)) | "softmax" (exp(-cost/temp)).
+        hysteresis: cost added (m/s^2) to a path whose newest node does not
+            continue the previous output's best path (same clip, 1..max_step ahead).
+    """
+
+    def __init__(
+        self,
+        k=256,
+        window=8,
+        max_step=2,
+        n_paths=16,
+        blend=16,
+        reconstruct=True,
+        trigger="no_path_reaches_min",
+        rec_weight=0.0,
+        alpha_out=0.4,
+        out_filter="ema",
+        euro_min_cutoff=1.0,
+        euro_beta=0.5,
+        feat="raw",
+        lp_alpha=0.3,
+        lp_weight=1.0,
+        sensor_weights=None,
+        blend_weights="inv",
+        sigma=1.0,
+        hysteresis=0.0,
+        sensors=SENSORS,
+    ):
+        self.o = dict(locals())
+        del self.o["self"]
+        self.sensors = tuple(sensors)
+        self.n_paths = max(n_paths, blend)
+
+    # -- features ----------------------------------------------------------------
+    def _sensor_w(self) -> np.ndarray:
+        w = self.o["sensor_weights"]
+        return np.ones(len(self.sensors)) if w is None else np.asarray(w, dtype=float)
+
+    def features(self, raw: np.ndarray, causal_fn) -> np.ndarray:
+        """[T, S*3] raw readings (per clip / stream) -> search features [T, D] (weights applied)."""
+        sw = np.repeat(np.sqrt(self._sensor_w()), 3)
+        f = self.o["feat"]
+        blocks = []
+        if f in ("raw", "raw+lp"):
+            blocks.append(raw * sw)
+        if f in ("lp", "raw+lp"):
+            blocks.append(
+                causal_fn(raw, lambda x: ema(x, self.o["lp_alpha"])) * sw * math.sqrt(self.o["lp_weight"])
+            )
+        return np.ascontiguousarray(np.concatenate(blocks, axis=1), dtype=np.float32)
+
+    def db_features(self, fold) -> np.ndarray:
+        key = (
+            "feat",
+            self.o["feat"],
+            self.o["lp_alpha"],
+            self.o["lp_weight"],
+            tuple(self._sensor_w()),
+            self.sensors,
+        )
+        if key not in fold.cache:
+            raw = fold.db.features(list(self.sensors)).astype(np.float64)
+            fold.cache[key] = self.features(raw, lambda x, fn: per_clip(fold.db, x, fn))
+        return fold.cache[key]
+
+    # -- per fold ------------------------------------------------------------------
+    def prepare_fold(self, fold) -> None:
+        db = fold.db
+        self.feats = self.db_features(fold)
+        key = ("tree", self.feats.ctypes.data, self.feats.shape)
+        if key not in fold.cache:
+            fold.cache[key] = _core.KdTree(self.feats)
+        self.tree = fold.cache[key]
+        sites = db.site_indices(list(self.sensors))
+        self.graph = _core.NeighbourhoodGraph(
+            db.clip_index,
+            db.site_positions,
+            db.site_orientations,
+            db.root_velocity,
+            db.root_height,
+            db.root_yaw_rate,
+            db.fps,
+            sites,
+            self._sensor_w().tolist(),
+            window=self.o["window"],
+            min_path=None,
+            max_step=self.o["max_step"],
+            n_paths=self.n_paths,
+            reconstruct=self.o["reconstruct"],
+            threshold=math.inf,
+            trigger=self.o["trigger"],
+            reconstruction_cost_weight=self.o["rec_weight"],
+        )
+        if "rot_hf" not in fold.cache:
+            rec = Reconstructor(db, list(SENSORS))
+            rot = np.asarray(db.rotations, dtype=np.float64).copy()
+            rot[:, 0] = quat_multiply(
+                np.asarray(db.site_orientations)[:, rec._root_site], rec._pelvis_mount_inv
+            )
+            fold.cache["rot_hf"] = rot
+            fold.cache["clip"] = np.asarray(db.clip_index)
+        self.rot = fold.cache["rot_hf"]
+        self.clip = fold.cache["clip"]
+        self.fps = db.fps
+
+    def search(self, fold, take, rows):
+        raw = take.readings(self.sensors).reshape(take.n_frames, -1)
+        q = self.features(raw, lambda x, fn: fn(x))
+        if rows is None:
+            idx, dist = self.tree.query(q, self.o["k"])
+        else:
+            key = ("subtree", take.name, self.feats.ctypes.data)
+            tree = _core.KdTree(np.ascontiguousarray(self.feats[rows]))
+            idx, dist = tree.query(q, self.o["k"])
+            idx = rows[idx]
+        return raw, idx, dist
+
+    def make_filter(self):
+        a = self.o["alpha_out"]
+        if self.o["out_filter"] == "euro":
+            return OneEuro(self.fps, self.o["euro_min_cutoff"], self.o["euro_beta"])
+        return CausalRotationFilter(a) if a < 1.0 else None
+
+    def blend_weights(self, costs: np.ndarray) -> np.ndarray:
+        mode = self.o["blend_weights"]
+        if mode == "inv":
+            w = 1.0 / (costs + 1e-6)
+        elif mode == "kernel":
+            w = np.exp(-((costs - costs.min()) ** 2) / self.o["sigma"] ** 2)
+        elif mode == "softmax":
+            w = np.exp(-(costs - costs.min()) / self.o["sigma"])
+        else:
+            raise ValueError(mode)
+        return w / w.sum()
+
+    def run_take(self, fold, take, rows) -> dict:
+        raw, idx, dist = self.search(fold, take, rows)
+        self.graph.reset()
+        filt = self.make_filter()
+        out = np.empty((take.n_frames,) + self.rot.shape[1:])
+        prev_best = None
+        ms = self.o["max_step"]
+        hyst = self.o["hysteresis"]
+        for t in range(take.n_frames):
+            paths = self.graph.push(idx[t], dist[t], raw[t].astype(np.float32))
+            frames = np.array([p.nodes[-1] for p in paths], dtype=np.int64)
+            costs = np.array([p.cost for p in paths])
+            if hyst > 0 and prev_best is not None:
+                cont = (
+                    (self.clip[frames] == self.clip[prev_best])
+                    & (frames - prev_best >= 1)
+                    & (frames - prev_best <= ms)
+                )
+                costs = costs + hyst * (~cont)
+                order = np.argsort(costs, kind="stable")
+                frames, costs = frames[order], costs[order]
+            frames, costs = frames[: self.o["blend"]], costs[: self.o["blend"]]
+            w = self.blend_weights(costs)
+            pose = _blend_quaternions(self.rot[frames], w)
+            prev_best = frames[0]
+            out[t] = filt(pose) if filt is not None else pose
+        return {"rotations": out, "hits": idx}
+
+
+class Reference:
+    """The project's Reconstructor itself (to check that Olng reproduces it)."""
+
+    def __init__(self, **settings):
+        self.settings = settings
+
+    def prepare_fold(self, fold):
+        self.rec = Reconstructor(fold.db, list(SENSORS), **self.settings) if fold.protocol == "lopo" else None
+
+    def run_take(self, fold, take, rows):
+        db = fold.db
+        rec = self.rec
+        if rows is not None:
+            own = sorted(set(range(len(db.clips))) - set(np.unique(np.asarray(db.clip_index)[rows]).tolist()))
+            sub = subset_database(db, [i for i in range(len(db.clips)) if i not in own])
+            rec = Reconstructor(sub, list(SENSORS), **self.settings)
+        rec.reset()
+        sig = SensorSignals(np.arange(take.n_frames) / db.fps, take.readings(SENSORS), SENSORS, db.fps)
+        result = rec.run(sig)
+        return {"rotations": result.motion.rotations}
+
+
+VARIANTS = {"default": Olng, "reference": Reference}
