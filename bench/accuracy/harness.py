@@ -162,6 +162,36 @@ def load_folds(protocol: str, cache: str = CACHE) -> list[Fold]:
     return folds
 
 
+def attach_orientations(fold: Fold, cache: str = CACHE) -> None:
+    """Simulated sensor orientations of the fold's takes, ``take.orientations``
+    [T, n_sites, 4]: every site's sensor-to-heading-frame rotation computed
+    exactly as the database's ``site_orientations`` (``database.clip_arrays``
+    of the source take).  The hip heading they are expressed in cancels in
+    every feature the variants make of them (relative to a sensor's heading)."""
+    if all(t.orientations is not None for t in fold.takes):
+        return
+    from sparsemocap.database import clip_arrays
+    from sparsemocap.mocap_files import load_motion
+
+    pkl = Path(cache) / f"ori-{fold.protocol}-{fold.name}-{Path(fold.db.path).name}.pkl"
+    if pkl.is_file():
+        with open(pkl, "rb") as fh:
+            table = pickle.load(fh)
+    else:
+        table = {}
+        for take in fold.takes:
+            arr = clip_arrays(
+                load_motion(take.source), fps=fold.db.fps, step=fold.db.manifest.get("sensor_step")
+            )
+            ori = np.asarray(arr.arrays["site_orientations"], dtype=np.float64)
+            assert ori.shape[0] == take.n_frames, (take.name, ori.shape, take.n_frames)
+            table[take.name] = ori
+        with open(pkl, "wb") as fh:
+            pickle.dump(table, fh)
+    for take in fold.takes:
+        take.orientations = table[take.name]
+
+
 def subset(takes: list[Take], which: str) -> list[Take]:
     """``full``: all; ``screen``: every third take of each performer."""
     if which == "full":
@@ -182,6 +212,36 @@ def best_of_k_cm(fold: Fold, take: Take, hits: np.ndarray) -> np.ndarray:
         d = poses.vectors[hits[t]] - take.truth_vectors[t]
         out[t] = np.sqrt(np.min(np.einsum("kd,kd->k", d, d)) / e) * 100.0
     return out
+
+
+def filter_lag_ms(make_filter, takes: list[Take], fps: float, max_shift: int = 10) -> float:
+    """Lag of a live output filter, ms: the filter run over the *true* local
+    rotations of ``takes``; the delay (frames, parabolic refinement) that
+    best aligns the filtered heading-frame positions with the truth's."""
+    num = np.zeros(max_shift + 1)
+    den = np.zeros(max_shift + 1)
+    for take in takes:
+        f = make_filter()
+        if f is None:
+            return 0.0
+        rot = take.truth.rotations
+        filtered = np.stack([f(r) for r in rot])
+        nodes = np.arange(1, rot.shape[1])
+        a = heading_frame_positions(take.truth.skeleton, filtered, nodes)
+        b = heading_frame_positions(take.truth.skeleton, rot, nodes)
+        for sft in range(max_shift + 1):
+            if sft < len(a):
+                d = a[sft:] - b[: len(b) - sft]
+                num[sft] += np.sum(d * d)
+                den[sft] += d.shape[0]
+    err = num / np.maximum(den, 1)
+    i = int(np.argmin(err))
+    frac = 0.0
+    if 0 < i < max_shift:
+        y0, y1, y2 = err[i - 1], err[i], err[i + 1]
+        denom = y0 - 2 * y1 + y2
+        frac = 0.5 * (y0 - y2) / denom if denom > 0 else 0.0
+    return (i + frac) / fps * 1000.0
 
 
 def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, log=print) -> dict:
@@ -207,6 +267,9 @@ def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, l
             for key, value in out.get("extra", {}).items():
                 extra.setdefault(key, []).append(value)
     s = summarize(metrics)
+    if hasattr(variant, "make_filter"):
+        lag_takes = subset(folds[0].takes, "screen")[:12]
+        extra["lag_ms"] = [filter_lag_ms(variant.make_filter, lag_takes, folds[0].db.fps)]
     per_perf = {}
     for perf in sorted({m.performer for m in metrics}):
         per_perf[perf] = summarize([m for m in metrics if m.performer == perf]).rms_cm
@@ -227,6 +290,7 @@ def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, l
     }
     for key, values in extra.items():
         res[key] = float(np.mean(values))
+    res["extra_keys"] = sorted(extra)
     return res
 
 
@@ -243,6 +307,23 @@ def _parse_value(text: str):
     return text
 
 
+def _parse_item(item: str):
+    key, _, value = item.partition("=")
+    return key.strip(), _parse_value(value.strip())
+
+
+def _line(label: str, options: dict, res: dict) -> str:
+    return (
+        f"{label} {options} {res['protocol']}/{res['subset']}: {res['rms_cm']:.2f} cm "
+        f"(reduced {res['reduced_cm']:.2f}; per performer "
+        + " ".join(f"{k} {v:.2f}" for k, v in res["per_performer"].items())
+        + f") jitter {res['jitter']:.0f} (truth {res['jitter_truth']:.0f}) oracle {res['oracle_cm']:.2f}"
+        + (f" best-of-k {res['best_of_k_cm']:.2f} nn {res['nn_cm']:.2f}" if res["best_of_k_cm"] else "")
+        + "".join(f" {k} {res[k]:.3g}" for k in res.get("extra_keys", []))
+        + f" [{res['frames']} frames, {res['seconds']:.0f} s]"
+    )
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
     import variants  # noqa: PLC0415 (the variants live next to the harness)
@@ -250,30 +331,34 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="default", choices=sorted(variants.VARIANTS))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="variant option")
+    ap.add_argument(
+        "--run",
+        action="append",
+        default=[],
+        metavar="LABEL:K=V;K=V",
+        help="a run with its own options (repeatable; the folds are loaded once); --set applies to all",
+    )
     ap.add_argument("--protocol", nargs="+", default=["lopo"], choices=["lopo", "loto"])
     ap.add_argument("--subset", default="screen", choices=["screen", "full"])
     ap.add_argument("--label", default="", help="name of the run in results.jsonl")
     ap.add_argument("--out", default=str(HERE / "results.jsonl"))
     args = ap.parse_args(argv)
-    options = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        options[key] = _parse_value(value)
+    common = dict(_parse_item(item) for item in args.set)
+    runs = []
+    for spec in args.run or [args.label or args.variant]:
+        label, _, rest = spec.partition(":")
+        options = dict(common)
+        options.update(dict(_parse_item(x) for x in rest.split(";") if x))
+        runs.append((label, options))
     for protocol in args.protocol:
-        variant = variants.VARIANTS[args.variant](**options)
-        res = score(variant, protocol, args.subset)
-        res.update(variant=args.variant, options=options, label=args.label)
-        line = (
-            f"{args.label or args.variant} {options} {protocol}/{args.subset}: {res['rms_cm']:.2f} cm "
-            f"(reduced {res['reduced_cm']:.2f}; per performer "
-            + " ".join(f"{k} {v:.2f}" for k, v in res["per_performer"].items())
-            + f") jitter {res['jitter']:.0f} (truth {res['jitter_truth']:.0f}) oracle {res['oracle_cm']:.2f}"
-            + (f" best-of-k {res['best_of_k_cm']:.2f} nn {res['nn_cm']:.2f}" if res["best_of_k_cm"] else "")
-            + f" [{res['frames']} frames, {res['seconds']:.0f} s]"
-        )
-        print(line, flush=True)
-        with open(args.out, "a") as fh:
-            fh.write(json.dumps(res) + "\n")
+        folds = load_folds(protocol)
+        for label, options in runs:
+            variant = variants.VARIANTS[args.variant](**options)
+            res = score(variant, protocol, args.subset, folds)
+            res.update(variant=args.variant, options=options, label=label)
+            print(_line(label, options, res), flush=True)
+            with open(args.out, "a") as fh:
+                fh.write(json.dumps(res) + "\n")
     return 0
 
 

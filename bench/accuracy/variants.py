@@ -30,6 +30,29 @@ def ema(x: np.ndarray, alpha: float) -> np.ndarray:
     return y
 
 
+def _twist_yaw(q: np.ndarray) -> np.ndarray:
+    """Angle of the twist about +Y of x-first quaternions [..., 4]."""
+    return 2.0 * np.arctan2(q[..., 1], q[..., 3])
+
+
+def orientation_features(quats: np.ndarray, sites: list[int], ref: list[int]) -> np.ndarray:
+    """[T, n_sites, 4] sensor orientations (any common heading) -> [T, 9 * len(sites)]:
+    each used sensor's rotation matrix expressed in the heading of the ``ref``
+    sensors (circular mean of their twist angles about the vertical), so
+    that no global heading and no pelvis sensor is needed."""
+    from scipy.spatial.transform import Rotation
+
+    yaw = _twist_yaw(quats[:, ref])
+    psi = np.arctan2(np.sin(yaw).sum(axis=1), np.cos(yaw).sum(axis=1))
+    t = quats.shape[0]
+    inv = Rotation.from_rotvec(np.outer(-psi, [0.0, 1.0, 0.0]))
+    out = []
+    for s in sites:
+        r = inv * Rotation.from_quat(quats[:, s])
+        out.append(r.as_matrix().reshape(t, 9))
+    return np.concatenate(out, axis=1)
+
+
 def per_clip(db, x: np.ndarray, fn) -> np.ndarray:
     """``fn`` applied to each clip's rows of ``x`` separately (causal per clip)."""
     out = np.empty_like(x, dtype=np.float64)
@@ -105,10 +128,17 @@ class Olng:
         feat="raw",
         lp_alpha=0.3,
         lp_weight=1.0,
+        lp2_alpha=0.05,
+        lp2_weight=0.0,
         sensor_weights=None,
+        ori_weight=0.0,
+        ori_ref="ankles",
         blend_weights="inv",
         sigma=1.0,
         hysteresis=0.0,
+        consensus=0.0,
+        consensus_iters=1,
+        prev_weight=0.0,
         sensors=SENSORS,
     ):
         self.o = dict(locals())
@@ -121,7 +151,7 @@ class Olng:
         w = self.o["sensor_weights"]
         return np.ones(len(self.sensors)) if w is None else np.asarray(w, dtype=float)
 
-    def features(self, raw: np.ndarray, causal_fn) -> np.ndarray:
+    def features(self, raw: np.ndarray, causal_fn, ori: np.ndarray | None = None) -> np.ndarray:
         """[T, S*3] raw readings (per clip / stream) -> search features [T, D] (weights applied)."""
         sw = np.repeat(np.sqrt(self._sensor_w()), 3)
         f = self.o["feat"]
@@ -132,6 +162,11 @@ class Olng:
             blocks.append(
                 causal_fn(raw, lambda x: ema(x, self.o["lp_alpha"])) * sw * math.sqrt(self.o["lp_weight"])
             )
+        if self.o["lp2_weight"] > 0:
+            lp2 = causal_fn(raw, lambda x: ema(x, self.o["lp2_alpha"]))
+            blocks.append(lp2 * sw * math.sqrt(self.o["lp2_weight"]))
+        if self.o["ori_weight"] > 0:
+            blocks.append(ori * self.o["ori_weight"])
         return np.ascontiguousarray(np.concatenate(blocks, axis=1), dtype=np.float32)
 
     def db_features(self, fold) -> np.ndarray:
@@ -140,13 +175,24 @@ class Olng:
             self.o["feat"],
             self.o["lp_alpha"],
             self.o["lp_weight"],
+            self.o["lp2_alpha"],
+            self.o["lp2_weight"],
             tuple(self._sensor_w()),
             self.sensors,
+            self.o["ori_weight"],
+            self.o["ori_ref"],
         )
         if key not in fold.cache:
             raw = fold.db.features(list(self.sensors)).astype(np.float64)
-            fold.cache[key] = self.features(raw, lambda x, fn: per_clip(fold.db, x, fn))
+            ori = None
+            if self.o["ori_weight"] > 0:
+                ori = self.ori_features(fold.db, np.asarray(fold.db.site_orientations, dtype=np.float64))
+            fold.cache[key] = self.features(raw, lambda x, fn: per_clip(fold.db, x, fn), ori)
         return fold.cache[key]
+
+    def ori_features(self, db, quats: np.ndarray) -> np.ndarray:
+        ref = {"ankles": ["lankle", "rankle"], "pelvis": ["pelvis"], "rankle": ["rankle"]}[self.o["ori_ref"]]
+        return orientation_features(quats, db.site_indices(list(self.sensors)), db.site_indices(ref))
 
     # -- per fold ------------------------------------------------------------------
     def prepare_fold(self, fold) -> None:
@@ -184,17 +230,28 @@ class Olng:
             )
             fold.cache["rot_hf"] = rot
             fold.cache["clip"] = np.asarray(db.clip_index)
+        if "jp" not in fold.cache:
+            jp = np.asarray(db.joint_positions, dtype=np.float64)
+            fold.cache["jp"] = jp.reshape(jp.shape[0], -1)
+        self.jp = fold.cache["jp"]
+        self.n_joints = self.rot.shape[1] if "rot_hf" not in fold.cache else fold.cache["rot_hf"].shape[1]
         self.rot = fold.cache["rot_hf"]
         self.clip = fold.cache["clip"]
         self.fps = db.fps
 
     def search(self, fold, take, rows):
         raw = take.readings(self.sensors).reshape(take.n_frames, -1)
-        q = self.features(raw, lambda x, fn: fn(x))
+        ori = None
+        if self.o["ori_weight"] > 0:
+            if take.orientations is None:
+                from harness import attach_orientations
+
+                attach_orientations(fold)
+            ori = self.ori_features(fold.db, take.orientations)
+        q = self.features(raw, lambda x, fn: fn(x), ori)
         if rows is None:
             idx, dist = self.tree.query(q, self.o["k"])
         else:
-            key = ("subtree", take.name, self.feats.ctypes.data)
             tree = _core.KdTree(np.ascontiguousarray(self.feats[rows]))
             idx, dist = tree.query(q, self.o["k"])
             idx = rows[idx]
@@ -224,6 +281,7 @@ class Olng:
         filt = self.make_filter()
         out = np.empty((take.n_frames,) + self.rot.shape[1:])
         prev_best = None
+        prev_pos = None
         ms = self.o["max_step"]
         hyst = self.o["hysteresis"]
         for t in range(take.n_frames):
@@ -241,6 +299,23 @@ class Olng:
                 frames, costs = frames[order], costs[order]
             frames, costs = frames[: self.o["blend"]], costs[: self.o["blend"]]
             w = self.blend_weights(costs)
+            lam, mu = self.o["consensus"], self.o["prev_weight"]
+            if lam > 0 or (mu > 0 and prev_pos is not None):
+                pos = self.jp[frames]
+                nj = pos.shape[1] / 3
+                score = costs.copy()
+                for _ in range(self.o["consensus_iters"]):
+                    s = score.copy()
+                    if lam > 0:
+                        d = np.sqrt(np.sum((pos - w @ pos) ** 2, axis=1) / nj) * 100.0
+                        s = s + lam * d
+                    if mu > 0 and prev_pos is not None:
+                        d = np.sqrt(np.sum((pos - prev_pos) ** 2, axis=1) / nj) * 100.0
+                        s = s + mu * d
+                    w = self.blend_weights(s)
+                prev_pos = w @ pos
+            else:
+                prev_pos = w @ self.jp[frames]
             pose = _blend_quaternions(self.rot[frames], w)
             prev_best = frames[0]
             out[t] = filt(pose) if filt is not None else pose
