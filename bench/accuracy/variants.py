@@ -259,6 +259,9 @@ class Olng:
 
     def make_filter(self):
         a = self.o["alpha_out"]
+        if self.o["out_filter"] == "ema2":
+            f1, f2 = CausalRotationFilter(a), CausalRotationFilter(a)
+            return lambda q: f2(f1(q))
         if self.o["out_filter"] == "euro":
             return OneEuro(self.fps, self.o["euro_min_cutoff"], self.o["euro_beta"])
         return CausalRotationFilter(a) if a < 1.0 else None

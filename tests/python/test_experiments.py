@@ -44,7 +44,7 @@ def test_settings_follow_the_reconstructor() -> None:
     assert s["n_paths"] >= s["blend"]
     s = ex.reconstructor_settings(k=17, window=None, smoothing="zero-phase", blend=20)
     assert s["k"] == 17 and s["window"] == params["window"].default and s["smoothing"] == "zero-phase"
-    assert s["n_paths"] == 20
+    assert s["n_paths"] == max(20, params["n_paths"].default)
     with pytest.raises(SparsemocapError, match="unknown reconstruction setting"):
         ex.reconstructor_settings(kk=3)
     with pytest.raises(SparsemocapError, match="mode"):

@@ -34,7 +34,8 @@ def _replay(db: MotionDatabase, clip: int, sensors=SENSORS) -> SensorSignals:  #
 
 def test_replaying_a_clip_returns_its_frames(db: MotionDatabase) -> None:
     c = db.clips[2]
-    rec = Reconstructor(db, SENSORS, k=16, smoothing="none")
+    # blend 1: the best path's own pose (the default kernel blend mixes in its neighbours)
+    rec = Reconstructor(db, SENSORS, k=16, blend=1, smoothing="none")
     out = rec.run(_replay(db, 2))
     expected = np.arange(c.start, c.start + c.length)
     # after the window has filled, the best path follows the clip exactly

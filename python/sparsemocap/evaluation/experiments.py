@@ -141,6 +141,10 @@ _SETTING_KEYS = (
     "smoothing",
     "smoothing_alpha",
     "weights",
+    "feature_lowpass",
+    "lowpass_weight",
+    "blend_weighting",
+    "blend_sigma",
 )
 
 
