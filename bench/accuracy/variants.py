@@ -139,6 +139,12 @@ class Olng:
         consensus=0.0,
         consensus_iters=1,
         prev_weight=0.0,
+        solver=None,
+        w_control=0.03,
+        w_smooth=3.0,
+        w_prior=1.0,
+        solver_k=32,
+        root_acc=True,
         sensors=SENSORS,
     ):
         self.o = dict(locals())
@@ -237,6 +243,32 @@ class Olng:
         self.n_joints = self.rot.shape[1] if "rot_hf" not in fold.cache else fold.cache["rot_hf"].shape[1]
         self.rot = fold.cache["rot_hf"]
         self.clip = fold.cache["clip"]
+        self.solver = None
+        if self.o["solver"] is not None:
+            skel = db.skeleton
+            sites_info = [db.sites[i] for i in sites]
+            w = self.o["w_control"] if self.o["solver"] != "none" else 0.0
+            self.solver = _core.PoseSolver(
+                skel.parents,
+                skel.offsets,
+                [skel.index(x.joint) for x in sites_info],
+                np.array([x.offset for x in sites_info]),
+                np.array([x.mount for x in sites_info]),
+                self._sensor_w().tolist(),
+                db.fps,
+                w_control=w,
+                w_smooth=self.o["w_smooth"],
+                w_prior=self.o["w_prior"],
+                control="sequence" if self.o["solver"] == "sequence" else "given",
+            )
+            self.free = np.asarray(db.free_accelerations, dtype=np.float64)
+            self.vel = np.asarray(db.root_velocity, dtype=np.float64)
+            self.yaw = np.asarray(db.root_yaw_rate, dtype=np.float64)
+            self.height = np.asarray(db.root_height, dtype=np.float64)
+            self.sites = sites
+            self.root_site = next(
+                i for i, x in enumerate(db.sites) if x.joint == skel.names[0] and not np.any(x.offset)
+            )
         self.fps = db.fps
 
     def search(self, fold, take, rows):
@@ -281,6 +313,8 @@ class Olng:
     def run_take(self, fold, take, rows) -> dict:
         raw, idx, dist = self.search(fold, take, rows)
         self.graph.reset()
+        if self.solver is not None:
+            self.solver.reset()
         filt = self.make_filter()
         out = np.empty((take.n_frames,) + self.rot.shape[1:])
         prev_best = None
@@ -302,6 +336,24 @@ class Olng:
                 frames, costs = frames[order], costs[order]
             frames, costs = frames[: self.o["blend"]], costs[: self.o["blend"]]
             w = self.blend_weights(costs)
+            if self.solver is not None:
+                kk = min(self.o["solver_k"], len(frames))
+                fr, ww = frames[:kk], w[:kk] / w[:kk].sum()
+                root_acc = ww @ self.free[fr, self.root_site] if self.o["root_acc"] else None
+                site_acc = np.einsum("p,psc->sc", ww, self.free[fr][:, self.sites])
+                pose, _ = self.solver.solve(
+                    self.rot[fr],
+                    ww,
+                    None,
+                    ww @ self.vel[fr],
+                    float(ww @ self.yaw[fr]),
+                    float(ww @ self.height[fr]),
+                    raw[t].reshape(-1, 3),
+                    root_acc,
+                    site_acc,
+                )
+                out[t] = filt(pose) if filt is not None else pose
+                continue
             lam, mu = self.o["consensus"], self.o["prev_weight"]
             if lam > 0 or (mu > 0 and prev_pos is not None):
                 pos = self.jp[frames]

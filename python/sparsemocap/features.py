@@ -17,11 +17,13 @@ and the low-passed block weighted 2 (its squared distance counts twice).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from .errors import ReconstructionError
 
-__all__ = ["lowpass", "lowpass_clips", "LowpassStream", "search_features", "search_weights"]
+__all__ = ["lowpass", "lowpass_clips", "LowpassStream", "FeatureStream", "search_features", "search_weights"]
 
 
 def _check_alpha(alpha: float) -> float:
@@ -91,22 +93,56 @@ class LowpassStream:
         return self._state.copy()
 
 
-def search_features(raw: np.ndarray, clip_index: np.ndarray, alpha: float | None) -> np.ndarray:
-    """Database search features ``[N, 3S]`` (no low-pass) or ``[N, 6S]``
-    (readings, then their per-clip low-pass), float32, C-contiguous."""
+def _alphas(alpha: float | Sequence[float] | None) -> tuple[float, ...]:
+    if alpha is None:
+        return ()
+    if isinstance(alpha, (int, float)):
+        return (_check_alpha(alpha),)
+    return tuple(_check_alpha(a) for a in alpha)
+
+
+def search_features(
+    raw: np.ndarray, clip_index: np.ndarray, alpha: float | Sequence[float] | None
+) -> np.ndarray:
+    """Database search features: the readings ``[N, 3S]``, then one block
+    of their per-clip low-pass per gain in ``alpha`` (none for ``None``),
+    float32, C-contiguous."""
     raw = np.asarray(raw)
-    if alpha is None:
-        return np.ascontiguousarray(raw, dtype=np.float32)
-    low = lowpass_clips(raw, clip_index, alpha)
-    return np.ascontiguousarray(np.concatenate([raw, low], axis=1), dtype=np.float32)
+    blocks = [raw] + [lowpass_clips(raw, clip_index, a) for a in _alphas(alpha)]
+    return np.ascontiguousarray(np.concatenate(blocks, axis=1), dtype=np.float32)
 
 
-def search_weights(sensor_weights: np.ndarray, alpha: float | None, lowpass_weight: float) -> np.ndarray:
+def search_weights(
+    sensor_weights: np.ndarray,
+    alpha: float | Sequence[float] | None,
+    lowpass_weight: float | Sequence[float],
+) -> np.ndarray:
     """k-d tree weights, one per 3-column block: the sensors' weights for
-    the readings, times ``lowpass_weight`` for the low-passed block."""
+    the readings, then times each low-passed block's weight (one weight, or
+    one per gain of ``alpha``)."""
     w = np.asarray(sensor_weights, dtype=np.float32)
-    if alpha is None:
-        return w
-    if not np.isfinite(lowpass_weight) or lowpass_weight < 0:
-        raise ReconstructionError(f"lowpass_weight must be finite and >= 0, got {lowpass_weight}")
-    return np.concatenate([w, w * np.float32(lowpass_weight)])
+    alphas = _alphas(alpha)
+    lw = np.atleast_1d(np.asarray(lowpass_weight, dtype=np.float64))
+    if lw.size == 1:
+        lw = np.repeat(lw, len(alphas))
+    if alphas and (lw.size != len(alphas) or not np.all(np.isfinite(lw)) or np.any(lw < 0)):
+        raise ReconstructionError(
+            f"lowpass_weight must be {len(alphas)} finite value(s) >= 0, got {list(np.atleast_1d(lowpass_weight))}"
+        )
+    return np.concatenate([w] + [w * np.float32(x) for x in lw[: len(alphas)]])
+
+
+class FeatureStream:
+    """The search features of a live stream: per reading, the reading and
+    its causal low-pass for each gain (the query side of
+    :func:`search_features`)."""
+
+    def __init__(self, alpha: float | Sequence[float] | None) -> None:
+        self.filters = [LowpassStream(a) for a in _alphas(alpha)]
+
+    def __len__(self) -> int:
+        return len(self.filters)
+
+    def __call__(self, reading: np.ndarray) -> list[np.ndarray]:
+        """The low-passed readings, one per gain."""
+        return [f(reading) for f in self.filters]

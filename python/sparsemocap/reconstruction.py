@@ -39,7 +39,7 @@ from scipy.spatial.transform import Rotation
 from . import _core
 from .database import MotionDatabase
 from .errors import ReconstructionError, SensorError
-from .features import LowpassStream, search_features, search_weights
+from .features import FeatureStream, search_features, search_weights
 from .resample import resample_vectors
 from .skeleton import Motion
 from .smoothing import CausalRotationFilter, zero_phase_smooth
@@ -176,18 +176,24 @@ class Reconstructor:
         smoothing_alpha: filter gain in ``(0, 1]``; 1 means no smoothing.
         max_gap: frames a sensor may miss (NaN) before it is dropped from
             the search; within the gap its last good sample is held.
-        feature_lowpass: gain α of the causal low-pass of the readings that
-            is searched together with the readings themselves
-            (:mod:`sparsemocap.features`); ``None`` searches the readings only.
-        lowpass_weight: k-NN weight of the low-passed block relative to the
-            readings' (squared-distance units).
+        feature_lowpass: gains α of the causal low-passes of the readings
+            that are searched together with the readings themselves, one
+            feature block each (:mod:`sparsemocap.features`); ``None``
+            searches the readings only.
+        lowpass_weight: k-NN weight of the low-passed blocks relative to the
+            readings' (squared-distance units): one value, or one per gain.
         blend_weighting: one of :data:`BLEND_WEIGHTINGS`.
         blend_sigma: the kernel's width, m/s² of path cost.
+        smoothing_stages: exponential filters in series in the causal
+            smoothing (lag ``stages·(1 − alpha)/alpha`` frames).
 
-    Issue 10 (``bench/accuracy``, ``docs/accuracy.md``): low-pass features
-    (α 0.3, weight 2), ankles weighted 2 and a kernel blend of 64 paths
-    (σ 2) took the error from 19.82 to 19.02 cm (leave one performer out)
-    and 12.85 to 11.20 cm (leave one take out) on every third take.
+    Issue 10 (``bench/accuracy``, ``docs/accuracy.md``, HDM05, 4 sensors,
+    every third take): low-pass features (α 0.3 and 0.1, weight 2 each),
+    the ankles weighted 2, k = 512 and a kernel blend of 64 paths (σ 3),
+    smoothed by two stages of gain 0.5 (63 ms lag), took the error from
+    19.82 to 19.36 cm (leave one performer out) and 12.85 to 11.57 cm (leave
+    one take out), and the jitter from 1130 / 865 to 205 / 146 m/s³ (the
+    truth: 116).
     """
 
     def __init__(
@@ -195,7 +201,7 @@ class Reconstructor:
         database: MotionDatabase | str | Path,
         sensors: Sequence[str] = DEFAULT_SENSORS,
         weights: Sequence[float] | None = None,
-        k: int = 256,
+        k: int = 512,
         window: int = 8,
         min_path: int | None = None,
         max_step: int = 2,
@@ -207,10 +213,11 @@ class Reconstructor:
         smoothing: str = "causal",
         smoothing_alpha: float = 0.4,
         max_gap: int = 5,
-        feature_lowpass: float | None = 0.3,
-        lowpass_weight: float = 2.0,
+        feature_lowpass: float | Sequence[float] | None = (0.3, 0.1),
+        lowpass_weight: float | Sequence[float] = 2.0,
         blend_weighting: str = "kernel",
-        blend_sigma: float = 2.0,
+        blend_sigma: float = 3.0,
+        smoothing_stages: int = 2,
     ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
         if mode not in MODES:
@@ -225,10 +232,23 @@ class Reconstructor:
             )
         if not (math.isfinite(blend_sigma) and blend_sigma > 0):
             raise ReconstructionError(f"blend_sigma must be finite and > 0, got {blend_sigma}")
-        if feature_lowpass is not None and not 0.0 < feature_lowpass <= 1.0:
-            raise ReconstructionError(f"feature_lowpass must be in (0, 1] or None, got {feature_lowpass}")
-        if not (math.isfinite(lowpass_weight) and lowpass_weight >= 0):
-            raise ReconstructionError(f"lowpass_weight must be finite and >= 0, got {lowpass_weight}")
+        gains = () if feature_lowpass is None else np.atleast_1d(np.asarray(feature_lowpass, dtype=float))
+        if not all(0.0 < a <= 1.0 for a in gains):
+            raise ReconstructionError(
+                f"feature_lowpass gains must be in (0, 1] (or None), got {feature_lowpass}"
+            )
+        lw = np.atleast_1d(np.asarray(lowpass_weight, dtype=float))
+        if lw.size not in (1, len(gains) or 1) or not np.all(np.isfinite(lw)) or np.any(lw < 0):
+            raise ReconstructionError(
+                f"lowpass_weight must be one value or one per feature_lowpass gain, finite and >= 0, "
+                f"got {lowpass_weight}"
+            )
+        if (
+            isinstance(smoothing_stages, bool)
+            or int(smoothing_stages) != smoothing_stages
+            or smoothing_stages < 1
+        ):
+            raise ReconstructionError(f"smoothing_stages must be an integer >= 1, got {smoothing_stages}")
         if not 1 <= blend <= n_paths:
             raise ReconstructionError(f"blend must be in [1, n_paths={n_paths}], got {blend}")
         if mode == "optimise":
@@ -259,7 +279,9 @@ class Reconstructor:
             threshold=threshold,
         )
         self.smoothing, self.smoothing_alpha = smoothing, smoothing_alpha
-        self.feature_lowpass, self.lowpass_weight = feature_lowpass, float(lowpass_weight)
+        self.feature_lowpass = None if feature_lowpass is None else tuple(float(a) for a in gains)
+        self.lowpass_weight = tuple(float(x) for x in lw)
+        self.smoothing_stages = int(smoothing_stages)
         self.blend_weighting, self.blend_sigma = blend_weighting, float(blend_sigma)
         self._pelvis_mount_inv = self._pelvis_mount()
         # plain ndarray views: indexing a np.memmap per frame is slow
@@ -340,16 +362,30 @@ class Reconstructor:
             if search.solver is not None:
                 search.solver.reset()
         self._state = {s: _SensorState() for s in self.sensors}
-        self._lowpass = {
-            s: LowpassStream(self.feature_lowpass) for s in self.sensors if self.feature_lowpass is not None
-        }
+        self._lowpass = {s: FeatureStream(self.feature_lowpass) for s in self.sensors if self.feature_lowpass}
         self._active: tuple[str, ...] = self.sensors
-        self._filter = CausalRotationFilter(self.smoothing_alpha) if self.smoothing == "causal" else None
+        self._filter = self._live_filter() if self.smoothing == "causal" else None
         self._yaw = 0.0
         self._root = None
         self._last_pose: FramePose | None = None
         self._totals = {"frames": 0, "search_s": 0.0, "graph_s": 0.0, "pose_s": 0.0}
         self._graph_stats: dict[str, float] = {}
+
+    def _live_filter(self) -> Callable[[np.ndarray], np.ndarray]:
+        """The causal output filter: ``smoothing_stages`` exponential rotation
+        filters in series (lag ``stages·(1 − α)/α`` frames for a steady
+        rotation; a cascade removes more frame-to-frame jitter per frame of
+        lag than one stage, issue 10)."""
+        stages = [CausalRotationFilter(self.smoothing_alpha) for _ in range(self.smoothing_stages)]
+        if len(stages) == 1:
+            return stages[0]
+
+        def cascade(quats: np.ndarray) -> np.ndarray:
+            for f in stages:
+                quats = f(quats)
+            return quats
+
+        return cascade
 
     # -- per frame -------------------------------------------------------------
     def push(self, frame: np.ndarray) -> FramePose:
@@ -374,8 +410,11 @@ class Reconstructor:
         reading = np.concatenate([self._state[s].last for s in active]).astype(np.float32)
         query = reading
         if self._lowpass:
-            low = np.concatenate([self._low[s] for s in active])
-            query = np.concatenate([reading, low.astype(np.float32)])
+            blocks = [reading] + [
+                np.concatenate([self._low[s][i] for s in active]).astype(np.float32)
+                for i in range(len(self.feature_lowpass))
+            ]
+            query = np.concatenate(blocks)
 
         t0 = time.perf_counter()
         indices, distances = search.tree.query(query, self.k)
@@ -522,7 +561,7 @@ class Reconstructor:
         if smoothing == "zero-phase" or smoothing == "none":
             self._filter = None
         elif smoothing == "causal":
-            self._filter = CausalRotationFilter(self.smoothing_alpha)
+            self._filter = self._live_filter()
         elif smoothing is not None:
             raise ReconstructionError(f"smoothing {smoothing!r} is not one of 'causal', 'zero-phase', 'none'")
         try:

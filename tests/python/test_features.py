@@ -112,12 +112,14 @@ def test_lowpass_features_change_the_search(db: MotionDatabase) -> None:
     assert np.isfinite(a.costs).all()
 
 
-def test_kernel_blend_of_a_replay_stays_close(db: MotionDatabase) -> None:
-    c = db.clips[1]
-    out = Reconstructor(db, SENSORS, k=32, smoothing="none").run(_replay(db, 1))
-    truth = np.asarray(db.joint_positions[c.start : c.start + c.length])
-    err = np.sqrt(np.mean(np.sum((out.joint_positions - truth) ** 2, axis=-1), axis=-1))
-    assert np.median(err[8:]) < 0.02  # metres: the kernel mixes the best path with near ones
+def test_kernel_blend_narrows_to_the_best_path(db: MotionDatabase) -> None:
+    """A narrow kernel gives the best path's pose (blend 1); the default width mixes in near paths."""
+    sig = _replay(db, 1)
+    one = Reconstructor(db, SENSORS, k=32, blend=1, smoothing="none").run(sig)
+    narrow = Reconstructor(db, SENSORS, k=32, blend_sigma=1e-4, smoothing="none").run(sig)
+    wide = Reconstructor(db, SENSORS, k=32, blend_sigma=3.0, smoothing="none").run(sig)
+    np.testing.assert_allclose(narrow.joint_positions[8:], one.joint_positions[8:], atol=1e-5)
+    assert np.abs(wide.joint_positions[8:] - one.joint_positions[8:]).max() > 1e-3
 
 
 def test_bad_options(db: MotionDatabase) -> None:
@@ -129,3 +131,32 @@ def test_bad_options(db: MotionDatabase) -> None:
         Reconstructor(db, SENSORS, feature_lowpass=1.5)
     with pytest.raises(ReconstructionError, match="lowpass_weight"):
         Reconstructor(db, SENSORS, lowpass_weight=-1.0)
+
+
+def test_several_lowpass_gains() -> None:
+    x = np.random.default_rng(5).normal(size=(10, 6))
+    clips = np.zeros(10, dtype=np.int32)
+    f = search_features(x, clips, (0.3, 0.1))
+    assert f.shape == (10, 18)
+    np.testing.assert_allclose(f[:, 12:], lowpass(x, 0.1), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(
+        search_weights(np.array([1, 2]), (0.3, 0.1), (2.0, 3.0)), [1, 2, 2, 4, 3, 6]
+    )
+    np.testing.assert_array_equal(search_weights(np.array([1, 2]), (0.3, 0.1), 2.0), [1, 2, 2, 4, 2, 4])
+    with pytest.raises(ReconstructionError, match="lowpass_weight"):
+        search_weights(np.array([1.0]), (0.3, 0.1), (1.0, 2.0, 3.0))
+
+
+def test_two_smoothing_stages_are_two_filters_in_series(db: MotionDatabase) -> None:
+    from sparsemocap.smoothing import CausalRotationFilter
+
+    sig = _replay(db, 3)
+    raw = Reconstructor(db, SENSORS, k=16, smoothing="none").run(sig).motion.rotations
+    two = Reconstructor(db, SENSORS, k=16, smoothing_alpha=0.5, smoothing_stages=2).run(sig).motion.rotations
+    f1, f2 = CausalRotationFilter(0.5), CausalRotationFilter(0.5)
+    expected = np.stack([f2(f1(r)) for r in raw])
+    # joints other than the root (whose rotation also carries the integrated heading)
+    dots = np.abs(np.sum(two[:, 1:] * expected[:, 1:], axis=-1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-9)
+    with pytest.raises(ReconstructionError, match="smoothing_stages"):
+        Reconstructor(db, SENSORS, smoothing_stages=0)

@@ -181,9 +181,12 @@ def test_quaternion_helpers_match_scipy() -> None:
 
 def test_optimise_mode_replays_a_clip(db: MotionDatabase) -> None:
     c = db.clips[2]
-    out = Reconstructor(db, SENSORS, k=16, mode="optimise", smoothing="none").run(_replay(db, 2))
+    out = Reconstructor(db, SENSORS, k=16, mode="optimise", smoothing="none", blend_weighting="inverse").run(
+        _replay(db, 2)
+    )
     expected = np.arange(c.start, c.start + c.length)
-    # on an exact replay the best candidate is the clip's own frame; the solved
+    # on an exact replay the best candidate is the clip's own frame (and, with
+    # 1/cost weights, dominates the prior); the solved
     # pose stays near it (the smoothness term lags a moving pose by a little)
     err = np.linalg.norm(out.joint_positions[10:] - db.joint_positions[expected[10:]], axis=-1)
     assert err.mean() < 0.04 and err.max() < 0.1

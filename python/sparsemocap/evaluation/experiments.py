@@ -145,6 +145,7 @@ _SETTING_KEYS = (
     "lowpass_weight",
     "blend_weighting",
     "blend_sigma",
+    "smoothing_stages",
 )
 
 

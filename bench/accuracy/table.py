@@ -1,0 +1,53 @@
+"""Render ``results.jsonl`` (the harness's runs) as a markdown table.
+
+    python bench/accuracy/table.py [results.jsonl]
+
+One row per run label, LOPO and LOTO side by side (the last run of each
+label, protocol and subset), with the oracle floor, the best-of-k hit and
+the variant's own single-frame nearest neighbour next to the error.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _cell(r: dict | None, key: str, fmt: str = "{:.2f}") -> str:
+    if r is None or r.get(key) is None:
+        return ""
+    return fmt.format(r[key])
+
+
+def main(argv: list[str]) -> int:
+    path = Path(argv[0]) if argv else Path(__file__).with_name("results.jsonl")
+    runs: dict[tuple[str, str], dict[str, dict]] = {}
+    order: list[tuple[str, str]] = []
+    for line in path.read_text().splitlines():
+        r = json.loads(line)
+        key = (r.get("label") or r.get("variant", ""), r["subset"])
+        if key not in runs:
+            runs[key] = {}
+            order.append(key)
+        runs[key][r["protocol"]] = r
+    print(
+        "| variant | subset | LOPO cm | LOTO cm | jitter LOPO / LOTO (truth) | lag ms | "
+        "oracle LOPO / LOTO | best-of-k LOPO / LOTO | NN LOPO / LOTO |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for key in order:
+        p, t = runs[key].get("lopo"), runs[key].get("loto")
+        any_r = p or t
+        truth = _cell(any_r, "jitter_truth", "{:.0f}")
+        print(
+            f"| {key[0]} | {key[1]} | {_cell(p, 'rms_cm')} | {_cell(t, 'rms_cm')} | "
+            f"{_cell(p, 'jitter', '{:.0f}')} / {_cell(t, 'jitter', '{:.0f}')} ({truth}) | "
+            f"{_cell(any_r, 'lag_ms', '{:.0f}')} | {_cell(p, 'oracle_cm')} / {_cell(t, 'oracle_cm')} | "
+            f"{_cell(p, 'best_of_k_cm')} / {_cell(t, 'best_of_k_cm')} | {_cell(p, 'nn_cm')} / {_cell(t, 'nn_cm')} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
