@@ -171,7 +171,7 @@ class Reconstructor:
             (temporal edges only).
         threshold: a reconstruction edge is accepted when its distance is
             below this (m/s², the k-NN metric).
-        smoothing: ``"causal"`` (live; lag ``(1 − alpha)/alpha`` frames),
+        smoothing: ``"causal"`` (live; lag ``smoothing_stages·(1 − alpha)/alpha`` frames),
             ``"none"``; :meth:`run` also takes ``"zero-phase"`` (offline).
         smoothing_alpha: filter gain in ``(0, 1]``; 1 means no smoothing.
         max_gap: frames a sensor may miss (NaN) before it is dropped from
@@ -211,7 +211,7 @@ class Reconstructor:
         reconstruct_accelerations: bool = True,
         threshold: float = math.inf,
         smoothing: str = "causal",
-        smoothing_alpha: float = 0.4,
+        smoothing_alpha: float = 0.5,
         max_gap: int = 5,
         feature_lowpass: float | Sequence[float] | None = (0.3, 0.1),
         lowpass_weight: float | Sequence[float] = 2.0,
