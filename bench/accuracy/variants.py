@@ -16,7 +16,8 @@ from scipy.signal import lfilter
 
 from sparsemocap import _core
 from sparsemocap.evaluation.experiments import subset_database
-from sparsemocap.reconstruction import Reconstructor, _blend_quaternions, quat_multiply
+from sparsemocap.reconstruction import Reconstructor
+from sparsemocap.rotations import quat_multiply
 from sparsemocap.smoothing import CausalRotationFilter
 from sparsemocap.virtual_sensors import SensorSignals
 
@@ -28,6 +29,27 @@ def ema(x: np.ndarray, alpha: float) -> np.ndarray:
     zi = (1.0 - alpha) * x[:1]
     y, _ = lfilter([alpha], [1.0, alpha - 1.0], x, axis=0, zi=zi)
     return y
+
+
+def _blend_quaternions(quats: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted chordal mean per joint of [P, J, 4], signs aligned to the first."""
+    if quats.shape[0] == 1:
+        return quats[0]
+    ref = quats[0]
+    signs = np.where(np.einsum("pjk,jk->pj", quats, ref) < 0, -1.0, 1.0)
+    mean = np.einsum("p,pj,pjk->jk", weights, signs, quats)
+    return mean / np.linalg.norm(mean, axis=1, keepdims=True)
+
+
+def _root_site(db) -> tuple[int, np.ndarray]:
+    """The site on the root without offset and its inverse mount (x-first)."""
+    from scipy.spatial.transform import Rotation
+
+    root = db.skeleton.names[0]
+    for i, site in enumerate(db.sites):
+        if site.joint == root and not np.any(site.offset):
+            return i, Rotation.from_quat(np.array(site.mount)).inv().as_quat()
+    raise ValueError("no root site")
 
 
 def _twist_yaw(q: np.ndarray) -> np.ndarray:
@@ -229,11 +251,9 @@ class Olng:
             reconstruction_cost_weight=self.o["rec_weight"],
         )
         if "rot_hf" not in fold.cache:
-            rec = Reconstructor(db, list(SENSORS))
+            root_site, mount_inv = _root_site(db)
             rot = np.asarray(db.rotations, dtype=np.float64).copy()
-            rot[:, 0] = quat_multiply(
-                np.asarray(db.site_orientations)[:, rec._root_site], rec._pelvis_mount_inv
-            )
+            rot[:, 0] = quat_multiply(np.asarray(db.site_orientations)[:, root_site], mount_inv)
             fold.cache["rot_hf"] = rot
             fold.cache["clip"] = np.asarray(db.clip_index)
         if "jp" not in fold.cache:
