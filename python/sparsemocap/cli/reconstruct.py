@@ -42,7 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="temporal edges only (the Tautges 2011 baseline)",
     )
-    p.add_argument("-k", type=int, default=256, help="nearest neighbours per frame (default: 256)")
+    p.add_argument(
+        "-k",
+        type=int,
+        default=None,
+        help="nearest neighbours per frame (default: the ReconstructorConfig's, 512)",
+    )
     p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
     p.add_argument("--min-path", type=int, default=None, help="minimum path length M in [3, w] (default: w)")
     p.add_argument(

@@ -218,7 +218,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="comma-separated sensors to use (default: every source sensor the database has)",
     )
     p.add_argument("--mode", choices=("select", "optimise"), default="select", help="pose synthesis")
-    p.add_argument("-k", type=int, default=256, help="nearest neighbours per frame (default: 256)")
+    p.add_argument(
+        "-k",
+        type=int,
+        default=None,
+        help="nearest neighbours per frame (default: the ReconstructorConfig's, 512)",
+    )
     p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
     p.add_argument("--units", default="cm", help="length unit of the BVH written (default: cm)")
     p.add_argument("--view", action="store_true", help="live 3D view in a local web page (viser)")
