@@ -14,6 +14,7 @@
 
 #include "geometry.hpp"
 #include "sparsemocap/errors.hpp"
+#include "sparsemocap/feature_filter.hpp"
 #include "sparsemocap/knn.hpp"
 
 namespace sparsemocap {
@@ -21,6 +22,16 @@ namespace sparsemocap {
 const std::vector<std::string>& default_sensors() {
   static const std::vector<std::string> sensors{"lwrist", "rwrist", "lankle", "rankle"};
   return sensors;
+}
+
+double default_sensor_weight(const std::string& sensor) {
+  return sensor == "lankle" || sensor == "rankle" ? 2.0 : 1.0;
+}
+
+GraphConfig default_reconstructor_graph() {
+  GraphConfig g;
+  g.n_paths = 64;
+  return g;
 }
 
 namespace {
@@ -208,6 +219,16 @@ void ReconstructorConfig::validate() const {
     bad_field("smoothing", "smoothing is not none or causal");
   if (!(smoothing_alpha > 0.0 && smoothing_alpha <= 1.0))
     bad_field("smoothing_alpha", "smoothing_alpha must be in (0, 1], got " + std::to_string(smoothing_alpha));
+  if (smoothing_stages < 1) bad_field("smoothing_stages", "must be >= 1, got 0");
+  for (double a : feature_lowpass)
+    if (!(a > 0.0 && a <= 1.0))
+      bad_field("feature_lowpass", "every gain must be in (0, 1], got " + std::to_string(a));
+  if (!std::isfinite(lowpass_weight) || lowpass_weight < 0.0)
+    bad_field("lowpass_weight", "must be finite and >= 0, got " + std::to_string(lowpass_weight));
+  if (blend_weighting != BlendWeighting::kKernel && blend_weighting != BlendWeighting::kInverse)
+    bad_field("blend_weighting", "is not kernel or inverse");
+  if (!std::isfinite(blend_sigma) || !(blend_sigma > 0.0))
+    bad_field("blend_sigma", "must be finite and > 0, got " + std::to_string(blend_sigma));
   try {
     solver.validate();
   } catch (const InvalidArgument& e) {
@@ -221,7 +242,8 @@ ReconstructorConfig ReconstructorConfig::effective() const {
     c.graph.n_paths = std::max(c.graph.n_paths, kOptimiseCandidates);
     c.blend = std::max(c.blend, kOptimiseCandidates);
   }
-  if (c.weights.empty()) c.weights.assign(c.sensors.size(), 1.0);
+  if (c.weights.empty())
+    for (const std::string& s : c.sensors) c.weights.push_back(default_sensor_weight(s));
   return c;
 }
 
@@ -240,11 +262,12 @@ struct Reconstructor::Impl {
     bool has_last = false;
     std::size_t missing = 0;
     bool dropped = false;
+    LowpassState lowpass;
   };
   struct Filter {
     bool enabled = false;
     bool has_state = false;
-    std::vector<double> state;
+    std::vector<double> state;  // [stages * J * 4]
   };
 
   MotionView db;
@@ -330,8 +353,14 @@ struct Reconstructor::Impl {
       wf.push_back(static_cast<float>(cfg.weights[s]));
       wd.push_back(cfg.weights[s]);
     }
-    const std::vector<float> features = db.features(names);
-    KdTree tree(features.data(), db.n_frames, 3 * names.size(), wf);
+    const std::vector<float> raw = db.features(names);
+    const std::size_t G = cfg.feature_lowpass.size(), D = 3 * names.size();
+    std::vector<float> tree_w = wf;  // one weight per 3-column block
+    for (std::size_t g = 0; g < G; ++g)
+      for (float w : wf) tree_w.push_back(w * static_cast<float>(cfg.lowpass_weight));
+    const std::vector<float> features =
+        G == 0 ? raw : lowpass_features(raw.data(), db.n_frames, D, db.clip_index, cfg.feature_lowpass);
+    KdTree tree(features.data(), db.n_frames, D * (1 + G), tree_w);
     NeighbourhoodGraph graph(db.kinematics(), sites, wf, cfg.graph);
     std::unique_ptr<PoseSolver> solver;
     if (cfg.mode == PoseMode::kOptimise) {
@@ -352,6 +381,7 @@ struct Reconstructor::Impl {
       if (entry.second->solver) entry.second->solver->reset();
     }
     state.assign(cfg.sensors.size(), SensorState{});
+    for (SensorState& st : state) st.lowpass = LowpassState(cfg.feature_lowpass.size());
     active.clear();
     for (std::size_t s = 0; s < cfg.sensors.size(); ++s) active.push_back(s);
     filter = Filter{cfg.smoothing == Smoothing::kCausal, false, {}};
@@ -400,8 +430,10 @@ struct Reconstructor::Impl {
         st.has_last = true;
         st.missing = 0;
         st.dropped = false;
+        st.lowpass.update(st.last, cfg.feature_lowpass);
       } else {
         ++st.missing;
+        if (st.has_last) st.lowpass.update(st.last, cfg.feature_lowpass);  // the held sample, as searched
         if (!st.has_last || (st.missing > cfg.max_gap && !st.dropped)) {
           if (!st.dropped && st.has_last) drops.push_back({s, st.missing});
           st.dropped = true;
@@ -423,9 +455,15 @@ struct Reconstructor::Impl {
     }
     if (now != active) switch_to(now);
     Search& s = search(active);
-    query.resize(3 * active.size());
-    for (std::size_t i = 0; i < active.size(); ++i)
-      for (int c = 0; c < 3; ++c) query[3 * i + c] = static_cast<float>(state[active[i]].last[c]);
+    const std::size_t A = active.size(), G = cfg.feature_lowpass.size();
+    query.resize(3 * A * (1 + G));
+    for (std::size_t i = 0; i < A; ++i) {
+      const SensorState& st = state[active[i]];
+      for (std::size_t c = 0; c < 3; ++c) query[3 * i + c] = static_cast<float>(st.last[c]);
+      for (std::size_t g = 0; g < G; ++g)
+        for (std::size_t c = 0; c < 3; ++c)
+          query[3 * A * (1 + g) + 3 * i + c] = static_cast<float>(st.lowpass.value(g)[c]);
+    }
 
     const auto t0 = Clock::now();
     s.tree.query(query.data(), cfg.k, hits);
@@ -450,10 +488,17 @@ struct Reconstructor::Impl {
     const std::size_t J = n_nodes, S = n_db_sites;
     pose.database_frames.resize(n_paths);
     weights.resize(n_paths);
-    double sum = 0.0;
+    double sum = 0.0, c_min = result.paths[0].cost;
+    for (std::size_t p = 0; p < n_paths; ++p) c_min = std::min(c_min, result.paths[p].cost);
     for (std::size_t p = 0; p < n_paths; ++p) {
       pose.database_frames[p] = result.path_nodes(p)[result.paths[p].length - 1];
-      weights[p] = 1.0 / (result.paths[p].cost + 1e-6);
+      const double c = result.paths[p].cost;
+      if (cfg.blend_weighting == BlendWeighting::kKernel) {
+        const double z = (c - c_min) / cfg.blend_sigma;
+        weights[p] = std::exp(-z * z);
+      } else {
+        weights[p] = 1.0 / (c + 1e-6);
+      }
       sum += weights[p];
     }
     for (double& w : weights) w /= sum;
@@ -490,14 +535,22 @@ struct Reconstructor::Impl {
     }
 
     if (filter.enabled) {
+      // smoothing_stages exponential filters in series, each fed the previous one's output
+      const std::size_t n = J * 4, stages = cfg.smoothing_stages;
       if (!filter.has_state) {
-        filter.state = local;
-        geometry::normalise_quats(filter.state.data(), J);
+        filter.state.resize(stages * n);
+        geometry::normalise_quats(local.data(), J);
+        for (std::size_t k = 0; k < stages; ++k)
+          std::copy(local.begin(), local.end(), filter.state.begin() + static_cast<std::ptrdiff_t>(k * n));
         filter.has_state = true;
       } else {
-        geometry::exponential_step(filter.state.data(), local.data(), J, cfg.smoothing_alpha);
+        const double* input = local.data();
+        for (std::size_t k = 0; k < stages; ++k) {
+          geometry::exponential_step(filter.state.data() + k * n, input, J, cfg.smoothing_alpha);
+          input = filter.state.data() + k * n;
+        }
       }
-      local = filter.state;
+      std::copy(filter.state.end() - static_cast<std::ptrdiff_t>(n), filter.state.end(), local.begin());
     }
     integrate_root(velocity, yaw_rate, height);
     pose.n_nodes = J;

@@ -95,9 +95,16 @@ std::string config_repr(const ReconstructorConfig& c) {
   std::string weights = "[";
   for (std::size_t i = 0; i < c.weights.size(); ++i) weights += (i ? ", " : "") + fmt(c.weights[i]);
   weights += "]";
+  std::string lowpass = "[";
+  for (std::size_t i = 0; i < c.feature_lowpass.size(); ++i) lowpass += (i ? ", " : "") + fmt(c.feature_lowpass[i]);
+  lowpass += "]";
   return "ReconstructorConfig(sensors=" + sensors + ", weights=" + weights + ", k=" + std::to_string(c.k) +
          ", blend=" + std::to_string(c.blend) + ", mode='" + mode_name(c.mode) + "', smoothing='" +
          smoothing_name(c.smoothing) + "', smoothing_alpha=" + fmt(c.smoothing_alpha) +
+         ", smoothing_stages=" + std::to_string(c.smoothing_stages) + ", feature_lowpass=" + lowpass +
+         ", lowpass_weight=" + fmt(c.lowpass_weight) + ", blend_weighting='" +
+         (c.blend_weighting == BlendWeighting::kKernel ? "kernel" : "inverse") + "', blend_sigma=" +
+         fmt(c.blend_sigma) +
          ", max_gap=" + std::to_string(c.max_gap) + ", graph=" + graph_repr(c.graph) +
          ", solver=" + solver_repr(c.solver) + ")";
 }
@@ -309,7 +316,9 @@ reconstructor.hpp). ReconstructorConfig(**fields) sets the given fields.
 
 sensors (rows of a reading), weights (k-NN weight per sensor; [] = 1 each),
 k, blend, mode ('select' | 'optimise'), smoothing ('causal' | 'none'),
-smoothing_alpha, max_gap, graph (GraphConfig), solver (PoseSolverConfig).
+smoothing_alpha, smoothing_stages, max_gap, feature_lowpass (gains), lowpass_weight,
+blend_weighting ('kernel' | 'inverse'), blend_sigma, graph (GraphConfig), solver
+(PoseSolverConfig).
 validate() raises ReconstructionError naming the first bad field.
 )doc");
   cls.def(py::init(&from_kwargs<ReconstructorConfig>))
@@ -325,7 +334,26 @@ validate() raises ReconstructionError naming the first bad field.
           [](ReconstructorConfig& c, const std::string& s) { c.smoothing = parse_smoothing(s); },
           "live smoothing: 'causal' or 'none'")
       .def_readwrite("smoothing_alpha", &ReconstructorConfig::smoothing_alpha);
+  size_field(cls, "smoothing_stages", &ReconstructorConfig::smoothing_stages, "causal filters in series");
   size_field(cls, "max_gap", &ReconstructorConfig::max_gap, "frames a sensor may miss before it is dropped");
+  cls.def_readwrite("feature_lowpass", &ReconstructorConfig::feature_lowpass,
+                    "gains of the causal low-passes searched with the readings ([] = readings only)")
+      .def_readwrite("lowpass_weight", &ReconstructorConfig::lowpass_weight, "weight of each low-passed block")
+      .def_property(
+          "blend_weighting",
+          [](const ReconstructorConfig& c) {
+            return std::string(c.blend_weighting == BlendWeighting::kKernel ? "kernel" : "inverse");
+          },
+          [](ReconstructorConfig& c, const std::string& s) {
+            if (s == "kernel")
+              c.blend_weighting = BlendWeighting::kKernel;
+            else if (s == "inverse")
+              c.blend_weighting = BlendWeighting::kInverse;
+            else
+              throw ReconstructionError("blend_weighting must be 'kernel' or 'inverse', got '" + s + "'");
+          },
+          "'kernel' exp(-((c - c_min)/blend_sigma)^2) or 'inverse' 1/c")
+      .def_readwrite("blend_sigma", &ReconstructorConfig::blend_sigma, "kernel width, m/s^2 of path cost");
   cls.def_readwrite("graph", &ReconstructorConfig::graph)
       .def_readwrite("solver", &ReconstructorConfig::solver)
       .def_property_readonly_static(

@@ -84,6 +84,11 @@ _CONFIG_FIELDS: dict[str, str] = {
     "smoothing": "smoothing",
     "smoothing_alpha": "smoothing_alpha",
     "max_gap": "max_gap",
+    "smoothing_stages": "smoothing_stages",
+    "feature_lowpass": "feature_lowpass",
+    "lowpass_weight": "lowpass_weight",
+    "blend_weighting": "blend_weighting",
+    "blend_sigma": "blend_sigma",
 }
 
 
@@ -167,7 +172,7 @@ def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> Rec
             raise ReconstructionError(
                 f"unknown Reconstructor setting {name!r}; known: {sorted(_CONFIG_FIELDS)}"
             )
-        if name in ("sensors", "weights"):
+        if name in ("sensors", "weights", "feature_lowpass"):
             value = [str(v) for v in value] if name == "sensors" else [float(v) for v in np.ravel(value)]
         if name == "threshold":
             value = float(value)
@@ -226,18 +231,19 @@ class Reconstructor:
     """Online reconstruction of full-body poses from sensor frames.
 
     A thin wrapper of the C++ :class:`sparsemocap._core.Reconstructor`; all
-    settings live in one :class:`ReconstructorConfig`, whose defaults were
-    chosen by ``bench/sweep_parameters.py`` on a held-out performer (HDM05
-    bd, every third take, database of bk and dg, 4 sensors): blending the
-    best 16 paths lowered the mean RMS error from 20.2 to 18.8 cm,
-    ``max_step`` 2 was best among 1/2/4/8 (19.3/18.7/18.8/19.1 cm),
-    smoothing gain 0.4 among 0.2–1.0, and k = 256, w = 8 among
-    k ∈ {32, 128, 256, 1024}, w ∈ {4, 8, 16, 32} (differences ≤ 0.5 cm).
+    settings live in one :class:`ReconstructorConfig` with one set of
+    defaults: ``max_step`` 2 and w = 8 from ``bench/sweep_parameters.py`` on
+    a held-out performer; the features (readings plus their low-passes 0.3
+    and 0.1, weight 2), the ankles' weight 2, k = 512, the kernel blend of 64
+    paths (σ 3) and two smoothing stages of gain 0.5 (63 ms lag) from issue
+    10 (``bench/accuracy``, ``docs/accuracy.md``): leave one performer out
+    20.15 → 19.41 cm, leave one take out 12.83 → 11.68 cm, jitter 1143 / 887
+    → 211 / 152 m/s³ (the truth's: 117).
 
     Args:
         database: a :class:`MotionDatabase` or the path of one.
         sensors: the sensors of the stream, in the order of a frame's rows.
-        weights: k-NN weight per sensor (default 1 each).
+        weights: k-NN weight per sensor (default 2 for the ankles, 1 otherwise).
         k: nearest neighbours per frame.
         window: columns ``w`` of the neighbourhood graph.
         min_path: minimum path length ``M`` in ``[3, w]`` (default ``w``).
@@ -256,6 +262,13 @@ class Reconstructor:
             the search; within the gap its last good sample is held.
         accel_edges: False gives the Tautges 2011 baseline (temporal edges
             only, no acceleration-reconstruction edges).
+        smoothing_stages: causal filters in series (lag ``stages·(1 − alpha)/alpha``).
+        feature_lowpass: gains of the causal low-passes of the readings
+            searched with them (``[]`` = the readings only; issue 10).
+        lowpass_weight: k-NN weight of each low-passed block.
+        blend_weighting: ``"kernel"`` (exp(−((c − c_min)/blend_sigma)²)) or
+            ``"inverse"`` (1/c) weights of the blended paths.
+        blend_sigma: the kernel's width, m/s² of path cost.
         config: a :class:`ReconstructorConfig` to start from; the keyword
             arguments given (not ``None``) override its fields.
 
@@ -282,6 +295,11 @@ class Reconstructor:
         max_gap: int | None = None,
         *,
         accel_edges: bool | None = None,
+        smoothing_stages: int | None = None,
+        feature_lowpass: Sequence[float] | float | None = None,
+        lowpass_weight: float | None = None,
+        blend_weighting: str | None = None,
+        blend_sigma: float | None = None,
         config: ReconstructorConfig | None = None,
     ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
@@ -302,6 +320,11 @@ class Reconstructor:
             smoothing=smoothing,
             smoothing_alpha=smoothing_alpha,
             max_gap=max_gap,
+            smoothing_stages=smoothing_stages,
+            feature_lowpass=feature_lowpass,
+            lowpass_weight=lowpass_weight,
+            blend_weighting=blend_weighting,
+            blend_sigma=blend_sigma,
         )
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)

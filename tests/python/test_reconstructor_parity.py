@@ -23,6 +23,17 @@ from reference_reconstruction import Reconstructor as ReferenceReconstructor  # 
 
 SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
 ATOL = 1e-5
+#: the settings of the frozen reference (the defaults before issue 10 changed
+#: the features, weights, blend and smoothing), given to the C++ pipeline
+REFERENCE_SETTINGS = dict(
+    weights=[1.0] * 4,
+    n_paths=16,
+    blend=16,
+    smoothing_alpha=0.4,
+    smoothing_stages=1,
+    feature_lowpass=[],
+    blend_weighting="inverse",
+)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +62,9 @@ def test_same_poses_as_the_python_pipeline(take, mode: str, accel_edges: bool) -
     ref, ref_warnings = _run(
         ReferenceReconstructor, db, signals, mode=mode, reconstruct_accelerations=accel_edges
     )
-    new, new_warnings = _run(Reconstructor, db, signals, mode=mode, accel_edges=accel_edges)
+    new, new_warnings = _run(
+        Reconstructor, db, signals, mode=mode, accel_edges=accel_edges, k=256, **REFERENCE_SETTINGS
+    )
 
     np.testing.assert_allclose(new.motion.rotations, ref.motion.rotations, atol=ATOL, rtol=0)
     np.testing.assert_allclose(new.motion.root_translation, ref.motion.root_translation, atol=ATOL, rtol=0)
@@ -76,7 +89,7 @@ def test_same_poses_as_the_python_pipeline(take, mode: str, accel_edges: bool) -
 def test_push_and_offline_smoothing_match(take) -> None:  # noqa: ANN001
     db, _truth, signals = take
     ref = ReferenceReconstructor(db, SENSORS, k=64)
-    new = Reconstructor(db, SENSORS, k=64)
+    new = Reconstructor(db, SENSORS, k=64, **REFERENCE_SETTINGS)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # either class of SensorDroppedWarning
         for t in range(signals.n_frames):

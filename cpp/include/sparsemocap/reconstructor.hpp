@@ -2,11 +2,17 @@
 // one full-body pose out.
 //
 // Per push, for the active sensors S' (those with a valid or held sample):
-//   1. k-NN search of the reading in the database features (KdTree);
+//   1. k-NN search of the features in the database's (KdTree): the reading
+//      s_t [3 S'] followed, per gain a of feature_lowpass, by its causal
+//      low-pass l_t = a s_t + (1 - a) l_{t-1} (l_0 = s_0), run per sensor over
+//      the stream (held samples included) and per clip over the database
+//      (feature_filter.hpp); each low-passed block weighs lowpass_weight
+//      times the sensor's weight;
 //   2. the neighbourhood graph links the hits into paths (temporal and
 //      acceleration-reconstruction edges, graph.hpp);
 //   3. pose synthesis from the best paths' newest nodes p = 1..P, weights
-//      w_p = 1 / (cost_p + 1e-6), normalised:
+//      (BlendWeighting) w_p = exp(-((cost_p - min cost) / blend_sigma)^2) or
+//      1 / (cost_p + 1e-6), normalised:
 //        select    per joint the sign-aligned chordal mean of the P poses
 //                  (signs aligned to the best path's quaternion, weighted sum,
 //                  normalised; P = 1 is the best path's pose), joint
@@ -18,8 +24,10 @@
 //      the root rotation of every candidate is the root site's stored
 //      orientation times the inverse of its mount: the root's rotation in
 //      the heading frame;
-//   4. causal smoothing (Smoothing::kCausal): per joint q_t = normalise((1 -
-//      alpha) q_{t-1} + alpha q'_t), q' sign-aligned to q_{t-1};
+//   4. causal smoothing (Smoothing::kCausal): smoothing_stages filters in
+//      series, each per joint q_t = normalise((1 - alpha) q_{t-1} + alpha
+//      q'_t), q' sign-aligned to q_{t-1} (lag stages (1 - alpha) / alpha
+//      frames);
 //   5. the root's dead reckoning: heading yaw += yaw_rate dt, position +=
 //      R_y(yaw) v dt, height from the candidates (the first frame starts at
 //      (0, height, 0) with yaw 0); the root rotation becomes R_y(yaw) q_0.
@@ -67,26 +75,53 @@ enum class Smoothing {
   kCausal,  ///< exponential filter, lag (1 - alpha) / alpha frames
 };
 
+/// How the blended paths' poses are weighted by their costs c.
+enum class BlendWeighting {
+  kKernel,   ///< exp(-((c - c_min) / blend_sigma)^2)
+  kInverse,  ///< 1 / (c + 1e-6) (the rule before issue 10)
+};
+
 /// The sensors of a stream when none are given: lwrist rwrist lankle rankle.
 const std::vector<std::string>& default_sensors();
 
-/// Every setting of the pipeline, with the one set of defaults
-/// (bench/sweep_parameters.py on a held-out HDM05 performer: blend 16,
-/// max_step 2, smoothing gain 0.4, k 256, window 8).
+/// k-NN weight of a sensor when ReconstructorConfig::weights is empty: 2 for
+/// the ankles (lankle, rankle), 1 for every other site (issue 10).
+double default_sensor_weight(const std::string& sensor);
+
+/// The neighbourhood-graph settings of the Reconstructor's defaults
+/// (GraphConfig's with n_paths 64).
+GraphConfig default_reconstructor_graph();
+
+/// Every setting of the pipeline, with the one set of defaults.
+/// bench/sweep_parameters.py on a held-out HDM05 performer chose max_step 2,
+/// window 8; issue 10 (bench/accuracy, docs/accuracy.md; HDM05 folds, 4
+/// sensors) the rest: features = readings + low-passes 0.3 and 0.1 (weight
+/// 2), ankles weighted 2, k 512, a kernel blend of 64 paths (sigma 3), two
+/// smoothing stages of gain 0.5 (63 ms lag): leave one performer out 20.15
+/// -> 19.41 cm, leave one take out 12.83 -> 11.68 cm, jitter 1143 / 887 ->
+/// 211 / 152 m/s^3 (truth 117).
 struct ReconstructorConfig {
   /// Candidate poses in mode optimise: n_paths and blend are raised to at
   /// least this (the solver's prior is the distribution of many poses).
   static constexpr std::size_t kOptimiseCandidates = 32;
 
   std::vector<std::string> sensors = default_sensors();  ///< rows of a reading, in order
-  std::vector<double> weights;  ///< k-NN weight per sensor (empty = 1 each; finite >= 0)
-  std::size_t k = 256;          ///< nearest neighbours per frame, in [1, database frames]
-  std::size_t blend = 16;       ///< best paths whose poses are blended, in [1, graph.n_paths]
+  /// k-NN weight per sensor (empty = default_sensor_weight() each; finite >= 0)
+  std::vector<double> weights;
+  std::size_t k = 512;          ///< nearest neighbours per frame, in [1, database frames]
+  std::size_t blend = 64;       ///< best paths whose poses are blended, in [1, graph.n_paths]
   PoseMode mode = PoseMode::kSelect;
   Smoothing smoothing = Smoothing::kCausal;
-  double smoothing_alpha = 0.4;  ///< filter gain in (0, 1]; 1 = no smoothing
+  double smoothing_alpha = 0.5;  ///< filter gain in (0, 1]; 1 = no smoothing
+  std::size_t smoothing_stages = 2;  ///< causal filters in series, >= 1
   std::size_t max_gap = 5;       ///< frames a sensor may miss before it is dropped
-  GraphConfig graph{};           ///< the neighbourhood graph (window, max_step, n_paths, ...)
+  /// Gains in (0, 1] of the causal low-passes searched with the readings
+  /// (one feature block each); empty = the readings only.
+  std::vector<double> feature_lowpass = {0.3, 0.1};
+  double lowpass_weight = 2.0;   ///< weight of each low-passed block (finite >= 0)
+  BlendWeighting blend_weighting = BlendWeighting::kKernel;
+  double blend_sigma = 3.0;      ///< kernel width, m/s^2 of path cost (finite > 0)
+  GraphConfig graph = default_reconstructor_graph();  ///< the neighbourhood graph
   PoseSolverConfig solver{};     ///< mode optimise only
 
   /// Throws ReconstructionError naming the first bad field.

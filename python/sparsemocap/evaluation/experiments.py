@@ -139,6 +139,11 @@ _SETTING_KEYS = (
     "smoothing",
     "smoothing_alpha",
     "weights",
+    "feature_lowpass",
+    "lowpass_weight",
+    "blend_weighting",
+    "blend_sigma",
+    "smoothing_stages",
 )
 
 

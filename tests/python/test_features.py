@@ -1,0 +1,106 @@
+"""The Reconstructor's issue-10 settings (C++ pipeline): low-pass search
+features, kernel blend weights, ankle weights, smoothing stages."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mocap_fixtures import write_performer
+
+from sparsemocap.database import MotionDatabase, build_database
+from sparsemocap.errors import ReconstructionError
+from sparsemocap.reconstruction import Reconstructor, ReconstructorConfig
+from sparsemocap.smoothing import CausalRotationFilter
+from sparsemocap.virtual_sensors import SensorSignals
+
+SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
+    root = tmp_path_factory.mktemp("corpus")
+    write_performer(root, "aa", "walk", takes=2, n_frames=200)
+    write_performer(root, "bb", "walk", takes=2, n_frames=160, scale=1.05)
+    return build_database([root], tmp_path_factory.mktemp("db") / "db")
+
+
+def _replay(db: MotionDatabase, clip: int) -> SensorSignals:
+    c = db.clips[clip]
+    values = np.array(db.accelerations[c.start : c.start + c.length][:, db.site_indices(SENSORS)], float)
+    return SensorSignals(np.arange(c.length) / db.fps, values, SENSORS, db.fps)
+
+
+def test_defaults() -> None:
+    cfg = ReconstructorConfig()
+    assert list(cfg.feature_lowpass) == [0.3, 0.1] and cfg.lowpass_weight == 2.0
+    assert cfg.blend_weighting == "kernel" and cfg.blend_sigma == 3.0
+    assert cfg.smoothing_stages == 2 and cfg.smoothing_alpha == 0.5
+    assert cfg.k == 512 and cfg.blend == 64 and cfg.graph.n_paths == 64
+    assert list(cfg.effective().weights) == [1.0, 1.0, 2.0, 2.0]  # the ankles weigh 2
+
+
+@pytest.mark.parametrize("lowpass", [[0.3, 0.1], [0.3], []])
+def test_replay_follows_the_clip_with_and_without_lowpass_features(db: MotionDatabase, lowpass) -> None:
+    """An exact replay: the readings and their low-passes equal the clip's own
+    features (database filter per clip, stream filter from the first frame)."""
+    c = db.clips[1]
+    rec = Reconstructor(db, SENSORS, k=16, blend=1, smoothing="none", feature_lowpass=lowpass)
+    out = rec.run(_replay(db, 1))
+    expected = np.arange(c.start, c.start + c.length)
+    assert np.array_equal(out.database_frames[8:], expected[8:])
+    np.testing.assert_allclose(out.costs[8:], 0.0, atol=1e-3)
+
+
+def test_lowpass_features_enter_the_search(db: MotionDatabase) -> None:
+    """A replay that starts mid-clip: the stream's low-pass starts at that
+    reading, the clip's has the clip's past, so the low-passed block adds
+    distance at the first frames and none once both have forgotten the start."""
+    c = db.clips[2]
+    sig = _replay(db, 2)
+    assert c.length >= 36
+    late = SensorSignals(sig.times[10:] - sig.times[10], sig.values[10:], SENSORS, db.fps)
+    plain = Reconstructor(db, SENSORS, k=16, blend=1, smoothing="none", feature_lowpass=[]).run(late)
+    low = Reconstructor(db, SENSORS, k=16, blend=1, smoothing="none", feature_lowpass=[0.3]).run(late)
+    assert low.costs[1] > plain.costs[1] + 1e-3
+    # the extra distance fades as (1 - 0.3) per frame: the two low-passes forget their start
+    tail = low.costs[-8:]
+    assert np.all(np.diff(tail) < 0) and tail[-1] < 5e-3
+    np.testing.assert_allclose(tail[1:] / tail[:-1], 0.7, atol=0.02)
+    assert np.array_equal(low.database_frames[-8:], np.arange(c.start + 10, c.start + c.length)[-8:])
+
+
+def test_kernel_blend_narrows_to_the_best_path(db: MotionDatabase) -> None:
+    """A narrow kernel gives the best path's pose (blend 1); the default width mixes in near paths."""
+    sig = _replay(db, 1)
+    one = Reconstructor(db, SENSORS, k=32, blend=1, smoothing="none").run(sig)
+    narrow = Reconstructor(db, SENSORS, k=32, blend_sigma=1e-4, smoothing="none").run(sig)
+    wide = Reconstructor(db, SENSORS, k=32, blend_sigma=3.0, smoothing="none").run(sig)
+    inverse = Reconstructor(db, SENSORS, k=32, blend_weighting="inverse", smoothing="none").run(sig)
+    np.testing.assert_allclose(narrow.joint_positions[8:], one.joint_positions[8:], atol=1e-5)
+    assert np.abs(wide.joint_positions[8:] - one.joint_positions[8:]).max() > 1e-3
+    # 1/cost with an exact match (cost ~0) is dominated by the best path too
+    np.testing.assert_allclose(inverse.joint_positions[8:], one.joint_positions[8:], atol=1e-3)
+
+
+def test_two_smoothing_stages_are_two_filters_in_series(db: MotionDatabase) -> None:
+    sig = _replay(db, 3)
+    raw = Reconstructor(db, SENSORS, k=16, smoothing="none").run(sig).motion.rotations
+    two = Reconstructor(db, SENSORS, k=16, smoothing_alpha=0.5, smoothing_stages=2).run(sig).motion.rotations
+    f1, f2 = CausalRotationFilter(0.5), CausalRotationFilter(0.5)
+    expected = np.stack([f2(f1(r)) for r in raw])
+    # joints other than the root (whose rotation also carries the integrated heading)
+    dots = np.abs(np.sum(two[:, 1:] * expected[:, 1:], axis=-1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-9)
+
+
+def test_bad_options(db: MotionDatabase) -> None:
+    with pytest.raises(ReconstructionError, match="blend_weighting"):
+        Reconstructor(db, SENSORS, blend_weighting="median")
+    with pytest.raises(ReconstructionError, match="blend_sigma"):
+        Reconstructor(db, SENSORS, blend_sigma=0.0)
+    with pytest.raises(ReconstructionError, match="feature_lowpass"):
+        Reconstructor(db, SENSORS, feature_lowpass=[1.5])
+    with pytest.raises(ReconstructionError, match="lowpass_weight"):
+        Reconstructor(db, SENSORS, lowpass_weight=-1.0)
+    with pytest.raises(ReconstructionError, match="smoothing_stages"):
+        Reconstructor(db, SENSORS, smoothing_stages=0)
