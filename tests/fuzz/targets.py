@@ -36,9 +36,8 @@ ALLOWED: dict[str, tuple[type[BaseException], ...]] = {
 #: and expected failures of the strict regression test
 #: (tests/python/test_fuzz_targets.py). Remove an entry when its fix lands.
 OPEN_FINDINGS: dict[str, tuple[type[BaseException], ...]] = {
-    # Issue 13 item 5, recording.py: NPZ with an unsupported zip version
-    # (NotImplementedError), an encrypted member (RuntimeError), an object array.
-    "recording": (AttributeError, NotImplementedError, RuntimeError),
+    # (empty) The NPZ finding of the recording reader (issue 13 item 5: zip
+    # version 17.3 -> NotImplementedError) was fixed on main and merged.
 }
 
 #: Bytes above which an input is cut (keeps each run short; the readers are

@@ -42,7 +42,7 @@ class Command:
 
 
 #: role -> suffix of its bad-input files; "dir" roles are folders.
-SUFFIX = {"bvh": ".bvh", "amc": ".amc", "db": "", "rec": ".csv", "data": ""}
+SUFFIX = {"bvh": ".bvh", "amc": ".amc", "db": "", "rec": ".csv", "data": "", "cfg": ".toml"}
 
 #: The matrix: one line per command (variants of a command are separate rows).
 COMMANDS: dict[str, Command] = {
@@ -56,6 +56,13 @@ COMMANDS: dict[str, Command] = {
         "evaluate --db {db} --out {out_dir} -k 8 -q {amc}", inputs=("db", "amc"), outputs=("out_dir",)
     ),
     "info": Command("info {db}", inputs=("db",)),
+    "calibrate": Command("calibrate --db {db} --input {rec} --out {out_json} -q", inputs=("db", "rec")),
+    "record": Command("record --config {cfg} --out {out_csv} --duration 0.1 -q", inputs=("cfg",)),
+    "stream": Command(
+        "stream --db {db} --replay {rec} --speed 0 --out {out_bvh} -k 8",
+        inputs=("db", "rec"),
+        outputs=("out_bvh",),
+    ),
     "reconstruct": Command(
         "reconstruct --db {db} --input {rec} --out {out_bvh} -k 8 -q",
         inputs=("db", "rec"),
@@ -118,6 +125,7 @@ def _outputs(root: Path) -> dict[str, Path]:
         "out_csv": root / "positions.csv",
         "out_gif": root / "out.gif",
         "out_html": root / "out.html",
+        "out_json": root / "calibration.json",
     }
 
 
@@ -171,6 +179,32 @@ def _check_one_line(rc: int, err: str, named: Path, within: Path | None = None) 
     assert any(str(p) in lines[0] for p in allowed), lines[0]
 
 
+#: Cases that fail because of code owned elsewhere and not fixed on this
+#: branch: expected failures (a hang is not run). Remove an entry when fixed.
+_HANG = "read_recording opens a FIFO blocking (recording.py)"
+OPEN_CASES: dict[tuple[str, str, str], tuple[str, bool]] = {
+    ("calibrate", "rec", "fifo"): (_HANG, False),
+    ("stream", "rec", "fifo"): (_HANG, False),
+    ("record", "cfg", "fifo"): ("the TOML rig configuration is read blocking (sensors/config.py)", False),
+    **{
+        ("stream", "out_bvh", kind): (
+            "stream checks --out only at the end and prints a status line (cli/stream.py)",
+            True,
+        )
+        for kind in BAD_OUTPUTS
+    },
+}
+
+
+def _params(cases: list[tuple[str, str, str]]) -> list:
+    out = []
+    for case in cases:
+        reason, run = OPEN_CASES.get(case, (None, True))
+        marks = [pytest.mark.xfail(reason=reason, run=run, strict=False)] if reason else []
+        out.append(pytest.param(*case, marks=marks, id=" ".join(case)))
+    return out
+
+
 INPUT_CASES = [
     (name, role, kind) for name, row in COMMANDS.items() for role in row.inputs for kind in BAD_INPUTS
 ]
@@ -183,7 +217,7 @@ OUTPUT_CASES = [
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize(("name", "role", "kind"), INPUT_CASES, ids=[" ".join(c) for c in INPUT_CASES])
+@pytest.mark.parametrize(("name", "role", "kind"), _params(INPUT_CASES))
 def test_bad_input_is_one_line_naming_it(
     name: str, role: str, kind: str, good: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -199,7 +233,7 @@ def test_bad_input_is_one_line_naming_it(
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize(("name", "role", "kind"), OUTPUT_CASES, ids=[" ".join(c) for c in OUTPUT_CASES])
+@pytest.mark.parametrize(("name", "role", "kind"), _params(OUTPUT_CASES))
 def test_unwritable_output_is_one_line_naming_it(
     name: str, role: str, kind: str, good: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
