@@ -55,6 +55,7 @@ from typing import TextIO
 
 import numpy as np
 
+from ._files import read_regular_file
 from .errors import MocapFormatError, SensorError
 from .virtual_sensors import KINDS, UNITS, SensorSignals
 
@@ -292,7 +293,7 @@ def read_recording(path: str | PathLike[str]) -> SensorSignals:
     path = Path(path)
     suffix = _suffix(path)
     try:
-        raw = path.read_bytes()
+        raw = read_regular_file(path)  # a FIFO or device is refused, never waited on
     except OSError as exc:
         raise MocapFormatError(f"cannot read recording: {exc.strerror or exc}", path) from None
     return _read_csv(path, raw) if suffix == ".csv" else _read_npz(path, raw)

@@ -181,19 +181,7 @@ def _check_one_line(rc: int, err: str, named: Path, within: Path | None = None) 
 
 #: Cases that fail because of code owned elsewhere and not fixed on this
 #: branch: expected failures (a hang is not run). Remove an entry when fixed.
-_HANG = "read_recording opens a FIFO blocking (recording.py)"
-OPEN_CASES: dict[tuple[str, str, str], tuple[str, bool]] = {
-    ("calibrate", "rec", "fifo"): (_HANG, False),
-    ("stream", "rec", "fifo"): (_HANG, False),
-    ("record", "cfg", "fifo"): ("the TOML rig configuration is read blocking (sensors/config.py)", False),
-    **{
-        ("stream", "out_bvh", kind): (
-            "stream checks --out only at the end and prints a status line (cli/stream.py)",
-            True,
-        )
-        for kind in BAD_OUTPUTS
-    },
-}
+OPEN_CASES: dict[tuple[str, str, str], tuple[str, bool]] = {}
 
 
 def _params(cases: list[tuple[str, str, str]]) -> list:

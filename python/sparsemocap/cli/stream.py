@@ -271,7 +271,10 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import SensorError
     from ..reconstruction import Reconstructor
     from ..sensors.calibration import RigCalibration
+    from ._outputs import check_output_file
 
+    if args.out:  # before any sensor is opened (issue 13, item 7)
+        check_output_file(args.out, "--out")
     db = MotionDatabase.open(args.db)
     calibration = RigCalibration.load(args.calibration) if args.calibration else None
     sender = view = None

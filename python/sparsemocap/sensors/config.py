@@ -43,7 +43,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import SensorError
+from .._files import read_regular_file
+from ..errors import MocapFormatError, SensorError
 
 try:  # Python >= 3.11
     import tomllib
@@ -247,7 +248,9 @@ def load_config(path: str | PathLike[str]) -> RigConfig:
     """
     path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = read_regular_file(path).decode("utf-8")  # a FIFO or device: refused, not waited on
+    except MocapFormatError as exc:
+        raise SensorError(str(exc)) from None
     except OSError as exc:
         raise SensorError(f"{path}: cannot read sensor config: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
