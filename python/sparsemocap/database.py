@@ -654,6 +654,7 @@ def build_database(
             + (" after excluding " + ", ".join(sorted(excluded)) if excluded else "")
         )
     out_dir = Path(out_dir)
+    out_dir.resolve().parent.mkdir(parents=True, exist_ok=True)  # as a new database's folder may need
     sweep_temporaries(out_dir, also=(".old-",))
     sweep_temporaries(out_dir.resolve().parent / f"{out_dir.name}.shards")
     staging = make_temporary_dir(out_dir.resolve().parent / f"{out_dir.name}.shards")
