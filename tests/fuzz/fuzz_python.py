@@ -4,7 +4,8 @@ Usage::
 
     python tests/fuzz/fuzz_python.py TARGET [libFuzzer options] [CORPUS_DIR ...]
 
-TARGET is one of ``asf``, ``amc``, ``bvh``, ``recording``; the remaining
+TARGET is one of ``asf``, ``amc``, ``bvh``, ``recording`` or a sensor
+decoder (``witmotion``, ``xsens``, ``bno08x``, ``arduino``, ``dualshock4``); the remaining
 arguments go to libFuzzer (``-runs=20000``, ``-max_total_time=60``,
 ``-timeout=10``, a corpus folder written by ``make_seeds.py``).  Only the
 package's modules are instrumented for coverage (numpy and scipy are not:
@@ -25,6 +26,11 @@ from targets import TARGETS
 import sparsemocap.asf_amc  # noqa: F401
 import sparsemocap.bvh  # noqa: F401
 import sparsemocap.recording  # noqa: F401
+import sparsemocap.sensors.arduino  # noqa: F401
+import sparsemocap.sensors.bno08x  # noqa: F401
+import sparsemocap.sensors.dualshock4  # noqa: F401
+import sparsemocap.sensors.witmotion  # noqa: F401
+import sparsemocap.sensors.xsens  # noqa: F401
 
 
 def _instrument_package() -> int:

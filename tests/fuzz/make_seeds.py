@@ -82,6 +82,7 @@ def write_seeds(out: Path) -> dict[str, int]:
     from sparsemocap.virtual_sensors import simulate
 
     dirs = {t: out / t for t in ("asf", "amc", "bvh", "recording", "json", "npy_header", "database")}
+    _decoder_seeds(out)
     for d in dirs.values():
         d.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -121,6 +122,27 @@ def write_seeds(out: Path) -> dict[str, int]:
         (dirs["database"] / "seed-verify").write_bytes(_container(blobs, verify=True))
         (dirs["database"] / "seed-open").write_bytes(_container(blobs, verify=False))
     return {t: len(list(d.iterdir())) for t, d in dirs.items()}
+
+
+def _decoder_seeds(out: Path) -> None:
+    """Valid streams of every sensor protocol (20 samples each), the first byte
+    choosing the chunk size the target feeds them in (targets.fuzz_decoder)."""
+    import numpy as np
+    from sensor_sim import encode_for
+
+    from sparsemocap.sensors import dualshock4
+
+    rng = np.random.default_rng(7)
+    for kind in ("witmotion", "xsens", "bno08x", "arduino"):
+        (out / kind).mkdir(parents=True, exist_ok=True)
+        stream = b"".join(encode_for(kind, i, rng.normal(0, 5, 3) + (0, 9.81, 0)) for i in range(20))
+        for step in (0, 10, 36):
+            (out / kind / f"seed-{step}").write_bytes(bytes([step]) + stream)
+    (out / "dualshock4").mkdir(parents=True, exist_ok=True)
+    reports = b"".join(
+        dualshock4.encode_report(c, 1000 * c, (16 * c, -16 * c, 0), (0, 8192, -4096)) for c in range(10)
+    )
+    (out / "dualshock4" / "seed-report").write_bytes(bytes([dualshock4.REPORT_LEN - 1]) + reports)
 
 
 if __name__ == "__main__":

@@ -51,7 +51,7 @@ export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktra
 for t in json npy_header database; do
   run_target "$t" "$BUILD/tests/fuzz/fuzz_$t" -runs="$CPP_RUNS"
 done
-for t in asf amc bvh recording; do
+for t in asf amc bvh recording witmotion xsens bno08x arduino dualshock4; do
   run_target "$t" "$PY" tests/fuzz/fuzz_python.py "$t" -runs="$PY_RUNS"
 done
 exit $status

@@ -29,6 +29,9 @@ ALLOWED: dict[str, tuple[type[BaseException], ...]] = {
     "amc": (MocapFormatError,),
     "bvh": (MocapFormatError,),
     "recording": (MocapFormatError, SensorError),
+    # The sensor packet decoders resynchronise on garbage and count it; they
+    # never raise on any bytes (sparsemocap.sensors.base.Decoder).
+    **{name: () for name in ("witmotion", "xsens", "bno08x", "arduino", "dualshock4")},
 }
 
 #: Findings whose fix belongs to another part of the project and has not
@@ -122,7 +125,59 @@ def fuzz_recording(data: bytes, strict: bool = False) -> None:
     _guard("recording", strict=strict, read=lambda: read_recording(path))
 
 
+def _decoder(kind: str):  # noqa: ANN202 - a Decoder, imported lazily
+    from sparsemocap.sensors.arduino import LineDecoder
+    from sparsemocap.sensors.bno08x import RvcDecoder
+    from sparsemocap.sensors.dualshock4 import Ds4Decoder
+    from sparsemocap.sensors.witmotion import WitMotionDecoder
+    from sparsemocap.sensors.xsens import XbusDecoder
+
+    classes = {
+        "witmotion": WitMotionDecoder,
+        "xsens": XbusDecoder,
+        "bno08x": RvcDecoder,
+        "arduino": LineDecoder,
+        "dualshock4": Ds4Decoder,
+    }
+    return classes[kind]("fuzz")
+
+
+def _check_sample(kind: str, sample: object) -> None:
+    """What a decoder hands out is a well-formed sample, whatever the bytes."""
+    import numpy as np
+
+    accel = np.asarray(sample.accel)  # type: ignore[attr-defined]
+    if accel.shape != (3,):
+        raise AssertionError(f"{kind}: accel of shape {accel.shape}")
+    for name, size in (("gyro", 3), ("orientation", 4)):
+        value = getattr(sample, name)
+        if value is not None and np.asarray(value).shape != (size,):
+            raise AssertionError(f"{kind}: {name} of shape {np.asarray(value).shape}")
+
+
+def fuzz_decoder(kind: str, data: bytes, strict: bool = False) -> None:
+    """Feed ``data`` to a fresh decoder of ``kind`` in chunks whose sizes the
+    first byte seeds (torn packets at every boundary the fuzzer finds); a
+    packetised decoder (USB HID) gets one report per chunk."""
+    if not data:
+        return
+    decoder = _decoder(kind)
+    step = 1 + data[0] % (128 if decoder.packetised else 37)
+    body = data[1:MAX_INPUT]
+
+    def read() -> None:
+        for i in range(0, len(body), step):
+            for sample in decoder.feed(body[i : i + step], host_time=i * 1e-3):
+                _check_sample(kind, sample)
+
+    _guard(kind, strict=strict, read=read)
+
+
 TARGETS: dict[str, Callable[[bytes], None]] = {
+    **{
+        name: (lambda data, strict=False, _n=name: fuzz_decoder(_n, data, strict))
+        for name in ("witmotion", "xsens", "bno08x", "arduino", "dualshock4")
+    },
     "asf": fuzz_asf,
     "amc": fuzz_amc,
     "bvh": fuzz_bvh,
