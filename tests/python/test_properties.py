@@ -236,7 +236,7 @@ def test_graph_paths_equal_brute_force(case: dict) -> None:
         None,
         30.0,
         [0],
-        reconstruct=False,
+        accel_edges=False,
         window=case["window"],
         min_path=case["min_path"],
         max_step=case["max_step"],
