@@ -101,7 +101,10 @@ def test_resample_vectors_exact_on_linear_signals(n: int, src: float, dst: float
     assert len(out) == resampled_length(n, src, dst)
     step = 1.0 if abs(src / dst - 1) <= 1e-5 else src / dst  # equal rates keep every frame
     tk = np.minimum(np.arange(len(out)) * step, n - 1) / src
-    np.testing.assert_allclose(out, np.stack([slope * tk, 1.0 - tk], axis=1), atol=1e-9)
+    # the resampler snaps a time within 1e-6 source frames onto that frame
+    # (resample._SNAP), so a sample may sit up to 1e-6 frames off the exact time
+    snap = 1e-6 / src * max(abs(slope), 1.0)
+    np.testing.assert_allclose(out, np.stack([slope * tk, 1.0 - tk], axis=1), atol=1e-9 + 1.01 * snap)
 
 
 @settings(max_examples=60, deadline=None)
