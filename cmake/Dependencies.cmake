@@ -14,7 +14,7 @@ set(_smc_nanoflann_help
   "    Debian/Ubuntu:  sudo apt-get install libnanoflann-dev\n"
   "    Homebrew:       brew install nanoflann\n"
   "    conda-forge:    conda install -c conda-forge nanoflann\n"
-  "or let the build download it (needs access to github.com):\n"
+  "or, with access to github.com, let the build download it (pip's default):\n"
   "    cmake -DSPARSEMOCAP_ALLOW_DOWNLOADS=ON ...\n"
   "    SPARSEMOCAP_ALLOW_DOWNLOADS=ON pip install .\n"
   "An installation in another prefix is found with -Dnanoflann_ROOT=PREFIX.")
@@ -46,7 +46,8 @@ function(_smc_fetch_nanoflann out_include_dir)
   if(NOT code EQUAL 0)
     file(REMOVE "${archive}")
     message(FATAL_ERROR ${_smc_nanoflann_help}
-      "\nThe download was allowed (SPARSEMOCAP_ALLOW_DOWNLOADS=ON) but failed: ${reason} (${url}).")
+      "\nSPARSEMOCAP_ALLOW_DOWNLOADS is ON, so the build tried to download it, and that failed: "
+      "${reason} (${url}).")
   endif()
   file(SHA256 "${archive}" actual)
   if(NOT actual STREQUAL sha256)
