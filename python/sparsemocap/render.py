@@ -135,10 +135,12 @@ class Track:
 
     @property
     def n_frames(self) -> int:
+        """Frames of the track."""
         return int(self.positions.shape[0])
 
     @property
     def duration(self) -> float:
+        """Seconds from the first to the last frame."""
         return (self.n_frames - 1) / self.fps
 
     def bones(self) -> np.ndarray:
@@ -263,10 +265,12 @@ class Scene:
 
     @property
     def n_frames(self) -> int:
+        """Frames of the animation."""
         return int(self.frames.shape[0])
 
     @property
     def target(self) -> np.ndarray:
+        """Centre of the scene's bounding box, where the camera looks."""
         return (self.lo + self.hi) / 2
 
 

@@ -49,6 +49,7 @@ class CausalRotationFilter:
         self._state = None
 
     def __call__(self, quats: np.ndarray) -> np.ndarray:
+        """Filter one ``[J, 4]`` frame and return the smoothed frame."""
         quats = np.asarray(quats, dtype=np.float64)
         if self._state is None or self._state.shape != quats.shape:
             self._state = quats / np.linalg.norm(quats, axis=-1, keepdims=True)

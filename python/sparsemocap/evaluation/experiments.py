@@ -231,6 +231,7 @@ class PreparedTake:
 
     @property
     def n_frames(self) -> int:
+        """Frames of the ground truth."""
         return self.truth.n_frames
 
 
@@ -257,6 +258,7 @@ class TakeResult:
 
     @property
     def n_frames(self) -> int:
+        """Frames that were scored."""
         return self.metrics.n_frames
 
 
@@ -577,9 +579,11 @@ class Evaluation:
 
     @property
     def main(self) -> list[TakeResult]:
+        """The per-take results of the main method."""
         return self.results[self.method]
 
     def summary(self, method: str | None = None) -> Summary:
+        """Frame-weighted summary over the takes of ``method`` (default: the main method)."""
         return summarize([r.metrics for r in self.results[method or self.method]])
 
 

@@ -292,7 +292,7 @@ class TakeMetrics:
         global_angle_nodes: :func:`rotating_nodes` with the root.
         per_joint_global_angle_deg: ``[R+1]`` the same for global
             orientations in the heading frame (``H⁻¹ G_j``), degrees.
-        jitter_reconstructed, jitter_truth: mean |third derivative| of the
+        jitter_reconstructed, jitter_truth: mean magnitude of the third derivative of the
             evaluated points' heading-frame positions, m/s³ (:func:`jitter`).
     """
 
