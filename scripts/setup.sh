@@ -83,7 +83,7 @@ if [ ${#missing[@]} -gt 0 ]; then
   fi
 fi
 
-say "$PY -m pip install $* ."
+say "$PY -m pip install ${*:+$* }."
 "$PY" -m pip install "$@" .
 
 command -v sparsemocap >/dev/null || {
