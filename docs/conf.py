@@ -68,8 +68,19 @@ def _core_docstrings_verbatim(app, what, name, obj, options, lines):
         lines[:] = ["::", ""] + ["    " + line for line in lines] + [""]
 
 
+def _readme_links_to_overview(app, docname, source):
+    """Point the pages' links to ``../README.md`` at the overview page.
+
+    The pages link to the README as it shows on a repository browser; in the
+    built documentation the README is the page ``overview`` (which includes
+    it, with the same section anchors).
+    """
+    source[0] = source[0].replace("](../README.md", "](overview.md")
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _core_docstrings_verbatim)
+    app.connect("source-read", _readme_links_to_overview)
 
 
 html_theme = "furo"

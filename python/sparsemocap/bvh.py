@@ -388,7 +388,8 @@ def _local_rotations(nodes: list[_Node], data: np.ndarray) -> tuple[np.ndarray, 
     t = data.shape[0]
     rotations = np.zeros((t, len(nodes), 4))
     rotations[..., 3] = 1.0
-    orders, groups = [], {}
+    orders: list[str] = []
+    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
     for j, node in enumerate(nodes):
         cols, order = node.columns("rotation")
         orders.append(order)
@@ -397,8 +398,8 @@ def _local_rotations(nodes: list[_Node], data: np.ndarray) -> tuple[np.ndarray, 
             groups[order][0].append(j)
             groups[order][1].append(cols)
     # One scipy call per Euler order (not per joint): its per-call cost dominates.
-    for order, (joints, cols) in groups.items():
-        angles = data[:, np.array(cols)].reshape(-1, 3)
+    for order, (joints, joint_cols) in groups.items():
+        angles = data[:, np.array(joint_cols)].reshape(-1, 3)
         quats = Rotation.from_euler(order, angles, degrees=True).as_quat()
         rotations[:, joints] = quats.reshape(t, len(joints), 4)
     return rotations, orders
@@ -552,7 +553,7 @@ def _euler_degrees(quats: np.ndarray, order: str) -> np.ndarray:
 
 def _depth_first(skeleton: Skeleton) -> list[tuple[str, int]]:
     """Events ``("open", j)`` / ``("close", j)`` of a depth-first walk."""
-    children = [[] for _ in range(skeleton.n_nodes)]
+    children: list[list[int]] = [[] for _ in range(skeleton.n_nodes)]
     for j in range(1, skeleton.n_nodes):
         children[skeleton.parents[j]].append(j)
     events: list[tuple[str, int]] = []

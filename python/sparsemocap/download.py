@@ -698,7 +698,7 @@ def fetch_files(
 
 def fetch_cmu_subjects(
     subjects: Iterable[str], dest: str | os.PathLike[str] | None = None, *, max_takes: int = 99, **options
-) -> list[FetchResult]:  # type: ignore[no-untyped-def]
+) -> list[FetchResult]:
     """Fetch every take of each CMU subject: takes 01, 02, … until the first one the
     server does not have (HTTP 404), at most ``max_takes``.  Options as :func:`fetch_files`."""
     raise_on_error = options.pop("raise_on_error", True)
@@ -728,7 +728,7 @@ def fetch_cmu_subjects(
     return results
 
 
-def fetch_demo_data(dest: str | os.PathLike[str] | None = None, **options) -> Path:  # type: ignore[no-untyped-def]
+def fetch_demo_data(dest: str | os.PathLike[str] | None = None, **options) -> Path:
     """Fetch the fixed CMU demo set (:data:`CMU_DEMO_TAKES`) and return the folder holding it
     (``<cache>/cmu``, one sub-folder per subject with its ASF and AMCs).
     Options as :func:`fetch_files`."""

@@ -51,7 +51,7 @@ def forward_kinematics(
         raise ValueError(f"rotations have {j} nodes, skeleton {skeleton.name!r} has {skeleton.n_nodes}")
     positions = np.empty((t, j, 3))
     orientations = np.empty((t, j, 4))
-    globals_: list[Rotation] = [None] * j  # type: ignore[list-item]
+    globals_: list[Rotation] = [None] * j  # filled in parent-first order below
     parents = skeleton.parents
     offsets = np.array(skeleton.offsets)  # writable copy: scipy rejects read-only buffers
     for n in range(j):

@@ -225,7 +225,7 @@ def load_motion(
 _ASF_CACHE: dict[tuple[Path, float], object] = {}
 
 
-def _cached_asf(path: Path | None, reader):  # type: ignore[no-untyped-def]
+def _cached_asf(path: Path | None, reader):
     """Parse each ASF once per process (189 HDM05 takes share 3 skeletons)."""
     if path is None:
         raise SparsemocapError("an AMC file needs its ASF skeleton")

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -51,10 +52,10 @@ from scipy.spatial.transform import Rotation
 from .errors import SensorError
 from .skeleton import Skeleton
 
-try:  # Python >= 3.11
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # pragma: no cover - exercised on 3.9/3.10 only
-    import tomli as tomllib  # type: ignore[no-redef]
+else:  # pragma: no cover - exercised on 3.9/3.10 only
+    import tomli as tomllib
 
 __all__ = [
     "CANONICAL_SITES",

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    per_perf = {}
+    per_perf: dict[str, int] = {}
     for c in db.clips:
         per_perf[c.performer or "?"] = per_perf.get(c.performer or "?", 0) + c.length
     print(f"database   {summary['path']}")

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -169,6 +170,14 @@ def check_rotations(rotations: np.ndarray, skeleton: Skeleton, what: str = "rota
     return q / norm
 
 
+@overload
+def _heading_frame_pose(
+    skeleton: Skeleton, rotations: np.ndarray, orientations: Literal[True] = ...
+) -> tuple[np.ndarray, np.ndarray]: ...
+@overload
+def _heading_frame_pose(
+    skeleton: Skeleton, rotations: np.ndarray, orientations: Literal[False]
+) -> tuple[np.ndarray, None]: ...
 def _heading_frame_pose(
     skeleton: Skeleton, rotations: np.ndarray, orientations: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None]:
