@@ -26,13 +26,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "python"))
 
-from calibration_fixtures import mount, noisy, own_poses, random_mounts, session  # noqa: E402
+from calibration_fixtures import mount, noisy, own_poses, random_mounts, session
 
-from sparsemocap.database import MotionDatabase, build_database  # noqa: E402
-from sparsemocap.evaluation.metrics import evaluate_take  # noqa: E402
-from sparsemocap.evaluation.protocols import prepare_test_take  # noqa: E402
-from sparsemocap.reconstruction import Reconstructor  # noqa: E402
-from sparsemocap.sensors.calibration import calibrate, standard_poses  # noqa: E402
+from sparsemocap.database import MotionDatabase, build_database
+from sparsemocap.evaluation.metrics import evaluate_take
+from sparsemocap.evaluation.protocols import prepare_test_take
+from sparsemocap.reconstruction import Reconstructor
+from sparsemocap.sensors.calibration import calibrate, standard_poses
 
 SENSORS = ["lwrist", "rwrist", "lankle", "rankle"]
 TAKES = [

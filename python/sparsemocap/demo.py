@@ -174,7 +174,7 @@ def _database(
     )
 
 
-def _render(files: dict[str, Path], truth, result, name: str) -> None:  # noqa: ANN001
+def _render(files: dict[str, Path], truth, result, name: str) -> None:
     from .render import render_positions
 
     skel = truth.skeleton

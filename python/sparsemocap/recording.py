@@ -540,7 +540,7 @@ def _load_npz(path: Path, raw: bytes) -> dict[str, np.ndarray]:
         raise MocapFormatError(
             "not a readable NPZ recording (an array is too large for memory)", path
         ) from None
-    except Exception as exc:  # noqa: BLE001 - numpy/zipfile raise many types on hostile input
+    except Exception as exc:
         # object arrays (ValueError), unsupported zip versions or compression
         # (NotImplementedError), encrypted members (RuntimeError), bad headers …
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -556,7 +556,7 @@ def _read_npz(path: Path, raw: bytes) -> SensorSignals:
         raise MocapFormatError(
             f"unknown recording format version {version!r} (this reader knows {FORMAT_VERSION})", path
         )
-    fps = _check_fps(path, float(_scalar(path, arrays, "fps", "fiu")), arrays["fps"].item())  # type: ignore[arg-type]
+    fps = _check_fps(path, float(_scalar(path, arrays, "fps", "fiu")), arrays["fps"].item())
     kind = str(_scalar(path, arrays, "kind", "U"))
     units = str(_scalar(path, arrays, "units", "U"))
     source = str(_scalar(path, arrays, "source", "U"))

@@ -368,7 +368,7 @@ def _check_suffix(path: Path, suffixes: tuple[str, ...], what: str) -> None:
         raise SparsemocapError(f"{path}: a {what} file must end in {' or '.join(suffixes)}")
 
 
-def _atomic_write(path: Path, write) -> None:  # type: ignore[no-untyped-def]
+def _atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)

@@ -38,7 +38,7 @@ LIE_TAKE = "lieDownFloor/HDM_bd_lieDownFloor_001_120.amc"
 MOVE_TAKE = "sneak2StepsLStart/HDM_bd_sneak2StepsLStart_001_120.amc"
 
 
-def own_poses(hdm05_dir: Path, sites=CANONICAL_SITES) -> list[ReferencePose]:  # noqa: ANN001
+def own_poses(hdm05_dir: Path, sites=CANONICAL_SITES) -> list[ReferencePose]:
     """The performer's own stand / back / front poses (the truth of the session)."""
     out = []
     for name, take, frame, roll in (
@@ -65,7 +65,7 @@ def session(
     hdm05_dir: Path,
     fps: float = 30.0,
     hold: float = 3.0,
-    sites=CANONICAL_SITES,  # noqa: ANN001
+    sites=CANONICAL_SITES,
 ) -> tuple[SensorSignals, list[tuple[int, int]]]:
     """Ideal readings of a calibration session and the frames of its holds."""
     poses = own_poses(hdm05_dir, sites)

@@ -555,7 +555,7 @@ def _long_amc(frames: int = 12) -> bytes:
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
-def _try_amc(path: Path, data: bytes, asf) -> None:  # type: ignore[no-untyped-def]
+def _try_amc(path: Path, data: bytes, asf) -> None:
     path.write_bytes(data)
     try:
         m = read_amc(path, asf)

@@ -95,7 +95,7 @@ def test_apply_inverts_the_model_and_orientations() -> None:
     assert _angle_deg(back[0, 0], q_site.as_quat()[0]) < 1e-6
 
 
-def test_file_roundtrip_and_errors(tmp_path) -> None:  # noqa: ANN001
+def test_file_roundtrip_and_errors(tmp_path) -> None:
     rot, bias = random_mounts(1, 4)
     cal = RigCalibration({"rankle": SensorCalibration("rankle", rot[0].as_quat(), bias[0], 0.01, 3)}, ("a",))
     path = cal.save(tmp_path / "cal.json")
@@ -148,7 +148,7 @@ def test_calibrate_reports_too_few_holds() -> None:
 # --------------------------------------------------------------------------- real takes
 
 
-def test_real_session_recovers_random_mounts(hdm05_dir) -> None:  # noqa: ANN001
+def test_real_session_recovers_random_mounts(hdm05_dir) -> None:
     """Random mounts and ±50 mg biases on a session simulated from real HDM05
     frames with MPU-6050 noise and quantisation: recovered within 2° and
     0.05 m/s² (the issue's criterion)."""
@@ -173,7 +173,7 @@ def test_real_session_recovers_random_mounts(hdm05_dir) -> None:  # noqa: ANN001
     assert worst_bias < 0.05
 
 
-def test_standard_poses_from_database(hdm05_db_without_bd, hdm05_dir) -> None:  # noqa: ANN001
+def test_standard_poses_from_database(hdm05_db_without_bd, hdm05_dir) -> None:
     """The database's own stand / back / front poses: still, upright / flat,
     and close to the held-out performer's (posture differs by some degrees)."""
     from sparsemocap.database import MotionDatabase
@@ -192,7 +192,7 @@ def test_standard_poses_from_database(hdm05_db_without_bd, hdm05_dir) -> None:  
     np.testing.assert_allclose(ref[2].gravity["pelvis"][[0, 2]], -ref[1].gravity["pelvis"][[0, 2]], atol=1e-9)
 
 
-def test_calibration_restores_reconstruction_accuracy(hdm05_db_without_bd, hdm05_dir) -> None:  # noqa: ANN001
+def test_calibration_restores_reconstruction_accuracy(hdm05_db_without_bd, hdm05_dir) -> None:
     """Reconstruction error of held-out bd takes: mounted at random with
     biases and calibrated from a session is within 10 % of perfectly mounted
     sensors (same noise), and far better than uncalibrated."""
@@ -228,7 +228,7 @@ def test_calibration_restores_reconstruction_accuracy(hdm05_db_without_bd, hdm05
     assert mean["mounted"] > 1.2 * mean["perfect"]
 
 
-def test_calibrate_command(hdm05_db_without_bd, hdm05_dir, tmp_path, capsys) -> None:  # noqa: ANN001
+def test_calibrate_command(hdm05_db_without_bd, hdm05_dir, tmp_path, capsys) -> None:
     """``sparsemocap calibrate`` on a recorded session: every sensor fully
     calibrated against the database's poses, the file loads, and the
     calibrated holds read like those poses."""

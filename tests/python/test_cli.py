@@ -31,6 +31,6 @@ def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert "commands" in capsys.readouterr().out
 
 
-def test_info_on_missing_database(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:  # noqa: ANN001
+def test_info_on_missing_database(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["info", str(tmp_path / "absent")]) == 1
     assert "does not exist" in capsys.readouterr().err

@@ -175,7 +175,7 @@ def test_interrupted_build_leaves_nothing(
 ) -> None:
     import sparsemocap.database as database
 
-    def boom(*args, **kwargs):  # noqa: ANN001, ANN002, ANN003
+    def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(database, "_sha256", boom)

@@ -89,7 +89,7 @@ def test_every_mutated_field_gives_database_error_naming_it(db_dir: Path, tmp_pa
     assert tried > 300 and refused > tried // 2
 
 
-def _write(db_dir: Path, tmp_path: Path, edit) -> Path:  # noqa: ANN001
+def _write(db_dir: Path, tmp_path: Path, edit) -> Path:
     work = tmp_path / "db"
     shutil.copytree(db_dir, work)
     manifest = json.loads((db_dir / "manifest.json").read_text())

@@ -22,7 +22,7 @@ class _Scripts(HTMLParser):
         self.scripts: list[str] = []
         self._in = False
 
-    def handle_starttag(self, tag: str, attrs: list) -> None:  # noqa: ANN001
+    def handle_starttag(self, tag: str, attrs: list) -> None:
         self._in = tag == "script"
 
     def handle_endtag(self, tag: str) -> None:

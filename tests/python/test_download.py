@@ -33,7 +33,7 @@ class _Server:
         class Handler(http.server.BaseHTTPRequestHandler):
             timeout = 5
 
-            def do_GET(self) -> None:  # noqa: N802
+            def do_GET(self) -> None:
                 path = self.path
                 outer.hits[path] = outer.hits.get(path, 0) + 1
                 if path not in outer.routes:

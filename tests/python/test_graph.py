@@ -312,7 +312,7 @@ def test_threads_share_one_graph_safely() -> None:
             for t in range(200):
                 g.push(*column(t % 60, t), reading(t % 60))
                 _ = g.stats
-        except BaseException as e:  # noqa: BLE001
+        except BaseException as e:
             errors.append(e)
 
     threads = [threading.Thread(target=work) for _ in range(4)]

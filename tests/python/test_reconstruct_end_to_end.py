@@ -24,7 +24,7 @@ from sparsemocap.resample import resample
 TAKE = "amc/jogLeftCircle4StepsRstart/HDM_bd_jogLeftCircle4StepsRstart_001_120.amc"
 
 
-def _by_name(motion, skeleton) -> np.ndarray:  # noqa: ANN001
+def _by_name(motion, skeleton) -> np.ndarray:
     """Rotations of ``motion`` reordered to ``skeleton``'s node order."""
     order = [motion.skeleton.index(n) for n in skeleton.names]
     return motion.rotations[:, order]

@@ -25,7 +25,7 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
     return build_database([root], tmp_path_factory.mktemp("db") / "db")
 
 
-def _replay(db: MotionDatabase, clip: int, sensors=SENSORS) -> SensorSignals:  # noqa: ANN001
+def _replay(db: MotionDatabase, clip: int, sensors=SENSORS) -> SensorSignals:
     c = db.clips[clip]
     idx = db.site_indices(sensors)
     values = np.array(db.accelerations[c.start : c.start + c.length][:, idx], dtype=np.float64)

@@ -19,14 +19,14 @@ from sparsemocap.evaluation import evaluate_take, prepare_test_take
 from sparsemocap.reconstruction import MODES, Reconstructor
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-from reference_reconstruction import Reconstructor as ReferenceReconstructor  # noqa: E402
+from reference_reconstruction import Reconstructor as ReferenceReconstructor
 
 SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
 ATOL = 1e-5
 
 
 @pytest.fixture(scope="module")
-def take(hdm05_dir: Path, hdm05_db_without_bd: Path):  # noqa: ANN201
+def take(hdm05_dir: Path, hdm05_db_without_bd: Path):
     """The database, the truth and the signals of one bd take with a gap in lankle."""
     db = MotionDatabase.open(hdm05_db_without_bd, verify=False)
     path = sorted(hdm05_dir.glob("amc/jogLeftCircle4StepsRstart/HDM_bd_*.amc"))[0]
@@ -37,7 +37,7 @@ def take(hdm05_dir: Path, hdm05_db_without_bd: Path):  # noqa: ANN201
     return db, truth, signals
 
 
-def _run(cls: type, db: MotionDatabase, signals, smoothing: str | None = None, **kw):  # noqa: ANN001, ANN202
+def _run(cls: type, db: MotionDatabase, signals, smoothing: str | None = None, **kw):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         out = cls(db, SENSORS, **kw).run(signals, smoothing=smoothing)
@@ -46,7 +46,7 @@ def _run(cls: type, db: MotionDatabase, signals, smoothing: str | None = None, *
 
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("accel_edges", [True, False])
-def test_same_poses_as_the_python_pipeline(take, mode: str, accel_edges: bool) -> None:  # noqa: ANN001
+def test_same_poses_as_the_python_pipeline(take, mode: str, accel_edges: bool) -> None:
     db, truth, signals = take
     ref, ref_warnings = _run(
         ReferenceReconstructor, db, signals, mode=mode, reconstruct_accelerations=accel_edges
@@ -73,7 +73,7 @@ def test_same_poses_as_the_python_pipeline(take, mode: str, accel_edges: bool) -
     assert m_new.rms_cm == pytest.approx(m_ref.rms_cm, abs=1e-3)
 
 
-def test_push_and_offline_smoothing_match(take) -> None:  # noqa: ANN001
+def test_push_and_offline_smoothing_match(take) -> None:
     db, _truth, signals = take
     ref = ReferenceReconstructor(db, SENSORS, k=64)
     new = Reconstructor(db, SENSORS, k=64)

@@ -36,7 +36,7 @@ def takes(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 
 
 @pytest.fixture(scope="module")
-def motion(takes: list[Path]):  # noqa: ANN201
+def motion(takes: list[Path]):
     return load_motion(takes[0])
 
 
@@ -80,7 +80,7 @@ def _gif_info(path: Path) -> tuple[int, tuple[int, int], list[int]]:
         return im.n_frames, im.size, durations
 
 
-def test_gif_frame_count_size_and_timing(motion, tmp_path: Path) -> None:  # noqa: ANN001
+def test_gif_frame_count_size_and_timing(motion, tmp_path: Path) -> None:
     out = render_gif([motion], tmp_path / "a.gif", fps=10, size=(320, 240))
     n, size, durations = _gif_info(out)
     # 240 frames at 120 fps last 239/120 s; at 10 fps that is 20 frames of 100 ms.
@@ -90,7 +90,7 @@ def test_gif_frame_count_size_and_timing(motion, tmp_path: Path) -> None:  # noq
     assert not list(tmp_path.glob(".*"))  # no temporary file left
 
 
-def test_gif_rate_is_lowered_to_fit_max_frames(motion, tmp_path: Path) -> None:  # noqa: ANN001
+def test_gif_rate_is_lowered_to_fit_max_frames(motion, tmp_path: Path) -> None:
     out = render_gif([motion], tmp_path / "a.gif", fps=30, max_frames=6, size=(160, 120))
     n, _, durations = _gif_info(out)
     assert 5 <= n <= 6
@@ -137,7 +137,7 @@ def test_html_holds_frames_and_no_external_urls(takes: list[Path], tmp_path: Pat
     assert "getContext" in page.scripts["inline"]
 
 
-def test_html_escapes_labels(motion, tmp_path: Path) -> None:  # noqa: ANN001
+def test_html_escapes_labels(motion, tmp_path: Path) -> None:
     out = render_html([motion], tmp_path / "a.html", labels=["</script><b>x"], title="a < b", max_frames=3)
     page, data, text = _parse(out)
     assert data["tracks"][0]["label"] == "</script><b>x"
@@ -145,7 +145,7 @@ def test_html_escapes_labels(motion, tmp_path: Path) -> None:  # noqa: ANN001
     assert "<b>" not in text
 
 
-def test_raw_positions_side_by_side(motion, tmp_path: Path) -> None:  # noqa: ANN001
+def test_raw_positions_side_by_side(motion, tmp_path: Path) -> None:
     pos = motion_positions(motion).positions
     recon = pos[::4] + 0.01  # e.g. a reconstruction at 30 fps
     out = render_positions(
@@ -169,7 +169,7 @@ def test_raw_positions_side_by_side(motion, tmp_path: Path) -> None:  # noqa: AN
     assert _gif_info(gif)[0] <= 4
 
 
-def test_framing_covers_every_frame(motion) -> None:  # noqa: ANN001
+def test_framing_covers_every_frame(motion) -> None:
     scene = make_scene(make_tracks([motion]), fps=30, max_frames=100)
     pos = motion_positions(motion).positions
     assert np.all(scene.lo <= pos.min(axis=(0, 1)) + 1e-9)
@@ -181,7 +181,7 @@ def test_framing_covers_every_frame(motion) -> None:  # noqa: ANN001
     assert zmin <= data["bounds"][0][2] and zmax >= data["bounds"][1][2] and step == 500
 
 
-def test_bad_inputs(motion, tmp_path: Path) -> None:  # noqa: ANN001
+def test_bad_inputs(motion, tmp_path: Path) -> None:
     pos = motion_positions(motion).positions
     with pytest.raises(SparsemocapError, match="gif"):
         render_gif([motion], tmp_path / "a.png")

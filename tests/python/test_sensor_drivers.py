@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("serial")
 
-from sensor_sim import (  # noqa: E402
+from sensor_sim import (
     ARDUINO_HEADER,
     PtyDevice,
     arduino_sample,
@@ -22,9 +22,9 @@ from sensor_sim import (  # noqa: E402
     xsens_sample,
 )
 
-from sparsemocap.errors import SensorError  # noqa: E402
-from sparsemocap.sensors import arduino, bno08x, witmotion, xsens  # noqa: E402
-from sparsemocap.sensors.base import SerialTransport  # noqa: E402
+from sparsemocap.errors import SensorError
+from sparsemocap.sensors import arduino, bno08x, witmotion, xsens
+from sparsemocap.sensors.base import SerialTransport
 
 N = 40
 

@@ -11,12 +11,12 @@ import pytest
 
 pytest.importorskip("serial")
 
-from sensor_sim import PtyDevice, StreamingDevice  # noqa: E402
+from sensor_sim import PtyDevice, StreamingDevice
 
-from sparsemocap.errors import SensorError  # noqa: E402
-from sparsemocap.sensors import arduino  # noqa: E402
-from sparsemocap.sensors.config import load_config, parse_axis_map, parse_config  # noqa: E402
-from sparsemocap.sensors.rig import SensorRig  # noqa: E402
+from sparsemocap.errors import SensorError
+from sparsemocap.sensors import arduino
+from sparsemocap.sensors.config import load_config, parse_axis_map, parse_config
+from sparsemocap.sensors.rig import SensorRig
 
 ACCEL = {
     "witmotion": np.array([1.0, 9.81, -2.0]),

@@ -54,7 +54,7 @@ def test_smoothing_reduces_jitter() -> None:
     noisy = Rotation.from_rotvec(rng.normal(scale=0.05, size=(300, 3))).as_quat()[:, None, :]
     out = zero_phase_smooth(noisy, 0.3)
 
-    def jitter(q):  # noqa: ANN001, ANN202
+    def jitter(q):
         return np.abs(np.diff(Rotation.from_quat(q[:, 0]).as_rotvec(), axis=0)).mean()
 
     assert jitter(out) < 0.5 * jitter(noisy)

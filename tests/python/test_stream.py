@@ -35,12 +35,12 @@ def db(hdm05_db_without_bd: Path) -> MotionDatabase:
 
 
 @pytest.fixture(scope="module")
-def take(db: MotionDatabase, hdm05_dir: Path):  # noqa: ANN201
+def take(db: MotionDatabase, hdm05_dir: Path):
     _, signals = prepare_test_take(hdm05_dir / "amc" / TAKE, db, SENSORS)
     return noisy(signals, 3)
 
 
-def _offline(db: MotionDatabase, signals) -> np.ndarray:  # noqa: ANN001
+def _offline(db: MotionDatabase, signals) -> np.ndarray:
     rec = Reconstructor(db, SENSORS)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -62,7 +62,7 @@ def test_replay_matches_offline_reconstruction_and_udp(
     take,
     hdm05_db_without_bd: Path,
     tmp_path: Path,
-    capsys,  # noqa: ANN001
+    capsys,
 ) -> None:
     rec_path = write_recording(tmp_path / "rec.csv", take)
     out = tmp_path / "live.bvh"
@@ -94,7 +94,7 @@ def test_replay_applies_the_calibration(
     take,
     hdm05_db_without_bd: Path,
     hdm05_dir: Path,
-    tmp_path: Path,  # noqa: ANN001
+    tmp_path: Path,
 ) -> None:
     rot, bias = random_mounts(len(SENSORS), 21)
     ideal, _ = session(hdm05_dir, sites=SENSORS)
@@ -112,7 +112,7 @@ def test_replay_applies_the_calibration(
     assert np.abs(np.sum(raw * _bvh_rotations(out, db), axis=-1)).min() < 0.99
 
 
-def test_duration_and_errors(take, hdm05_db_without_bd: Path, tmp_path: Path, capsys) -> None:  # noqa: ANN001
+def test_duration_and_errors(take, hdm05_db_without_bd: Path, tmp_path: Path, capsys) -> None:
     rec_path = write_recording(tmp_path / "rec.csv", take)
     out = tmp_path / "short.bvh"
     base = ["stream", "--db", str(hdm05_db_without_bd), "--replay", str(rec_path), "--speed", "0"]
@@ -125,7 +125,7 @@ def test_duration_and_errors(take, hdm05_db_without_bd: Path, tmp_path: Path, ca
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Path, signum: int) -> None:  # noqa: ANN001
+def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Path, signum: int) -> None:
     """A real-time replay interrupted with SIGINT (Ctrl-C) or SIGTERM exits 0
     with the frames so far in the BVH."""
     rec_path = write_recording(tmp_path / "rec.csv", take)
@@ -155,7 +155,7 @@ def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Pat
     assert read_bvh(out).n_frames == summary["frames"]
 
 
-def test_live_view_serves_a_page(take, hdm05_db_without_bd: Path, tmp_path: Path) -> None:  # noqa: ANN001
+def test_live_view_serves_a_page(take, hdm05_db_without_bd: Path, tmp_path: Path) -> None:
     import socket
     import threading
     import urllib.request

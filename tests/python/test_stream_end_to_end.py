@@ -15,19 +15,19 @@ import pytest
 
 pytest.importorskip("serial", reason="the serial drivers need pyserial (pip install 'sparsemocap[serial]')")
 
-from calibration_fixtures import MPU_NOISE  # noqa: E402
-from sensor_sim import PtyDevice, StreamingDevice  # noqa: E402
+from calibration_fixtures import MPU_NOISE
+from sensor_sim import PtyDevice, StreamingDevice
 
-from sparsemocap.bvh import read_bvh  # noqa: E402
-from sparsemocap.cli import main  # noqa: E402
-from sparsemocap.database import MotionDatabase  # noqa: E402
-from sparsemocap.evaluation.metrics import evaluated_nodes, heading_frame_positions  # noqa: E402
-from sparsemocap.evaluation.protocols import prepare_test_take  # noqa: E402
-from sparsemocap.mocap_files import load_motion  # noqa: E402
-from sparsemocap.reconstruction import Reconstructor  # noqa: E402
-from sparsemocap.sensors.noise import apply as apply_noise  # noqa: E402
-from sparsemocap.sites import default_sites  # noqa: E402
-from sparsemocap.virtual_sensors import simulate  # noqa: E402
+from sparsemocap.bvh import read_bvh
+from sparsemocap.cli import main
+from sparsemocap.database import MotionDatabase
+from sparsemocap.evaluation.metrics import evaluated_nodes, heading_frame_positions
+from sparsemocap.evaluation.protocols import prepare_test_take
+from sparsemocap.mocap_files import load_motion
+from sparsemocap.reconstruction import Reconstructor
+from sparsemocap.sensors.noise import apply as apply_noise
+from sparsemocap.sites import default_sites
+from sparsemocap.virtual_sensors import simulate
 
 TAKE = "depositFloorR/HDM_bd_depositFloorR_004_120.amc"
 #: site -> (protocol, start offset s, device clock rate Hz)

@@ -16,10 +16,10 @@ from mocap_fixtures import write_performer
 
 pytest.importorskip("viser")
 
-from sparsemocap.errors import SparsemocapError  # noqa: E402
-from sparsemocap.forward_kinematics import motion_positions  # noqa: E402
-from sparsemocap.mocap_files import load_motion  # noqa: E402
-from sparsemocap.viewer import LiveView, free_port  # noqa: E402
+from sparsemocap.errors import SparsemocapError
+from sparsemocap.forward_kinematics import motion_positions
+from sparsemocap.mocap_files import load_motion
+from sparsemocap.viewer import LiveView, free_port
 
 
 def _get(url: str, deadline: float) -> str:

@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
+def _live_view(args: argparse.Namespace, db, rec):
     """A viser view and the per-frame callback that feeds it in real time."""
     import time
 
@@ -151,7 +151,7 @@ def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
     print(f"sparsemocap reconstruct: live view at {view.url}", file=sys.stderr)
     start = time.perf_counter()
 
-    def on_frame(t: int, pose, reading) -> None:  # noqa: ANN001
+    def on_frame(t: int, pose, reading) -> None:
         standing = pose.joint_positions.copy()
         standing[:, 1] += pose.root_translation[1]
         view.update(
@@ -164,7 +164,7 @@ def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
     return view, on_frame
 
 
-def write_positions(path: str, positions, names, fps: float) -> None:  # noqa: ANN001
+def write_positions(path: str, positions, names, fps: float) -> None:
     """Joint positions ``[T, J, 3]`` (m) as NPZ (``positions``, ``names``, ``fps``) or CSV."""
     import numpy as np
 

@@ -117,14 +117,14 @@ def _status_line(stats: StreamStats, t: float, fps: float, health: dict[str, str
 
 
 def stream_loop(
-    source,  # noqa: ANN001
-    reconstructor,  # noqa: ANN001
+    source,
+    reconstructor,
     fps: float,
-    calibration=None,  # noqa: ANN001
-    sender=None,  # noqa: ANN001
-    on_frame=None,  # noqa: ANN001
+    calibration=None,
+    sender=None,
+    on_frame=None,
     duration: float | None = None,
-    status=None,  # noqa: ANN001
+    status=None,
     status_interval: float = 0.5,
 ) -> tuple[list, StreamStats]:
     """Run the live loop until the source ends, ``duration`` or Ctrl-C.
@@ -227,7 +227,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _open_source(args: argparse.Namespace):  # noqa: ANN202
+def _open_source(args: argparse.Namespace):
     if args.replay:
         return ReplaySource(args.replay, speed=args.speed)
     from ..errors import SensorError
@@ -241,13 +241,13 @@ def _open_source(args: argparse.Namespace):  # noqa: ANN202
     return rig
 
 
-def _source_latency(source) -> float:  # noqa: ANN001
+def _source_latency(source) -> float:
     """The source's own delay (the rig builds a frame ``latency`` s after its instant)."""
     config = getattr(source, "config", None)
     return float(getattr(config, "latency", 0.0) or getattr(source, "latency", 0.0) or 0.0)
 
 
-def _frames_motion(db, poses: Sequence, name: str):  # noqa: ANN001, ANN202
+def _frames_motion(db, poses: Sequence, name: str):
     from ..skeleton import Motion
 
     return Motion(
@@ -327,11 +327,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:  # noqa: ARG001
+def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
+def _live_view(args: argparse.Namespace, db, rec):
     from ..viewer import LiveView
 
     view = LiveView(
@@ -343,7 +343,7 @@ def _live_view(args: argparse.Namespace, db, rec):  # noqa: ANN001, ANN202
     )
     print(f"sparsemocap stream: live view at {view.url}", file=sys.stderr)
 
-    def on_frame(t: int, pose, reading) -> None:  # noqa: ANN001
+    def on_frame(t: int, pose, reading) -> None:
         standing = pose.joint_positions.copy()
         standing[:, 1] += pose.root_translation[1]
         if math.isfinite(float(pose.cost)):

@@ -95,7 +95,7 @@ def class_label(name: str) -> str:
 # --------------------------------------------------------------------------- helpers
 
 
-def _clean(value):  # noqa: ANN001, ANN202
+def _clean(value):
     """JSON-ready: numpy scalars to Python, NaN/inf to None, recursively."""
     if isinstance(value, dict):
         return {str(k): _clean(v) for k, v in value.items()}
@@ -124,14 +124,14 @@ def _f(value: float | None, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
-def _figure(width: float = 8.0, height: float = 4.5):  # noqa: ANN202
+def _figure(width: float = 8.0, height: float = 4.5):
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
     return fig, fig.add_subplot(1, 1, 1)
 
 
-def _save(fig, path: Path) -> Path:  # noqa: ANN001
+def _save(fig, path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
@@ -139,7 +139,7 @@ def _save(fig, path: Path) -> Path:  # noqa: ANN001
     return path
 
 
-def _style(ax, xlabel: str, ylabel: str, title: str) -> None:  # noqa: ANN001
+def _style(ax, xlabel: str, ylabel: str, title: str) -> None:
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=11)
@@ -152,13 +152,13 @@ def _style(ax, xlabel: str, ylabel: str, title: str) -> None:  # noqa: ANN001
 _ORDER = ("with_reconstruction", "without_reconstruction", "nearest_neighbour", "mean_pose", "oracle_floor")
 
 
-def _legend(ax, target=None, **kwargs) -> None:  # noqa: ANN001
+def _legend(ax, target=None, **kwargs) -> None:
     """A legend in the fixed method order (R, UR, nearest neighbour, mean pose,
     oracle), on the axes or on ``target`` (the figure: outside the axes)."""
     handles, labels = ax.get_legend_handles_labels()
     rank = {LABELS[m]: i for i, m in enumerate(_ORDER)}
 
-    def key(item):  # noqa: ANN001, ANN202
+    def key(item):
         label = item[1]
         return min((i for text, i in rank.items() if label.startswith(text)), default=99)
 
@@ -176,7 +176,7 @@ def _grouped_bars(
     floor: Sequence[float] | None = None,
     floor_err: Sequence[float] | None = None,
     value_labels: bool = False,
-) -> None:  # noqa: ANN001
+) -> None:
     """Bars per group, one per series (coloured by method), with error bars;
     ``floor`` draws the oracle floor of each group as a dashed green tick."""
     n = len(series)

@@ -266,7 +266,7 @@ class SerialTransport:
         if self._serial is not None:
             return self._serial
         try:
-            import serial  # noqa: PLC0415 - optional dependency
+            import serial
         except ImportError as exc:
             raise _missing_extra("pyserial", "serial", exc) from None
         try:
@@ -354,7 +354,7 @@ class UsbTransport:
 
     def _usb(self) -> Any:
         try:
-            import usb.core  # noqa: PLC0415 - optional dependency
+            import usb.core
         except ImportError as exc:
             raise _missing_extra("pyusb", "usb", exc) from None
         return usb.core
@@ -435,7 +435,7 @@ class UsbTransport:
             dev, self._device = self._device, None
             if dev is not None:
                 try:
-                    import usb.util  # noqa: PLC0415
+                    import usb.util
 
                     usb.util.dispose_resources(dev)
                 except Exception:  # the device may be gone; nothing left to release

@@ -128,7 +128,7 @@ def reference_from_orientations(
 _LIMB_SITES = ("lwrist", "rwrist", "lankle", "rankle")
 
 
-def _bone_axes(db) -> np.ndarray:  # noqa: ANN001
+def _bone_axes(db) -> np.ndarray:
     """Unit direction of each limb site's offset in its node frame (along its
     bone: forearm, shank); zero for the trunk sites (head, chest, pelvis)."""
     axes = np.zeros((len(db.sites), 3))
@@ -139,7 +139,7 @@ def _bone_axes(db) -> np.ndarray:  # noqa: ANN001
     return axes
 
 
-def _pose_scores(db, limb_target: str) -> np.ndarray:  # noqa: ANN001
+def _pose_scores(db, limb_target: str) -> np.ndarray:
     """Per database frame, how far it is from a still pose of the given kind
     (sum of angles, radians, plus the dynamic acceleration in g).
 
@@ -170,7 +170,7 @@ def _pose_scores(db, limb_target: str) -> np.ndarray:  # noqa: ANN001
 
 
 def reference_from_database(
-    db,  # noqa: ANN001
+    db,
     frame: int,
     name: str,
     description: str = "",
@@ -184,7 +184,7 @@ def reference_from_database(
     )
 
 
-def standard_poses(db) -> list[ReferencePose]:  # noqa: ANN001
+def standard_poses(db) -> list[ReferencePose]:
     """The default procedure's three poses, taken from the database itself.
 
     *stand*: the database frame closest to standing still with the limbs
