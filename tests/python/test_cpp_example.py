@@ -359,6 +359,9 @@ def test_malformed_recordings_fail_as_in_python(
     assert done.stderr.strip() == f"reconstruct_stream: error: {err.value}"
 
 
+# The variants' times are 0.1 s apart under a 30 fps header: the Python reader
+# warns of that (RecordingRateWarning) and uses 10 Hz, as the C++ reader must.
+@pytest.mark.filterwarnings("ignore::sparsemocap.recording.RecordingRateWarning")
 def test_well_formed_variants_are_read(example: Path, db: MotionDatabase, tmp_path: Path) -> None:
     """CRLF line ends, spaces, signs, exponents, empty/nan fields, trailing blank lines."""
     text = GOOD + "# noise: none\n" + COLS + "0, +1.5 ,9.81e0,.5\n0.1,NaN,,\n0.2,-1,9.8,2E-1\n\n\n"
