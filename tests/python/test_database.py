@@ -137,8 +137,9 @@ def test_altered_array_refused(small_db: MotionDatabase, tmp_path: Path) -> None
     data = bytearray(f.read_bytes())
     data[-5] ^= 0xFF
     f.write_bytes(bytes(data))
+    MotionDatabase.open(path)  # the cheap checks pass: same header, shape and size
     with pytest.raises(DatabaseError, match=r"accelerations\.npy: SHA-256"):
-        MotionDatabase.open(path)
+        MotionDatabase.open(path, verify=True)
     assert any("accelerations.npy" in p for p in verify_database(path))
 
 
@@ -178,7 +179,7 @@ def test_interrupted_build_leaves_nothing(
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(database, "_sha256", boom)
+    monkeypatch.setattr(database, "_npy_header", boom)  # interrupted while writing the arrays
     with pytest.raises(KeyboardInterrupt):
         build_database([corpus], tmp_path / "db")
     assert list(tmp_path.iterdir()) == []

@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from .. import _core
+
+#: the one default sensor list (sparsemocap::default_sensors(), C++)
+_DEFAULT_SENSORS = ",".join(_core.DEFAULT_SENSORS)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,8 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--take", help="test take, a file name or stem (default: the performer's longest take)")
     p.add_argument(
         "--sensors",
-        default="lwrist,rwrist,lankle,rankle",
-        help="virtual sensors (default: lwrist,rwrist,lankle,rankle)",
+        default=_DEFAULT_SENSORS,
+        help=f"virtual sensors (default: {_DEFAULT_SENSORS})",
     )
     p.add_argument("--db", metavar="DIR", help="database folder to build or reuse (default: OUT/database)")
     p.add_argument("--jobs", "-j", type=int, default=2, help="processes for the build (default: 2)")
@@ -42,7 +48,11 @@ def run(args: argparse.Namespace) -> int:
     from ..demo import run_demo
     from ..progress import tqdm_progress
     from ..sites import parse_sensor_list
+    from ._outputs import check_output_dir
 
+    check_output_dir(args.out, "--out")  # before the build (issue 13, item 7)
+    if args.db and not Path(args.db).is_dir():  # an existing database is reused, maybe read-only
+        check_output_dir(args.db, "--db")
     data_dir = args.data_dir
     if data_dir is None:
         from ..download import fetch_demo_data

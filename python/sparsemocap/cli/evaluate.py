@@ -10,6 +10,11 @@ import sys
 import time
 from pathlib import Path
 
+from .. import _core
+
+#: the one default sensor list (sparsemocap::default_sensors(), C++)
+_DEFAULT_SENSORS = ",".join(_core.DEFAULT_SENSORS)
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from ..evaluation.experiments import EXPERIMENTS, PROTOCOL_NAMES
@@ -47,8 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--db", metavar="DB_DIR", help="motion database directory")
     p.add_argument(
         "--sensors",
-        default="lwrist,rwrist,lankle,rankle",
-        help="comma-separated sensor sites used as input (default: lwrist,rwrist,lankle,rankle)",
+        default=_DEFAULT_SENSORS,
+        help=f"comma-separated sensor sites used as input (default: {_DEFAULT_SENSORS})",
     )
     p.add_argument("--out", required=True, metavar="REPORT_DIR", help="directory for the report")
     p.add_argument(
@@ -58,9 +63,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"pose synthesis of the reconstructor (one of {', '.join(MODES)}; default: its default)",
     )
     p.add_argument(
+        "--no-accel-edges",
         "--no-accel-reconstruction",
+        dest="no_accel_reconstruction",
         action="store_true",
-        help="evaluate the method without acceleration reconstruction (Tautges 2011 OLNG); "
+        help="(old spelling: --no-accel-reconstruction) evaluate the method without acceleration-reconstruction edges (Tautges 2011 OLNG); "
         "the other variant is still run for comparison unless --no-compare",
     )
     p.add_argument(
@@ -144,8 +151,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-j",
         type=int,
         default=None,
-        help="worker processes for the experiments (default: all cores)",
+        help="worker processes: for --db, one test take per task (default: 1); for the "
+        "experiments (default: all cores)",
     )
+    from .build_db import add_dask_arguments
+
+    add_dask_arguments(exp)
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=run)
 
@@ -193,8 +204,10 @@ _OPTIONS = (
     ("--plot-take", "plot_take"),
     ("--take", "take"),
     ("--jobs", "jobs"),
+    ("--scheduler", "scheduler"),
+    ("--dask-local", "dask_local"),
 )
-_DEFAULTS = {"protocol": "lopo", "seed": 0, "sensors": "lwrist,rwrist,lankle,rankle"}
+_DEFAULTS = {"protocol": "lopo", "seed": 0, "sensors": _DEFAULT_SENSORS}
 
 
 def _command(args: argparse.Namespace) -> str:
@@ -245,7 +258,10 @@ def _run_evaluation(args: argparse.Namespace) -> int:
         from ..errors import SparsemocapError
 
         raise SparsemocapError(f"no mocap files in {', '.join(args.inputs)}")
+    from ..parallel import Runner
+
     progress, close = tqdm_progress("evaluate", args.quiet)
+    runner = Runner(jobs=args.jobs or 1, scheduler=args.scheduler, dask_local=args.dask_local)
     try:
         ev = evaluate_database(
             db,
@@ -260,9 +276,13 @@ def _run_evaluation(args: argparse.Namespace) -> int:
             seed=args.seed,
             compare=not args.no_compare,
             progress=progress,
+            runner=runner,
         )
     finally:
+        runner.close()
         close()
+    for f in ev.failed:
+        print(f"sparsemocap evaluate: skipped {f['file']}: {f['error']}", file=sys.stderr)
     doc = write_evaluation(ev, args.out, command=_command(args), plot_take=args.plot_take)
     if not args.quiet:
         summary = {
@@ -307,8 +327,13 @@ def _run_experiments(args: argparse.Namespace) -> int:
         if args.quiet
         else (lambda msg: print(f"sparsemocap evaluate: {msg}", file=sys.stderr, flush=True))
     )
+    from ..parallel import Runner
+
     progress, close = tqdm_progress("experiments", args.quiet)
     t0 = time.perf_counter()
+    workers = Runner(
+        jobs=args.jobs or os.cpu_count() or 1, scheduler=args.scheduler, dask_local=args.dask_local
+    )
     try:
         runner = ExperimentRunner(
             args.data,
@@ -320,9 +345,11 @@ def _run_experiments(args: argparse.Namespace) -> int:
             labels=args.labels,
             log=log,
             progress=progress,
+            runner=workers,
         )
         doc = run_experiments(runner, names, take=args.take)
     finally:
+        workers.close()
         close()
     write_experiments(doc, args.out, command=_command(args))
     if not args.quiet:
