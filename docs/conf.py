@@ -54,7 +54,9 @@ myst_heading_anchors = 3
 
 # The pages show JSON layouts with "..." placeholders, which the JSON lexer
 # rejects; Sphinx then highlights them as plain text, which is what we want.
-suppress_warnings = ["misc.highlighting_failure"]
+# The pages are written to read on a repository browser too; a skipped
+# heading level there (# then ###) is the author's choice, not an error.
+suppress_warnings = ["misc.highlighting_failure", "myst.header"]
 
 
 def _core_docstrings_verbatim(app, what, name, obj, options, lines):
