@@ -41,7 +41,7 @@ from sparsemocap.sites import default_sites
 from sparsemocap.virtual_sensors import SensorSignals, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from reference_reconstruction import Reconstructor as ReferenceReconstructor  # noqa: E402
+from reference_reconstruction import Reconstructor as ReferenceReconstructor
 
 
 def held_out_takes(

@@ -32,9 +32,9 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # pykdtree and faiss: one thread, like the others
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from sparsemocap import _core  # noqa: E402
+from sparsemocap import _core
 
 try:
     from search_data import SENSORS4, heldout_queries

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "python"))
-from sensor_sim import PtyDevice, StreamingDevice  # noqa: E402
+from sensor_sim import PtyDevice, StreamingDevice
 
-from sparsemocap.sensors.config import parse_config  # noqa: E402
-from sparsemocap.sensors.rig import SensorRig  # noqa: E402
+from sparsemocap.sensors.config import parse_config
+from sparsemocap.sensors.rig import SensorRig
 
 DRIVERS = {"lwrist": "witmotion", "rwrist": "bno08x", "lankle": "arduino", "rankle": "xsens"}
 

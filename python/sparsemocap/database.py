@@ -550,7 +550,7 @@ def _write_arrays(
     with ExitStack() as stack:
         files = {n: stack.enter_context(open(directory / names[n], "wb")) for n in specs}
 
-        def put(name: str, data) -> None:  # type: ignore[no-untyped-def]
+        def put(name: str, data) -> None:
             files[name].write(data)
             digests[name].update(data)
 

@@ -67,7 +67,7 @@ class Runner:
         return self.jobs
 
     # -- Dask ----------------------------------------------------------------
-    def client(self):  # type: ignore[no-untyped-def]
+    def client(self):
         """The Dask client (the cluster is started or joined on first use)."""
         if self._client is None:
             try:

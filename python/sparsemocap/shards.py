@@ -138,7 +138,7 @@ class ShardedDatabase:
         s = int(np.searchsorted(self.offsets, row, side="right") - 1)
         return s, int(row - self.offsets[s])
 
-    def clip_of(self, row: int):  # type: ignore[no-untyped-def]
+    def clip_of(self, row: int):
         """The clip (of its shard) that global row ``row`` belongs to."""
         s, r = self.locate(row)
         return self.shards[s].clip_of(r)
@@ -150,7 +150,7 @@ class ShardedDatabase:
         k: int,
         weights: np.ndarray | None = None,
         threads: int = 1,
-        runner=None,  # type: ignore[no-untyped-def]
+        runner=None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` nearest global rows of each query ``[M, 3·len(sensors)]``:
         ``(indices int64 [M, k], distances float32 [M, k])``, equal to a
@@ -191,12 +191,12 @@ def build_sharded_database(
     check_output(out, False, list(inputs))
     if frames_per_shard < 1:
         raise DatabaseError(f"frames per shard must be at least 1, got {frames_per_shard}")
-    entries = discover(list(inputs), asf=kwargs.get("asf"), labels=kwargs.get("labels"))  # type: ignore[arg-type]
+    entries = discover(list(inputs), asf=kwargs.get("asf"), labels=kwargs.get("labels"))
     # one database of everything first, then cut at clip boundaries: the same
     # clips and rows as the unsharded build, whatever the workers
     sweep_temporaries(out)
     staging = temporary_name(out)  # swept by the next run if this one is killed
-    whole = build_database([str(e.path) for e in entries], staging, **kwargs)  # type: ignore[arg-type]
+    whole = build_database([str(e.path) for e in entries], staging, **kwargs)
     try:
         groups: list[list[int]] = [[]]
         frames = 0

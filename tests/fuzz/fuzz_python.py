@@ -23,8 +23,8 @@ import types
 import atheris
 from targets import TARGETS
 
-import sparsemocap.asf_amc  # noqa: F401
-import sparsemocap.bvh  # noqa: F401
+import sparsemocap.asf_amc
+import sparsemocap.bvh
 import sparsemocap.recording  # noqa: F401
 import sparsemocap.sensors.arduino  # noqa: F401
 import sparsemocap.sensors.bno08x  # noqa: F401

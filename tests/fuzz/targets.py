@@ -61,7 +61,7 @@ class _Scratch:
         path.write_bytes(data[:MAX_INPUT])
         return path
 
-    def asf(self):  # noqa: ANN201 - AsfSkeleton, imported lazily
+    def asf(self):
         """The fixed skeleton AMC inputs are read on (the tests' tiny HDM05-like ASF)."""
         if self._asf is None:
             from mocap_fixtures import write_asf

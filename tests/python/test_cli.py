@@ -33,12 +33,12 @@ def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert "commands" in capsys.readouterr().out
 
 
-def test_info_on_missing_database(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:  # noqa: ANN001
+def test_info_on_missing_database(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["info", str(tmp_path / "absent")]) == 1
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_info_on_a_file_says_what_it_is(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:  # noqa: ANN001
+def test_info_on_a_file_says_what_it_is(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
     """Issue 13, item 9: ``info`` on an existing file said "does not exist"."""
     notes = tmp_path / "notes.txt"
     notes.write_text("x")

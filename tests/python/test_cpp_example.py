@@ -147,7 +147,7 @@ def parse(stdout: str) -> tuple[list[Row], dict[str, float]]:
     return rows, stats
 
 
-def assert_same_poses(ours: Path, theirs, atol: float = 1e-5) -> None:  # noqa: ANN001
+def assert_same_poses(ours: Path, theirs, atol: float = 1e-5) -> None:
     """The BVH ``ours`` holds the poses of ``theirs`` (a BVH path or a Motion) within ``atol``."""
     a = read_bvh(ours, units="cm")
     b = read_bvh(theirs, units="cm") if isinstance(theirs, Path) else theirs
@@ -356,6 +356,9 @@ def test_malformed_recordings_fail_as_in_python(
     assert done.stderr.strip() == f"reconstruct_stream: error: {err.value}"
 
 
+# The variants' times are 0.1 s apart under a 30 fps header: the Python reader
+# warns of that (RecordingRateWarning) and uses 10 Hz, as the C++ reader must.
+@pytest.mark.filterwarnings("ignore::sparsemocap.recording.RecordingRateWarning")
 def test_well_formed_variants_are_read(example: Path, db: MotionDatabase, tmp_path: Path) -> None:
     """CRLF line ends, spaces, signs, exponents, empty/nan fields, trailing blank lines."""
     text = GOOD + "# noise: none\n" + COLS + "0, +1.5 ,9.81e0,.5\n0.1,NaN,,\n0.2,-1,9.8,2E-1\n\n\n"

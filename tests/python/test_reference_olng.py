@@ -11,7 +11,7 @@ import pytest
 from sparsemocap import _core
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-from reference_olng import ReferenceGraph, ReferenceOnline  # noqa: E402
+from reference_olng import ReferenceGraph, ReferenceOnline
 
 
 def small_database(seed: int = 0, clips: int = 6, length: int = 150, sensors: int = 2):

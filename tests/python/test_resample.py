@@ -301,7 +301,7 @@ def test_vectors_stay_within_neighbours(t: int, src: float, dst: float, seed: in
 
 
 @pytest.mark.parametrize("fps", [1e7, 0.05])
-def test_build_db_at_an_absurd_rate_is_refused_by_the_resampler(tmp_path, capsys, fps: float) -> None:  # noqa: ANN001
+def test_build_db_at_an_absurd_rate_is_refused_by_the_resampler(tmp_path, capsys, fps: float) -> None:
     """``build-db --fps 1e7`` ran unbounded: the resampling layer refuses it, nothing is written."""
     from mocap_fixtures import write_performer
 
