@@ -326,7 +326,7 @@ def _line(label: str, options: dict, res: dict) -> str:
 
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
-    import variants  # noqa: PLC0415 (the variants live next to the harness)
+    import variants
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="default", choices=sorted(variants.VARIANTS))

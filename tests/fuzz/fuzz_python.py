@@ -25,11 +25,11 @@ from targets import TARGETS
 
 import sparsemocap.asf_amc
 import sparsemocap.bvh
-import sparsemocap.recording  # noqa: F401
-import sparsemocap.sensors.arduino  # noqa: F401
-import sparsemocap.sensors.bno08x  # noqa: F401
-import sparsemocap.sensors.dualshock4  # noqa: F401
-import sparsemocap.sensors.witmotion  # noqa: F401
+import sparsemocap.recording
+import sparsemocap.sensors.arduino
+import sparsemocap.sensors.bno08x
+import sparsemocap.sensors.dualshock4
+import sparsemocap.sensors.witmotion
 import sparsemocap.sensors.xsens  # noqa: F401
 
 

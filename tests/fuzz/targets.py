@@ -125,7 +125,7 @@ def fuzz_recording(data: bytes, strict: bool = False) -> None:
     _guard("recording", strict=strict, read=lambda: read_recording(path))
 
 
-def _decoder(kind: str):  # noqa: ANN202 - a Decoder, imported lazily
+def _decoder(kind: str):
     from sparsemocap.sensors.arduino import LineDecoder
     from sparsemocap.sensors.bno08x import RvcDecoder
     from sparsemocap.sensors.dualshock4 import Ds4Decoder
