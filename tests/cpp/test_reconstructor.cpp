@@ -97,15 +97,17 @@ std::string message_of(const ReconstructorConfig& c) {
 TEST(ReconstructorConfig, DefaultsAreValidAndBadFieldsAreNamed) {
   const ReconstructorConfig defaults;
   EXPECT_NO_THROW(defaults.validate());
-  EXPECT_EQ(defaults.k, 256u);
+  // the defaults measured on the folds (docs/accuracy.md)
+  EXPECT_EQ(defaults.k, 512u);
   EXPECT_EQ(defaults.graph.max_step, 2u);
-  EXPECT_EQ(defaults.graph.n_paths, 16u);
+  EXPECT_EQ(defaults.graph.n_paths, 64u);
+  EXPECT_EQ(defaults.blend, 64u);
   EXPECT_EQ(defaults.sensors, default_sensors());
   ReconstructorConfig c;
   c.k = 0;
   EXPECT_NE(message_of(c).find("ReconstructorConfig.k"), std::string::npos);
   c = ReconstructorConfig{};
-  c.blend = 17;
+  c.blend = c.graph.n_paths + 1;
   EXPECT_NE(message_of(c).find("ReconstructorConfig.blend"), std::string::npos);
   c = ReconstructorConfig{};
   c.smoothing_alpha = 0.0;
@@ -118,8 +120,12 @@ TEST(ReconstructorConfig, DefaultsAreValidAndBadFieldsAreNamed) {
   EXPECT_NE(message_of(c).find("ReconstructorConfig.solver"), std::string::npos);
   c = ReconstructorConfig{};
   c.mode = PoseMode::kOptimise;
+  c.blend = c.graph.n_paths = 16;  // optimise raises both to its candidate count
   EXPECT_EQ(c.effective().blend, ReconstructorConfig::kOptimiseCandidates);
   EXPECT_EQ(c.effective().graph.n_paths, ReconstructorConfig::kOptimiseCandidates);
+  c.blend = c.graph.n_paths = 64;  // and never lowers them
+  EXPECT_EQ(c.effective().blend, 64u);
+  EXPECT_EQ(c.effective().graph.n_paths, 64u);
 }
 
 TEST(Reconstructor, RefusesWhatTheDataCannotServe) {

@@ -35,10 +35,10 @@ int main() {
   // The pipeline's one set of defaults, as installed.
   const sparsemocap::ReconstructorConfig config;
   config.validate();
-  check(config.k == 256 && config.graph.window == 8 && config.graph.max_step == 2 && config.blend == 16 &&
+  check(config.k == 512 && config.graph.window == 8 && config.graph.max_step == 2 && config.blend == 64 &&
             config.sensors == sparsemocap::default_sensors(),
         "ReconstructorConfig defaults");
-  check(config.effective().blend == 16, "select keeps blend");
+  check(config.effective().blend == config.blend, "select keeps blend");
 
   try {
     sparsemocap::Database::open("/nonexistent/sparsemocap-db");

@@ -139,7 +139,7 @@ run_expect("reconstruct_stream replays a clip" 0 stdout "# graph stats: frames=$
   --max-step 2 --blend 1)
 set(out "${last_output}")
 foreach(expected
-    "# sensors: lwrist,rankle; k=8 window=8 min_path=8 max_step=2 n_paths=16 blend=1 mode=select smoothing=causal accel_edges=on"
+    "# sensors: lwrist,rankle; k=8 window=8 min_path=8 max_step=2 n_paths=64 blend=1 mode=select smoothing=causal accel_edges=on"
     "missing samples: 1;"
     "# time per frame \\(Reconstructor::push\\): median [0-9.]+ ms"
     "# wrote [^\n]*replay.bvh \\(${length} frames")
