@@ -352,7 +352,8 @@ def test_record_command(tmp_path: Path, ptys, capsys, suffix: str) -> None:
     assert sig.orientations is not None  # the WitMotion may send orientation
     np.testing.assert_allclose(sig.values[-10:, 0], np.tile(ACCEL["witmotion"], (10, 1)), atol=0.01)
     np.testing.assert_allclose(sig.values[-10:, 1], np.tile(ACCEL["arduino"], (10, 1)), atol=0.01)
-    assert np.isnan(sig.values[0]).all()  # before the devices talked: missing, not invented
+    # (NaN before a device's first sample is checked by the rig tests above; here the
+    # devices' start relative to the first frame depends on the machine's load)
 
 
 def test_record_keeps_everything_when_a_cable_is_pulled(tmp_path: Path, ptys, capsys) -> None:
