@@ -257,19 +257,20 @@ def test_one_config_with_the_defaults(db: MotionDatabase) -> None:
     from sparsemocap.reconstruction import ReconstructorConfig, make_config
 
     cfg = ReconstructorConfig()
-    assert (cfg.k, cfg.graph.window, cfg.graph.max_step, cfg.graph.n_paths, cfg.blend) == (256, 8, 2, 16, 16)
-    assert (cfg.mode, cfg.smoothing, cfg.smoothing_alpha, cfg.max_gap) == ("select", "causal", 0.4, 5)
+    # the defaults measured on the folds (docs/accuracy.md)
+    assert (cfg.k, cfg.graph.window, cfg.graph.max_step, cfg.graph.n_paths, cfg.blend) == (512, 8, 2, 64, 64)
+    assert (cfg.mode, cfg.smoothing, cfg.smoothing_alpha, cfg.max_gap) == ("select", "causal", 0.5, 5)
     assert tuple(cfg.sensors) == SENSORS and cfg.graph.accel_edges
     assert repr(cfg).startswith("ReconstructorConfig(sensors=['lwrist'")
     rec = Reconstructor(db, SENSORS, k=16, config=ReconstructorConfig(max_gap=2, blend=4))
     assert (rec.config.k, rec.config.max_gap, rec.config.blend) == (16, 2, 4)
-    optimise = Reconstructor(db, SENSORS, k=16, mode="optimise").config
-    assert (optimise.graph.n_paths, optimise.blend) == (32, 32)
+    optimise = Reconstructor(db, SENSORS, k=16, mode="optimise", n_paths=16, blend=16).config
+    assert (optimise.graph.n_paths, optimise.blend) == (32, 32)  # raised to the solver's candidates
     off = Reconstructor(db, SENSORS, k=16, reconstruct_accelerations=False).config
     assert not off.graph.accel_edges
     for kwargs, field in [
         ({"smoothing_alpha": 0.0}, "smoothing_alpha"),
-        ({"blend": 40}, "blend"),
+        ({"blend": 65}, "blend"),  # more than the 64 paths the graph reports
         ({"window": 1}, r"graph\.window"),
         ({"min_path": 2}, r"graph\.min_path"),
         ({"weights": [1.0, -1.0, 1.0, 1.0]}, "weights"),
@@ -302,7 +303,8 @@ def test_in_memory_subset_database(db: MotionDatabase) -> None:
 
     sub = subset_database(db, [0, 1, 3])
     assert sub.core is None
-    out = Reconstructor(sub, SENSORS, k=16, smoothing="none").run(_replay(db, 3))
+    # the best path's pose alone (blend 1): an exact replay must give the clip's frames
+    out = Reconstructor(sub, SENSORS, k=16, smoothing="none", blend=1).run(_replay(db, 3))
     c = sub.clips[2]  # clip 3 of db
     expected = np.arange(c.start, c.start + c.length)
     assert np.array_equal(out.database_frames[8:], expected[8:])
