@@ -16,7 +16,7 @@ for clarity, to check the core against and to measure its speed-up:
 Scope: this reference covers the graph with temporal edges (``accel_edges``
 off, the Tautges 2011 graph). The acceleration-reconstruction edges are not
 re-implemented here yet; the test and the benchmark compare it with the C++
-core in that mode (``reconstruct=False``).
+core in that mode (``accel_edges=False``).
 
     python bench/reference_olng.py DB_DIR [--frames 300] [--k 256] [--window 8]
 
@@ -166,7 +166,7 @@ def main() -> None:
         db.fps,
         sites,
         window=args.window,
-        reconstruct=False,
+        accel_edges=False,
     )
     t_ref, t_core, same = 0.0, 0.0, 0
     for q in Q:

@@ -45,7 +45,7 @@ def core_graph(clip_index, kin, window, max_step, n_paths):
         window=window,
         max_step=max_step,
         n_paths=n_paths,
-        reconstruct=False,
+        accel_edges=False,
     )
 
 

@@ -8,6 +8,11 @@ import sys
 import warnings
 from pathlib import Path
 
+from ..reconstruction import default_settings
+
+#: the one set of defaults (sparsemocap::ReconstructorConfig), for the help texts
+_DEFAULTS = default_settings()
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -51,16 +56,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="nearest neighbours per frame (default: the ReconstructorConfig's, 512)",
     )
-    p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
+    p.add_argument(
+        "--window", type=int, default=None, help=f"graph window w in frames (default: {_DEFAULTS['window']})"
+    )
     p.add_argument("--min-path", type=int, default=None, help="minimum path length M in [3, w] (default: w)")
     p.add_argument(
-        "--max-step", type=int, default=2, help="largest database step of a temporal edge (default: 2)"
+        "--max-step",
+        type=int,
+        default=None,
+        help=f"largest database step of a temporal edge (default: {_DEFAULTS['max_step']})",
     )
     p.add_argument(
         "--blend",
         type=int,
-        default=16,
-        help="blend the poses of the best N paths by cost (default: 16; 1 = the best "
+        default=None,
+        help=f"blend the poses of the best N paths by cost (default: {_DEFAULTS['blend']}; 1 = the best "
         "path's pose only, the paper's rule)",
     )
     p.add_argument(
@@ -121,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
         window=args.window,
         min_path=args.min_path,
         max_step=args.max_step,
-        n_paths=max(16, args.blend),
+        # the graph reports at least as many paths as are blended
+        n_paths=None if args.blend is None else max(_DEFAULTS["n_paths"], args.blend),
         blend=args.blend,
         mode=args.mode,
         accel_edges=not args.no_accel_reconstruction,
