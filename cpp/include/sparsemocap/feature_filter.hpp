@@ -27,7 +27,8 @@ std::vector<float> lowpass_features(const float* raw, std::size_t n_rows, std::s
 /// The stream side for one sensor: the low-passes of its readings.
 class LowpassState {
  public:
-  explicit LowpassState(std::size_t n_gains = 0) : state_(3 * n_gains, 0.0) {}
+  LowpassState() = default;  // not explicit: members default-initialise it in aggregates
+  explicit LowpassState(std::size_t n_gains) : state_(3 * n_gains, 0.0) {}
   /// Feed one reading [3]; the gains are those of the constructor's count.
   void update(const double* reading, const std::vector<double>& gains);
   void reset() noexcept { started_ = false; }
