@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mocap_fixtures import write_performer
+from page_fetch import fetch_while_running
 
 from sparsemocap.database import MotionDatabase, build_database
 from sparsemocap.errors import ReconstructionError, SensorError
@@ -204,8 +205,6 @@ def test_optimise_mode_survives_a_dropped_sensor(db: MotionDatabase) -> None:
 def test_reconstruct_cli_live_view(db: MotionDatabase, tmp_path: Path) -> None:
     import socket
     import threading
-    import time
-    import urllib.request
 
     from sparsemocap.cli import main
     from sparsemocap.recording import write_recording
@@ -239,15 +238,7 @@ def test_reconstruct_cli_live_view(db: MotionDatabase, tmp_path: Path) -> None:
         )
     )
     worker.start()
-    page = b""
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and worker.is_alive() and not page:
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
-                page = response.read()
-        except OSError:
-            time.sleep(0.1)
-    worker.join(timeout=60)
+    page = fetch_while_running(worker, port)
     assert not worker.is_alive() and status == [0]
     assert b"<html" in page.lower()
     assert out.is_file()

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from calibration_fixtures import mount, noisy, own_poses, random_mounts, session
+from page_fetch import fetch_while_running
 
 from sparsemocap.bvh import read_bvh
 from sparsemocap.cli import main
@@ -158,7 +159,6 @@ def test_ctrl_c_writes_everything(take, hdm05_db_without_bd: Path, tmp_path: Pat
 def test_live_view_serves_a_page(take, hdm05_db_without_bd: Path, tmp_path: Path) -> None:
     import socket
     import threading
-    import urllib.request
 
     pytest.importorskip("viser")
     with socket.socket() as sock:
@@ -171,15 +171,7 @@ def test_live_view_serves_a_page(take, hdm05_db_without_bd: Path, tmp_path: Path
             "--view", "--port", str(port), "--duration", "2", "-q"]  # fmt: skip
     worker = threading.Thread(target=lambda: status.append(main(args)))
     worker.start()
-    page = b""
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and worker.is_alive() and not page:
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
-                page = response.read()
-        except OSError:
-            time.sleep(0.1)
-    worker.join(timeout=60)
+    page = fetch_while_running(worker, port)
     assert not worker.is_alive() and status == [0]
     assert b"<html" in page.lower()
     assert read_bvh(out).n_frames == 60
