@@ -339,3 +339,39 @@ def play(
         view.update(poses, status=f"t = {t_sec:.2f} s, frame {k + 1}/{n}")
         shown += 1
         time.sleep(max(0.0, period - (time.monotonic() - now)))
+
+
+def reconstruction_view(
+    skeleton: Any,
+    sensors: Sequence[str],
+    *,
+    label: str,
+    title: str,
+    port: int,
+    pace_fps: float | None = None,
+) -> tuple[LiveView, Any]:
+    """A live view of a reconstruction and the ``on_frame(t, pose, reading)``
+    callback that feeds it (``Reconstructor.run`` / ``sparsemocap stream``).
+
+    The pose is drawn standing at its estimated root height; a frame without
+    a path (non-finite cost) is not drawn. With ``pace_fps`` the callback
+    waits so that frames appear in real time (an offline recording);
+    ``None`` for a source that is already real time.
+    """
+    import math
+
+    view = LiveView(skeleton.parents, labels=(label,), port=port, names=list(skeleton.names), title=title)
+    start = time.perf_counter()
+
+    def on_frame(t: int, pose: Any, reading: Any) -> None:
+        if math.isfinite(float(pose.cost)):
+            standing = pose.joint_positions.copy()
+            standing[:, 1] += pose.root_translation[1]
+            status = f"frame {t}  cost {pose.cost:.2f}"
+            view.update(standing, sensors=dict(zip(sensors, reading)), status=status)
+        if pace_fps:
+            delay = start + (t + 1) / pace_fps - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+
+    return view, on_frame

@@ -163,31 +163,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _live_view(args: argparse.Namespace, db, rec):
-    """A viser view and the per-frame callback that feeds it in real time."""
-    import time
+    """A viser view and the per-frame callback that feeds it, paced to real time."""
+    from ..viewer import reconstruction_view
 
-    from ..viewer import LiveView
-
-    view = LiveView(
-        db.skeleton.parents,
-        labels=("reconstruction",),
-        port=args.port,
-        names=list(db.skeleton.names),
+    view, on_frame = reconstruction_view(
+        db.skeleton,
+        rec.sensors,
+        label="reconstruction",
         title=f"sparsemocap reconstruct {args.input}",
+        port=args.port,
+        pace_fps=db.fps,
     )
     print(f"sparsemocap reconstruct: live view at {view.url}", file=sys.stderr)
-    start = time.perf_counter()
-
-    def on_frame(t: int, pose, reading) -> None:
-        standing = pose.joint_positions.copy()
-        standing[:, 1] += pose.root_translation[1]
-        view.update(
-            standing, sensors=dict(zip(rec.sensors, reading)), status=f"frame {t}  cost {pose.cost:.2f}"
-        )
-        delay = start + (t + 1) / db.fps - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-
     return view, on_frame
 
 

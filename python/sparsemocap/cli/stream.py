@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import sys
 import threading
@@ -340,21 +339,11 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 
 
 def _live_view(args: argparse.Namespace, db, rec):
-    from ..viewer import LiveView
+    """A viser view and the per-frame callback that feeds it (the source is real time)."""
+    from ..viewer import reconstruction_view
 
-    view = LiveView(
-        db.skeleton.parents,
-        labels=("stream",),
-        port=args.port,
-        names=list(db.skeleton.names),
-        title="sparsemocap stream",
+    view, on_frame = reconstruction_view(
+        db.skeleton, rec.sensors, label="stream", title="sparsemocap stream", port=args.port
     )
     print(f"sparsemocap stream: live view at {view.url}", file=sys.stderr)
-
-    def on_frame(t: int, pose, reading) -> None:
-        standing = pose.joint_positions.copy()
-        standing[:, 1] += pose.root_translation[1]
-        if math.isfinite(float(pose.cost)):
-            view.update(standing, sensors=dict(zip(rec.sensors, reading)), status=f"frame {t}")
-
     return view, on_frame
