@@ -295,6 +295,7 @@ struct Reconstructor::Impl {
   // per-frame scratch (reused: no allocation after warm-up)
   std::vector<Hit> hits;
   std::vector<float> query;
+  std::vector<std::size_t> delivering;  // scratch of update_gaps: reused, no per-frame allocation
   std::vector<double> measured, weights, candidates, site_acc, local;
   std::vector<SensorDrop> drops;
   PoseKinematics fk;
@@ -418,10 +419,12 @@ struct Reconstructor::Impl {
   }
 
   /// Hold short gaps, drop sensors missing for more than max_gap frames.
+  /// Fills `delivering` with the sensors that take part in this frame.
   template <typename T>
-  std::vector<std::size_t> update_gaps(const T* readings) {
+  const std::vector<std::size_t>& update_gaps(const T* readings) {
     drops.clear();
-    std::vector<std::size_t> now;
+    std::vector<std::size_t>& now = delivering;
+    now.clear();
     for (std::size_t s = 0; s < state.size(); ++s) {
       SensorState& st = state[s];
       const T* row = readings + 3 * s;
@@ -446,7 +449,7 @@ struct Reconstructor::Impl {
 
   template <typename T>
   const FramePose& push(const T* readings) {
-    const std::vector<std::size_t> now = update_gaps(readings);
+    const std::vector<std::size_t>& now = update_gaps(readings);
     if (now.empty()) {
       if (!has_pose) throw SensorError("no sensor has delivered a valid sample yet");
       pose.dropped = drops;
