@@ -57,8 +57,13 @@ from sparsemocap import _core
 from sparsemocap.database import MotionDatabase
 from sparsemocap.evaluation.metrics import evaluate_take
 from sparsemocap.evaluation.protocols import prepare_test_take
-from sparsemocap.reconstruction import Reconstructor
 from sparsemocap.smoothing import CausalRotationFilter
+
+# The candidates come from the Python pipeline the solver's defaults were
+# chosen with (the frozen reference): the C++ Reconstructor does not expose
+# its per-frame paths.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from reference_reconstruction import Reconstructor as ReferenceReconstructor
 
 SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "hdm05"
@@ -161,18 +166,18 @@ def timing(db: MotionDatabase, n_solves: int, ks=(8, 16, 32), **config) -> dict:
 # ------------------------------------------------------------------------ held-out
 
 
-class _Recorder(Reconstructor):
-    """The Reconstructor, keeping the newest node and cost of every path."""
+class _Recorder(ReferenceReconstructor):
+    """The reference pipeline, keeping the newest node and cost of every path."""
 
     def reset(self) -> None:
         super().reset()
         self.recorded: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def _synthesise(self, paths, active):
+    def _synthesise(self, paths, active, search):
         frames = np.array([p.nodes[-1] for p in paths], dtype=np.int64)
         costs = np.array([p.cost for p in paths], dtype=np.float64)
         self.recorded.append((frames, costs))
-        return super()._synthesise(paths, active)
+        return super()._synthesise(paths, active, search)
 
 
 def collect(db: MotionDatabase, data: Path, cache: Path, n_paths: int, pattern: str) -> list[dict]:
