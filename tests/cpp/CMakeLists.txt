@@ -2,7 +2,8 @@
 include(GoogleTest)
 file(GLOB _smc_test_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp")
 add_executable(sparsemocap_tests ${_smc_test_sources})
-target_link_libraries(sparsemocap_tests PRIVATE sparsemocap::core GTest::gtest_main)
+# nanoflann: the second, independent reference of the k-d tree (test_knn_nanoflann.cpp).
+target_link_libraries(sparsemocap_tests PRIVATE sparsemocap::core nanoflann::nanoflann GTest::gtest_main)
 sparsemocap_set_warnings(sparsemocap_tests)
 gtest_discover_tests(sparsemocap_tests DISCOVERY_TIMEOUT 60)
 # Tests of private parts of the library (the JSON parser) see cpp/src.
