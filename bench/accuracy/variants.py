@@ -171,7 +171,7 @@ class Olng:
     ):
         self.o = dict(locals())
         del self.o["self"]
-        self.sensors = tuple(sensors)
+        self.sensors = tuple(sensors.split(",")) if isinstance(sensors, str) else tuple(sensors)
         self.n_paths = max(n_paths, blend)
 
     # -- features ----------------------------------------------------------------
@@ -245,7 +245,7 @@ class Olng:
             min_path=None,
             max_step=self.o["max_step"],
             n_paths=self.n_paths,
-            reconstruct=self.o["reconstruct"],
+            accel_edges=self.o["reconstruct"],
             threshold=math.inf,
             trigger=self.o["trigger"],
             reconstruction_cost_weight=self.o["rec_weight"],
@@ -398,13 +398,25 @@ class Olng:
 
 
 class Reference:
-    """The project's Reconstructor itself (to check that Olng reproduces it)."""
+    """The project's Reconstructor itself (to check that Olng reproduces it).
 
-    def __init__(self, **settings):
+    Options: ``sensors`` (default the four), ``orientation`` (1: the takes'
+    simulated sensor orientations are searched with, ``harness.attach_orientations``),
+    and any :class:`Reconstructor` keyword (e.g. ``orientation_weight``)."""
+
+    def __init__(self, sensors=SENSORS, orientation=False, **settings):
+        self.sensors = tuple(sensors.split(",")) if isinstance(sensors, str) else tuple(sensors)
+        self.orientation = bool(orientation)
         self.settings = settings
 
     def prepare_fold(self, fold):
-        self.rec = Reconstructor(fold.db, list(SENSORS), **self.settings) if fold.protocol == "lopo" else None
+        if self.orientation:
+            from harness import attach_orientations
+
+            attach_orientations(fold)
+        self.rec = (
+            Reconstructor(fold.db, list(self.sensors), **self.settings) if fold.protocol == "lopo" else None
+        )
 
     def run_take(self, fold, take, rows):
         db = fold.db
@@ -412,10 +424,19 @@ class Reference:
         if rows is not None:
             own = sorted(set(range(len(db.clips))) - set(np.unique(np.asarray(db.clip_index)[rows]).tolist()))
             sub = subset_database(db, [i for i in range(len(db.clips)) if i not in own])
-            rec = Reconstructor(sub, list(SENSORS), **self.settings)
+            rec = Reconstructor(sub, list(self.sensors), **self.settings)
         rec.reset()
-        sig = SensorSignals(np.arange(take.n_frames) / db.fps, take.readings(SENSORS), SENSORS, db.fps)
-        result = rec.run(sig)
+        quats = None
+        if self.orientation:
+            quats = take.orientations[:, db.site_indices(list(self.sensors))]
+        sig = SensorSignals(
+            np.arange(take.n_frames) / db.fps,
+            take.readings(self.sensors),
+            self.sensors,
+            db.fps,
+            orientations=quats,
+        )
+        result = rec.run(sig, orientation=self.orientation)
         return {"rotations": result.motion.rotations}
 
 

@@ -35,6 +35,58 @@ std::vector<float> lowpass_features(const float* raw, std::size_t n_rows, std::s
   return out;
 }
 
+double heading_angle(const double* q) { return 2.0 * std::atan2(q[1], q[3]); }
+
+void orientation_features(const double* quats, std::size_t n, const std::vector<std::size_t>& heading, float* out) {
+  double sin_sum = 0.0, cos_sum = 0.0;
+  for (std::size_t h : heading) {
+    const double a = heading_angle(quats + 4 * h);
+    sin_sum += std::sin(a);
+    cos_sum += std::cos(a);
+  }
+  const double psi = std::atan2(sin_sum, cos_sum);
+  // R_y(-psi) as a quaternion (0, -sin(psi/2), 0, cos(psi/2)), left-multiplied
+  const double hy = -std::sin(0.5 * psi), hw = std::cos(0.5 * psi);
+  for (std::size_t i = 0; i < n; ++i) {
+    const double* q = quats + 4 * i;
+    const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    const double qx = q[0] / norm, qy = q[1] / norm, qz = q[2] / norm, qw = q[3] / norm;
+    // (0, hy, 0, hw) * (qx, qy, qz, qw)
+    const double x = hw * qx + hy * qz, y = hw * qy + hy * qw, z = hw * qz - hy * qx, w = hw * qw - hy * qy;
+    float* m = out + kOrientationFeatures * i;
+    m[0] = static_cast<float>(1.0 - 2.0 * (y * y + z * z));
+    m[1] = static_cast<float>(2.0 * (x * y - z * w));
+    m[2] = static_cast<float>(2.0 * (x * z + y * w));
+    m[3] = static_cast<float>(2.0 * (x * y + z * w));
+    m[4] = static_cast<float>(1.0 - 2.0 * (x * x + z * z));
+    m[5] = static_cast<float>(2.0 * (y * z - x * w));
+    m[6] = static_cast<float>(2.0 * (x * z - y * w));
+    m[7] = static_cast<float>(2.0 * (y * z + x * w));
+    m[8] = static_cast<float>(1.0 - 2.0 * (x * x + y * y));
+  }
+}
+
+std::vector<float> orientation_feature_rows(const float* site_orientations, std::size_t n_rows, std::size_t n_sites,
+                                            const std::vector<std::size_t>& sites,
+                                            const std::vector<std::size_t>& heading) {
+  if (heading.empty()) throw InvalidArgument("orientation features: no heading sensor");
+  for (std::size_t h : heading)
+    if (h >= sites.size())
+      throw InvalidArgument("orientation features: heading sensor " + std::to_string(h) + " out of range");
+  for (std::size_t s : sites)
+    if (s >= n_sites) throw InvalidArgument("orientation features: site " + std::to_string(s) + " out of range");
+  const std::size_t n = sites.size(), W = kOrientationFeatures * n;
+  std::vector<float> out(n_rows * W);
+  std::vector<double> quats(4 * n);
+  for (std::size_t r = 0; r < n_rows; ++r) {
+    for (std::size_t i = 0; i < n; ++i)
+      for (std::size_t c = 0; c < 4; ++c)
+        quats[4 * i + c] = static_cast<double>(site_orientations[(r * n_sites + sites[i]) * 4 + c]);
+    orientation_features(quats.data(), n, heading, out.data() + r * W);
+  }
+  return out;
+}
+
 void LowpassState::update(const double* reading, const std::vector<double>& gains) {
   for (std::size_t g = 0; g < gains.size() && 3 * g < state_.size(); ++g)
     for (std::size_t c = 0; c < 3; ++c) {

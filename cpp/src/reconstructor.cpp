@@ -225,6 +225,11 @@ void ReconstructorConfig::validate() const {
       bad_field("feature_lowpass", "every gain must be in (0, 1], got " + std::to_string(a));
   if (!std::isfinite(lowpass_weight) || lowpass_weight < 0.0)
     bad_field("lowpass_weight", "must be finite and >= 0, got " + std::to_string(lowpass_weight));
+  if (!std::isfinite(orientation_weight) || !(orientation_weight > 0.0))
+    bad_field("orientation_weight", "must be finite and > 0, got " + std::to_string(orientation_weight));
+  for (const std::string& h : orientation_heading)
+    if (std::find(sensors.begin(), sensors.end(), h) == sensors.end())
+      bad_field("orientation_heading", "'" + h + "' is not one of the sensors " + list_text(sensors));
   if (blend_weighting != BlendWeighting::kKernel && blend_weighting != BlendWeighting::kInverse)
     bad_field("blend_weighting", "is not kernel or inverse");
   if (!std::isfinite(blend_sigma) || !(blend_sigma > 0.0))
@@ -263,6 +268,7 @@ struct Reconstructor::Impl {
     std::size_t missing = 0;
     bool dropped = false;
     LowpassState lowpass;
+    double orientation[4] = {0.0, 0.0, 0.0, 1.0};  // the last good one (with orientations)
   };
   struct Filter {
     bool enabled = false;
@@ -279,6 +285,10 @@ struct Reconstructor::Impl {
   double dt = 0.0;
 
   std::map<std::vector<std::size_t>, std::unique_ptr<Search>> searches;
+  // the same with orientation features (a stream with orientations)
+  std::map<std::vector<std::size_t>, std::unique_ptr<Search>> oriented_searches;
+  std::vector<bool> heading_sensor;  // per sensor: one of the orientation features' heading
+  int with_orientation = -1;         // of the stream since reset: -1 unknown, 0 no, 1 yes
   std::vector<SensorState> state;
   std::vector<std::size_t> active;
   Filter filter;
@@ -296,7 +306,8 @@ struct Reconstructor::Impl {
   std::vector<Hit> hits;
   std::vector<float> query;
   std::vector<std::size_t> delivering;  // scratch of update_gaps: reused, no per-frame allocation
-  std::vector<double> measured, weights, candidates, site_acc, local;
+  std::vector<double> measured, weights, candidates, site_acc, local, quats;
+  std::vector<std::size_t> heading;
   std::vector<SensorDrop> drops;
   PoseKinematics fk;
 
@@ -320,6 +331,7 @@ struct Reconstructor::Impl {
       site_of.push_back(index);
     }
     find_root_site();
+    find_heading_sensors();
     dt = 1.0 / db.fps;
     reset();
   }
@@ -341,9 +353,52 @@ struct Reconstructor::Impl {
                               "'; cannot express the root rotation in the heading frame");
   }
 
+  /// The orientation features' heading sensors: orientation_heading, else
+  /// the sensors on the root node (a pelvis sensor), else lankle and rankle;
+  /// none flagged means every active sensor (heading_of()).
+  void find_heading_sensors() {
+    const std::size_t n = cfg.sensors.size();
+    heading_sensor.assign(n, false);
+    auto flag = [&](auto&& pick) {
+      bool any = false;
+      for (std::size_t s = 0; s < n; ++s)
+        if (pick(s)) heading_sensor[s] = any = true;
+      return any;
+    };
+    if (!cfg.orientation_heading.empty()) {
+      flag([&](std::size_t s) {
+        return std::find(cfg.orientation_heading.begin(), cfg.orientation_heading.end(), cfg.sensors[s]) !=
+               cfg.orientation_heading.end();
+      });
+      return;
+    }
+    if (flag([&](std::size_t s) { return db.sites[site_of[s]].joint == db.node_names.at(0); })) return;
+    flag([&](std::size_t s) { return cfg.sensors[s] == "lankle" || cfg.sensors[s] == "rankle"; });
+  }
+
+  /// Heading sensors of a subset (positions in it); every one when none is flagged.
+  void heading_of(const std::vector<std::size_t>& sensors, std::vector<std::size_t>& out) const {
+    out.clear();
+    for (std::size_t i = 0; i < sensors.size(); ++i)
+      if (heading_sensor[sensors[i]]) out.push_back(i);
+    if (out.empty())
+      for (std::size_t i = 0; i < sensors.size(); ++i) out.push_back(i);
+  }
+
+  std::map<std::vector<std::size_t>, std::unique_ptr<Search>>& searches_of(bool oriented) {
+    return oriented ? oriented_searches : searches;
+  }
+  Search* current_search() const {
+    const auto& map = with_orientation == 1 ? oriented_searches : searches;
+    auto found = map.find(active);
+    return found == map.end() ? nullptr : found->second.get();
+  }
+
   Search& search(const std::vector<std::size_t>& sensors) {
-    auto found = searches.find(sensors);
-    if (found != searches.end()) return *found->second;
+    const bool oriented = with_orientation == 1;
+    auto& map = searches_of(oriented);
+    auto found = map.find(sensors);
+    if (found != map.end()) return *found->second;
     std::vector<std::string> names;
     std::vector<std::size_t> sites;
     std::vector<float> wf;
@@ -359,9 +414,11 @@ struct Reconstructor::Impl {
     std::vector<float> tree_w = wf;  // one weight per 3-column block
     for (std::size_t g = 0; g < G; ++g)
       for (float w : wf) tree_w.push_back(w * static_cast<float>(cfg.lowpass_weight));
-    const std::vector<float> features =
+    std::vector<float> features =
         G == 0 ? raw : lowpass_features(raw.data(), db.n_frames, D, db.clip_index, cfg.feature_lowpass);
-    KdTree tree(features.data(), db.n_frames, D * (1 + G), tree_w);
+    std::size_t width = D * (1 + G);
+    if (oriented) append_orientation_features(sensors, sites, features, tree_w, width);
+    KdTree tree(features.data(), db.n_frames, width, tree_w);
     NeighbourhoodGraph graph(db.kinematics(), sites, wf, cfg.graph);
     std::unique_ptr<PoseSolver> solver;
     if (cfg.mode == PoseMode::kOptimise) {
@@ -372,15 +429,39 @@ struct Reconstructor::Impl {
     }
     auto made = std::unique_ptr<Search>(new Search{std::move(sites), std::move(tree), std::move(graph), std::move(solver)});
     Search& ref = *made;
-    searches.emplace(sensors, std::move(made));
+    map.emplace(sensors, std::move(made));
     return ref;
   }
 
-  void reset() {
-    for (auto& entry : searches) {
-      entry.second->graph.reset();
-      if (entry.second->solver) entry.second->solver->reset();
+  /// Database rows [N, width] -> [N, width + 9 |sensors|] with the stored
+  /// site orientations' features; their tree weight orientation_weight^2.
+  void append_orientation_features(const std::vector<std::size_t>& sensors, const std::vector<std::size_t>& sites,
+                                   std::vector<float>& features, std::vector<float>& tree_w, std::size_t& width) {
+    std::vector<std::size_t> ref;
+    heading_of(sensors, ref);
+    const std::vector<float> ori = orientation_feature_rows(db.site_orientations, db.n_frames, n_db_sites, sites, ref);
+    const std::size_t O = kOrientationFeatures * sites.size(), W = width + O;
+    std::vector<float> joined(db.n_frames * W);
+    for (std::size_t r = 0; r < db.n_frames; ++r) {
+      std::copy(features.begin() + static_cast<std::ptrdiff_t>(r * width),
+                features.begin() + static_cast<std::ptrdiff_t>((r + 1) * width),
+                joined.begin() + static_cast<std::ptrdiff_t>(r * W));
+      std::copy(ori.begin() + static_cast<std::ptrdiff_t>(r * O), ori.begin() + static_cast<std::ptrdiff_t>((r + 1) * O),
+                joined.begin() + static_cast<std::ptrdiff_t>(r * W + width));
     }
+    features = std::move(joined);
+    const auto w = static_cast<float>(cfg.orientation_weight * cfg.orientation_weight);
+    tree_w.insert(tree_w.end(), O / 3, w);  // one weight per 3-column block
+    width = W;
+  }
+
+  void reset() {
+    for (auto* map : {&searches, &oriented_searches})
+      for (auto& entry : *map) {
+        entry.second->graph.reset();
+        if (entry.second->solver) entry.second->solver->reset();
+      }
+    with_orientation = -1;
     state.assign(cfg.sensors.size(), SensorState{});
     for (SensorState& st : state) st.lowpass = LowpassState(cfg.feature_lowpass.size());
     active.clear();
@@ -398,8 +479,7 @@ struct Reconstructor::Impl {
 
   /// Start a fresh window on another subset (paths do not carry over).
   void switch_to(const std::vector<std::size_t>& next) {
-    auto current = searches.find(active);
-    if (current != searches.end()) add_stats(graph_totals, current->second->graph.stats());
+    if (const Search* current = current_search()) add_stats(graph_totals, current->graph.stats());
     Search& s = search(next);
     s.graph.reset();
     if (s.solver) s.solver->reset();
@@ -409,8 +489,7 @@ struct Reconstructor::Impl {
   ReconstructorStats stats() const {
     ReconstructorStats out;
     out.graph = graph_totals;
-    auto current = searches.find(active);
-    if (current != searches.end()) add_stats(out.graph, current->second->graph.stats());
+    if (const Search* current = current_search()) add_stats(out.graph, current->graph.stats());
     out.frames = frames;
     out.search_seconds = t_search;
     out.graph_seconds = t_graph;
@@ -420,16 +499,25 @@ struct Reconstructor::Impl {
 
   /// Hold short gaps, drop sensors missing for more than max_gap frames.
   /// Fills `delivering` with the sensors that take part in this frame.
+  /// A usable quaternion: finite and not zero.
+  static bool valid_quat(const double* q) {
+    for (int c = 0; c < 4; ++c)
+      if (!std::isfinite(q[c])) return false;
+    return q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12;
+  }
+
   template <typename T>
-  const std::vector<std::size_t>& update_gaps(const T* readings) {
+  const std::vector<std::size_t>& update_gaps(const T* readings, const double* orientations) {
     drops.clear();
     std::vector<std::size_t>& now = delivering;
     now.clear();
     for (std::size_t s = 0; s < state.size(); ++s) {
       SensorState& st = state[s];
       const T* row = readings + 3 * s;
-      if (std::isfinite(row[0]) && std::isfinite(row[1]) && std::isfinite(row[2])) {
+      const double* q = orientations == nullptr ? nullptr : orientations + 4 * s;
+      if (std::isfinite(row[0]) && std::isfinite(row[1]) && std::isfinite(row[2]) && (q == nullptr || valid_quat(q))) {
         for (int c = 0; c < 3; ++c) st.last[c] = static_cast<double>(row[c]);
+        if (q != nullptr) std::copy(q, q + 4, st.orientation);
         st.has_last = true;
         st.missing = 0;
         st.dropped = false;
@@ -447,9 +535,24 @@ struct Reconstructor::Impl {
     return now;
   }
 
+  /// Fixes whether the stream has orientations (at its first push).
+  void set_orientation_mode(bool given) {
+    const int mode = given ? 1 : 0;
+    if (with_orientation == -1) {
+      with_orientation = mode;
+      return;
+    }
+    if (with_orientation != mode)
+      throw ReconstructionError(std::string("Reconstructor.push: the stream started ") +
+                                (given ? "without orientations; got orientations now"
+                                       : "with orientations; got a frame without them") +
+                                " (reset() to start another stream)");
+  }
+
   template <typename T>
-  const FramePose& push(const T* readings) {
-    const std::vector<std::size_t>& now = update_gaps(readings);
+  const FramePose& push(const T* readings, const double* orientations = nullptr) {
+    set_orientation_mode(orientations != nullptr);
+    const std::vector<std::size_t>& now = update_gaps(readings, orientations);
     if (now.empty()) {
       if (!has_pose) throw SensorError("no sensor has delivered a valid sample yet");
       pose.dropped = drops;
@@ -466,6 +569,17 @@ struct Reconstructor::Impl {
       for (std::size_t g = 0; g < G; ++g)
         for (std::size_t c = 0; c < 3; ++c)
           query[3 * A * (1 + g) + 3 * i + c] = static_cast<float>(st.lowpass.value(g)[c]);
+    }
+    if (with_orientation == 1) {
+      quats.resize(4 * A);
+      for (std::size_t i = 0; i < A; ++i) {
+        const double* q = state[active[i]].orientation;
+        std::copy(q, q + 4, quats.begin() + static_cast<std::ptrdiff_t>(4 * i));
+      }
+      heading_of(active, heading);
+      const std::size_t base = query.size();
+      query.resize(base + kOrientationFeatures * A);
+      orientation_features(quats.data(), A, heading, query.data() + base);
     }
 
     const auto t0 = Clock::now();
@@ -635,7 +749,7 @@ struct Reconstructor::Impl {
   }
 
   template <typename T>
-  RunResult run(const T* readings, std::size_t n_frames, std::optional<Smoothing> smoothing,
+  RunResult run(const T* readings, const double* orientations, std::size_t n_frames, std::optional<Smoothing> smoothing,
                 const FrameCallback& on_frame) {
     const std::size_t J = n_nodes, width = 3 * cfg.sensors.size();
     RunResult out;
@@ -651,7 +765,8 @@ struct Reconstructor::Impl {
     }
     try {
       for (std::size_t t = 0; t < n_frames; ++t) {
-        const FramePose& p = push(readings + t * width);
+        const FramePose& p =
+            push(readings + t * width, orientations == nullptr ? nullptr : orientations + t * 4 * cfg.sensors.size());
         out.rotations.insert(out.rotations.end(), p.rotations.begin(), p.rotations.end());
         out.root_translation.insert(out.root_translation.end(), p.root_translation.begin(), p.root_translation.end());
         out.joint_positions.insert(out.joint_positions.end(), p.joint_positions.begin(), p.joint_positions.end());
@@ -693,12 +808,25 @@ void Reconstructor::push(const double* readings, FramePose& out) {
 RunResult Reconstructor::run(const double* readings, std::size_t n_frames, std::optional<Smoothing> smoothing,
                              const FrameCallback& on_frame) {
   InUse guard(impl_->busy);
-  return impl_->run(readings, n_frames, smoothing, on_frame);
+  return impl_->run(readings, nullptr, n_frames, smoothing, on_frame);
 }
 RunResult Reconstructor::run(const float* readings, std::size_t n_frames, std::optional<Smoothing> smoothing,
                              const FrameCallback& on_frame) {
   InUse guard(impl_->busy);
-  return impl_->run(readings, n_frames, smoothing, on_frame);
+  return impl_->run(readings, nullptr, n_frames, smoothing, on_frame);
+}
+const FramePose& Reconstructor::push(const double* readings, const double* orientations) {
+  InUse guard(impl_->busy);
+  return impl_->push(readings, orientations);
+}
+void Reconstructor::push(const double* readings, const double* orientations, FramePose& out) {
+  InUse guard(impl_->busy);
+  out = impl_->push(readings, orientations);
+}
+RunResult Reconstructor::run(const double* readings, const double* orientations, std::size_t n_frames,
+                             std::optional<Smoothing> smoothing, const FrameCallback& on_frame) {
+  InUse guard(impl_->busy);
+  return impl_->run(readings, orientations, n_frames, smoothing, on_frame);
 }
 void Reconstructor::reset() {
   InUse guard(impl_->busy);

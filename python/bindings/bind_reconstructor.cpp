@@ -22,6 +22,7 @@
 #include "array_helpers.hpp"
 #include "bindings.hpp"
 #include "sparsemocap/errors.hpp"
+#include "sparsemocap/feature_filter.hpp"
 #include "sparsemocap/reconstructor.hpp"
 
 namespace py = pybind11;
@@ -98,11 +99,16 @@ std::string config_repr(const ReconstructorConfig& c) {
   std::string lowpass = "[";
   for (std::size_t i = 0; i < c.feature_lowpass.size(); ++i) lowpass += (i ? ", " : "") + fmt(c.feature_lowpass[i]);
   lowpass += "]";
+  std::string heading = "[";
+  for (std::size_t i = 0; i < c.orientation_heading.size(); ++i)
+    heading += (i ? ", '" : "'") + c.orientation_heading[i] + "'";
+  heading += "]";
   return "ReconstructorConfig(sensors=" + sensors + ", weights=" + weights + ", k=" + std::to_string(c.k) +
          ", blend=" + std::to_string(c.blend) + ", mode='" + mode_name(c.mode) + "', smoothing='" +
          smoothing_name(c.smoothing) + "', smoothing_alpha=" + fmt(c.smoothing_alpha) +
          ", smoothing_stages=" + std::to_string(c.smoothing_stages) + ", feature_lowpass=" + lowpass +
-         ", lowpass_weight=" + fmt(c.lowpass_weight) + ", blend_weighting='" +
+         ", lowpass_weight=" + fmt(c.lowpass_weight) + ", orientation_weight=" + fmt(c.orientation_weight) +
+         ", orientation_heading=" + heading + ", blend_weighting='" +
          (c.blend_weighting == BlendWeighting::kKernel ? "kernel" : "inverse") + "', blend_sigma=" +
          fmt(c.blend_sigma) +
          ", max_gap=" + std::to_string(c.max_gap) + ", graph=" + graph_repr(c.graph) +
@@ -208,26 +214,41 @@ py::tuple frame_tuple(FramePose&& p) {
                         py::tuple(py::cast(p.sensors)), dropped, p.held);
 }
 
-py::tuple push(PyReconstructor& r, const py::object& frame) {
-  const std::size_t S = r.rec->config().sensors.size();
+/// One frame's [S, n] (or [S n]) values of a push argument, checked.
+DoubleArray frame_values(const py::object& frame, std::size_t S, std::size_t n, const char* what) {
   DoubleArray values = DoubleArray::ensure(frame);
   if (!values) throw py::error_already_set();
-  if (static_cast<std::size_t>(values.size()) != 3 * S || !(values.ndim() == 1 || (values.ndim() == 2 && values.shape(1) == 3)))
-    throw InvalidArgument("Reconstructor.push: frame must have shape (" + std::to_string(S) + ", 3) or (" +
-                          std::to_string(3 * S) + ",) (one reading per sensor), got " + shape_of(values));
+  if (static_cast<std::size_t>(values.size()) != n * S ||
+      !(values.ndim() == 1 || (values.ndim() == 2 && values.shape(1) == static_cast<py::ssize_t>(n))))
+    throw InvalidArgument(std::string("Reconstructor.push: ") + what + " must have shape (" + std::to_string(S) +
+                          ", " + std::to_string(n) + ") or (" + std::to_string(n * S) + ",) (one per sensor), got " +
+                          shape_of(values));
+  return values;
+}
+
+py::tuple push(PyReconstructor& r, const py::object& frame, const py::object& orientation) {
+  const std::size_t S = r.rec->config().sensors.size();
+  const DoubleArray values = frame_values(frame, S, 3, "frame");
+  DoubleArray quats;
+  if (!orientation.is_none()) quats = frame_values(orientation, S, 4, "orientation");
   const double* data = values.data();
+  const double* q = orientation.is_none() ? nullptr : quats.data();
   FramePose pose;
   {
     py::gil_scoped_release release;
-    r.rec->push(data, pose);
+    r.rec->push(data, q, pose);
   }
   return frame_tuple(std::move(pose));
 }
 
 py::dict run(PyReconstructor& r, const py::object& readings, const std::optional<std::string>& smoothing,
-             const py::object& on_frame) {
+             const py::object& on_frame, const py::object& orientations) {
   const auto S = static_cast<py::ssize_t>(r.rec->config().sensors.size());
   const DoubleArray values = as_array<DoubleArray>(readings, "Reconstructor.run", "readings", {-1, S, 3});
+  DoubleArray quats;
+  if (!orientations.is_none())
+    quats = as_array<DoubleArray>(orientations, "Reconstructor.run", "orientations", {values.shape(0), S, 4});
+  const double* q = orientations.is_none() ? nullptr : quats.data();
   std::optional<Smoothing> mode;
   if (smoothing) mode = parse_smoothing(*smoothing);
   const double* data = values.data();
@@ -242,7 +263,7 @@ py::dict run(PyReconstructor& r, const py::object& readings, const std::optional
   RunResult out;
   {
     py::gil_scoped_release release;
-    out = r.rec->run(data, T, mode, callback);
+    out = r.rec->run(data, q, T, mode, callback);
   }
   const auto t = static_cast<py::ssize_t>(out.n_frames), J = static_cast<py::ssize_t>(out.n_nodes);
   py::list drops;
@@ -258,6 +279,19 @@ py::dict run(PyReconstructor& r, const py::object& readings, const std::optional
   d["reconstructed"] = rec_flags;
   d["drops"] = drops;
   return d;
+}
+
+/// orientation_features() of every frame: [T, n, 4] -> [T, 9 n] float32.
+py::array_t<float> orientation_rows(const py::object& quats, const std::vector<std::size_t>& heading) {
+  const DoubleArray q = as_array<DoubleArray>(quats, "orientation_features", "quats", {-1, -1, 4});
+  const auto T = static_cast<std::size_t>(q.shape(0)), n = static_cast<std::size_t>(q.shape(1));
+  if (heading.empty()) throw InvalidArgument("orientation_features: heading must name at least one sensor");
+  for (std::size_t h : heading)
+    if (h >= n) throw InvalidArgument("orientation_features: heading index " + std::to_string(h) + " >= " + std::to_string(n));
+  std::vector<float> out(T * kOrientationFeatures * n);
+  for (std::size_t t = 0; t < T; ++t)
+    orientation_features(q.data() + t * n * 4, n, heading, out.data() + t * kOrientationFeatures * n);
+  return owning_array(std::move(out), {static_cast<py::ssize_t>(T), static_cast<py::ssize_t>(kOrientationFeatures * n)});
 }
 
 void bind_graph_config(py::module_& m) {
@@ -317,6 +351,7 @@ reconstructor.hpp). ReconstructorConfig(**fields) sets the given fields.
 sensors (rows of a reading), weights (k-NN weight per sensor; [] = 1 each),
 k, blend, mode ('select' | 'optimise'), smoothing ('causal' | 'none'),
 smoothing_alpha, smoothing_stages, max_gap, feature_lowpass (gains), lowpass_weight,
+orientation_weight, orientation_heading (sensors; [] = auto),
 blend_weighting ('kernel' | 'inverse'), blend_sigma, graph (GraphConfig), solver
 (PoseSolverConfig).
 validate() raises ReconstructionError naming the first bad field.
@@ -339,6 +374,11 @@ validate() raises ReconstructionError naming the first bad field.
   cls.def_readwrite("feature_lowpass", &ReconstructorConfig::feature_lowpass,
                     "gains of the causal low-passes searched with the readings ([] = readings only)")
       .def_readwrite("lowpass_weight", &ReconstructorConfig::lowpass_weight, "weight of each low-passed block")
+      .def_readwrite("orientation_weight", &ReconstructorConfig::orientation_weight,
+                     "scale of the orientation features (m/s^2 per rotation-matrix entry), with orientations")
+      .def_readwrite("orientation_heading", &ReconstructorConfig::orientation_heading,
+                     "sensors whose mean heading frames the orientation features ([] = auto: root-node "
+                     "sensor, else the ankles, else all)")
       .def_property(
           "blend_weighting",
           [](const ReconstructorConfig& c) {
@@ -371,6 +411,10 @@ validate() raises ReconstructionError naming the first bad field.
 }  // namespace
 
 void bind_reconstructor(py::module_& m) {
+  m.def("orientation_features", &orientation_rows, "quats"_a, "heading"_a,
+        "The Reconstructor's orientation features (feature_filter.hpp) of [T, n, 4] x-first quaternions: "
+        "[T, 9 n], each rotation matrix (row-major) in the frame of the mean twist about +Y of the "
+        "`heading` sensors (indices).");
   bind_graph_config(m);
   bind_solver_config(m);
   bind_reconstructor_config(m);
@@ -381,10 +425,10 @@ pose synthesis, gap handling, causal smoothing, root dead reckoning.
 
 Reconstructor(database: Database, config: ReconstructorConfig = default)
 
-push(frame [S, 3]) -> (rotations [J, 4], root_translation [3],
+push(frame [S, 3], orientation [S, 4] = None) -> (rotations [J, 4], root_translation [3],
     joint_positions [J, 3], database_frames [P], cost, path_length,
     reconstructed, sensors (indices), dropped [(sensor, missing)], held)
-run(readings [T, S, 3], smoothing=None) -> dict of rotations [T, J, 4],
+run(readings [T, S, 3], smoothing=None, on_frame=None, orientations [T, S, 4] = None) -> dict of rotations [T, J, 4],
     root_translation [T, 3], joint_positions [T, J, 3], database_frames [T],
     costs [T], reconstructed [T], drops [(frame, sensor, missing)]
 The GIL is released while C++ works. Not thread-safe: concurrent calls on
@@ -403,10 +447,14 @@ one instance raise ReconstructionError.
                   "gravity"_a = std::array<double, 3>{kGravity[0], kGravity[1], kGravity[2]},
                   "A Reconstructor over in-memory database arrays (name -> array as in the format doc); sites "
                   "are (name, joint, offset[3], mount[4]).")
-      .def("push", &push, "frame"_a, "Reconstruct one frame [S, 3] (NaN = missing sample).")
+      .def("push", &push, "frame"_a, "orientation"_a = py::none(),
+           "Reconstruct one frame [S, 3] (NaN = missing sample); orientation [S, 4] x-first sensor -> world "
+           "quaternions adds the orientation features (the whole stream must have them or not).")
       .def("run", &run, "readings"_a, "smoothing"_a = py::none(), "on_frame"_a = py::none(),
+           "orientations"_a = py::none(),
            "Reconstruct [T, S, 3] readings; smoothing 'causal' | 'none' overrides the live setting for this run; "
-           "on_frame(t, pose_tuple) is called after each frame (with the GIL).")
+           "on_frame(t, pose_tuple) is called after each frame (with the GIL); orientations [T, S, 4] "
+           "(sensor -> world quaternions) add the orientation features.")
       .def(
           "reset",
           [](PyReconstructor& r) {

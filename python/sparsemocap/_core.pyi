@@ -284,6 +284,9 @@ class PoseSolver:
 # --- Reconstructor and its settings (bind_reconstructor.cpp) ---
 
 DEFAULT_SENSORS: tuple[str, ...]
+
+def orientation_features(quats: npt.ArrayLike, heading: list[int]) -> npt.NDArray[np.float32]: ...
+
 GRAVITY: tuple[float, float, float]
 
 class GraphConfig:
@@ -329,6 +332,8 @@ class ReconstructorConfig:
     smoothing: str
     smoothing_alpha: float
     max_gap: int
+    orientation_weight: float
+    orientation_heading: list[str]
     graph: GraphConfig
     solver: PoseSolverConfig
     def __init__(self, **fields: object) -> None: ...
@@ -364,12 +369,13 @@ class Reconstructor:
         config: ReconstructorConfig = ...,
         gravity: tuple[float, float, float] = ...,
     ) -> Reconstructor: ...
-    def push(self, frame: npt.ArrayLike) -> FrameTuple: ...
+    def push(self, frame: npt.ArrayLike, orientation: npt.ArrayLike | None = None) -> FrameTuple: ...
     def run(
         self,
         readings: npt.ArrayLike,
         smoothing: str | None = None,
         on_frame: object | None = None,
+        orientations: npt.ArrayLike | None = None,
     ) -> dict[str, object]: ...
     def reset(self) -> None: ...
     @property

@@ -48,6 +48,7 @@ from .resample import resample_vectors
 from .skeleton import Motion
 from .smoothing import zero_phase_smooth
 from .virtual_sensors import SensorSignals
+from .virtual_sensors import _resample_orientations as resample_orientations
 
 __all__ = [
     "DEFAULT_SENSORS",
@@ -89,6 +90,8 @@ _CONFIG_FIELDS: dict[str, str] = {
     "lowpass_weight": "lowpass_weight",
     "blend_weighting": "blend_weighting",
     "blend_sigma": "blend_sigma",
+    "orientation_weight": "orientation_weight",
+    "orientation_heading": "orientation_heading",
 }
 
 
@@ -136,6 +139,7 @@ class Reconstruction:
         reconstructed: ``[T]`` whether the best path used a reconstruction edge.
         stats: the graph's counters (the paper's Table 1) and timing.
         sensors: the sensors searched.
+        orientation: the search included the sensors' orientations.
         root_is_estimate: always True: see the module docstring.
     """
 
@@ -147,6 +151,7 @@ class Reconstruction:
     stats: dict
     sensors: tuple[str, ...]
     root_is_estimate: bool = True
+    orientation: bool = False
 
 
 def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> ReconstructorConfig:
@@ -172,8 +177,12 @@ def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> Rec
             raise ReconstructionError(
                 f"unknown Reconstructor setting {name!r}; known: {sorted(_CONFIG_FIELDS)}"
             )
-        if name in ("sensors", "weights", "feature_lowpass"):
-            value = [str(v) for v in value] if name == "sensors" else [float(v) for v in np.ravel(value)]
+        if name in ("sensors", "weights", "feature_lowpass", "orientation_heading"):
+            value = (
+                [str(v) for v in value]
+                if name in ("sensors", "orientation_heading")
+                else [float(v) for v in np.ravel(value)]
+            )
         if name == "threshold":
             value = float(value)
         owner, _, attr = path.rpartition(".")
@@ -198,6 +207,7 @@ def default_settings(config: ReconstructorConfig | None = None) -> dict[str, Any
     out["sensors"] = tuple(out["sensors"])
     out["min_path"] = out["min_path"] or None
     out["weights"] = out["weights"] or None
+    out["orientation_heading"] = tuple(out["orientation_heading"]) or None
     return out
 
 
@@ -269,6 +279,12 @@ class Reconstructor:
         blend_weighting: ``"kernel"`` (exp(−((c − c_min)/blend_sigma)²)) or
             ``"inverse"`` (1/c) weights of the blended paths.
         blend_sigma: the kernel's width, m/s² of path cost.
+        orientation_weight: scale of the orientation features (m/s² of
+            search distance per rotation-matrix entry), used when the
+            stream has orientations (:meth:`push` / :meth:`run`).
+        orientation_heading: sensors whose mean heading frames the
+            orientation features (default: a sensor on the root node — the
+            pelvis — else the two ankles, else every sensor).
         config: a :class:`ReconstructorConfig` to start from; the keyword
             arguments given (not ``None``) override its fields.
 
@@ -300,6 +316,8 @@ class Reconstructor:
         lowpass_weight: float | None = None,
         blend_weighting: str | None = None,
         blend_sigma: float | None = None,
+        orientation_weight: float | None = None,
+        orientation_heading: Sequence[str] | None = None,
         config: ReconstructorConfig | None = None,
     ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
@@ -325,6 +343,8 @@ class Reconstructor:
             lowpass_weight=lowpass_weight,
             blend_weighting=blend_weighting,
             blend_sigma=blend_sigma,
+            orientation_weight=orientation_weight,
+            orientation_heading=orientation_heading,
         )
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)
@@ -339,17 +359,22 @@ class Reconstructor:
         self._core.reset()
 
     # -- per frame -------------------------------------------------------------
-    def push(self, frame: np.ndarray) -> FramePose:
+    def push(self, frame: np.ndarray, orientation: np.ndarray | None = None) -> FramePose:
         """Reconstruct one sensor frame.
 
         Args:
             frame: ``[S, 3]`` (or ``[3·S]``) readings in the order of
                 ``sensors``, m/s²; NaN marks a missing sample.
+            orientation: ``[S, 4]`` x-first sensor → world quaternions (any
+                heading): the search then includes each sensor's orientation
+                in the body heading frame.  A stream has orientations at
+                every frame or at none (until :meth:`reset`).
 
         Returns:
             The pose of this frame.
         """
-        return self._frame_pose(self._core.push(np.asarray(frame, dtype=np.float64)), stacklevel=3)
+        quats = None if orientation is None else np.asarray(orientation, dtype=np.float64)
+        return self._frame_pose(self._core.push(np.asarray(frame, dtype=np.float64), quats), stacklevel=3)
 
     def _frame_pose(self, raw: tuple, stacklevel: int) -> FramePose:
         rotations, root, positions, frames, cost, length, reconstructed, sensors, dropped, _held = raw
@@ -380,6 +405,7 @@ class Reconstructor:
         recording: SensorSignals,
         smoothing: str | None = None,
         on_frame: Callable[[int, FramePose, np.ndarray], None] | None = None,
+        orientation: bool | None = None,
     ) -> Reconstruction:
         """Reconstruct a whole recording (resampled to the database rate if needed).
 
@@ -392,18 +418,25 @@ class Reconstructor:
                 (no lag; offline only); ``"none"`` or ``"causal"``.
             on_frame: called as ``on_frame(t, pose, reading [S, 3])`` after
                 each frame (e.g. a live view).
+            orientation: search with the recording's sensor orientations
+                (``recording.orientations``): ``None`` when it has them,
+                ``True`` always (:class:`SensorError` if it has none),
+                ``False`` never.  :attr:`Reconstruction.orientation` says
+                which was done.
         """
         if smoothing not in (None, "causal", "zero-phase", "none"):
             raise ReconstructionError(f"smoothing {smoothing!r} is not one of 'causal', 'zero-phase', 'none'")
         signals = np.ascontiguousarray(self._prepare(recording), dtype=np.float64)
+        quats = self._orientations(recording, signals.shape[0], orientation)
         live = None if smoothing is None else "causal" if smoothing == "causal" else "none"
         if on_frame is None:
-            out = self._core.run(signals, live)
+            out = self._core.run(signals, live, None, quats)
         else:
             out = self._core.run(
                 signals,
                 live,
                 lambda t, raw: on_frame(t, self._frame_pose(raw, stacklevel=2), signals[t]),
+                quats,
             )
         for _frame, sensor, missing in out["drops"]:
             self._warn_dropped(sensor, missing, stacklevel=2)
@@ -426,6 +459,7 @@ class Reconstructor:
             reconstructed=out["reconstructed"],
             stats=self.stats,
             sensors=tuple(self.sensors[i] for i in self._core.active_sensors),
+            orientation=quats is not None,
         )
 
     def _prepare(self, recording: SensorSignals) -> np.ndarray:
@@ -450,6 +484,24 @@ class Reconstructor:
             )
             values = resample_vectors(values, recording.fps, self.db.fps)
         return values
+
+    def _orientations(
+        self, recording: SensorSignals, n_frames: int, wanted: bool | None
+    ) -> np.ndarray | None:
+        """``[T, S, 4]`` orientations of our sensors at the database rate, or None."""
+        if wanted is False or (wanted is None and recording.orientations is None):
+            return None
+        if recording.orientations is None:
+            raise SensorError(
+                f"recording {recording.source or ''} has no sensor orientations (the "
+                "<site>_qx..qw columns or the NPZ array 'orientations'; `sparsemocap simulate "
+                "--orientation` writes them); cannot search with orientation"
+            )
+        quats = recording.select(self.sensors).orientations
+        assert quats is not None
+        if abs(recording.fps - self.db.fps) > 1e-6 * self.db.fps:
+            quats = resample_orientations(quats, recording.fps, np.arange(n_frames) / self.db.fps)
+        return np.ascontiguousarray(quats, dtype=np.float64)
 
     # -- counters -----------------------------------------------------------------
     @property

@@ -7,6 +7,20 @@
 // (4 sensors) the low-passes carry the recent past (each limb's gravity
 // direction, the mean of a swing) that one reading lacks: the single-frame
 // nearest neighbour drops from 24.8 to 21.3 cm leave one performer out.
+//
+// Orientation features (issue 10 item 4), for sensors that also deliver an
+// orientation (sensor -> world, x-first quaternion; the database's
+// site_orientations are the same rotation in the clip's heading frame). Per
+// frame, psi = the circular mean of the heading sensors' twist angles about
+// the vertical (2 atan2(q_y, q_w), a left yaw rotation adds to it exactly),
+// and each used sensor contributes the 9 entries (row-major) of the rotation
+// matrix of R_y(-psi) q. Any common heading of the quaternions cancels, so
+// the recording's arbitrary world heading and the database's hip heading
+// give the same features; no pelvis sensor is needed (the two ankles' mean
+// heading serves), and one on the pelvis gives the body heading directly.
+// The matrix entries, not a quaternion, because they are continuous (no
+// sign ambiguity) and their Euclidean distance is the chordal distance of
+// the rotations; gravity's direction in the sensor frame is one of its rows.
 #pragma once
 
 #include <cstddef>
@@ -14,6 +28,24 @@
 #include <vector>
 
 namespace sparsemocap {
+
+/// Orientation features per sensor (a 3x3 rotation matrix).
+inline constexpr std::size_t kOrientationFeatures = 9;
+
+/// Twist angle (rad) about +Y of the x-first quaternion q (any norm).
+double heading_angle(const double* q);
+
+/// The orientation features of one frame: `quats` [n, 4] x-first, any
+/// common heading, normalised here; `heading` indices (into the n) of the
+/// sensors whose mean heading is the frame; out [9 n].
+void orientation_features(const double* quats, std::size_t n, const std::vector<std::size_t>& heading, float* out);
+
+/// Database side: rows [N, 9 |sites|] from site_orientations [N, n_sites, 4]
+/// of the used `sites` (database site indices), `heading` indices into
+/// `sites`. Throws InvalidArgument for an empty or out-of-range heading list.
+std::vector<float> orientation_feature_rows(const float* site_orientations, std::size_t n_rows, std::size_t n_sites,
+                                            const std::vector<std::size_t>& sites,
+                                            const std::vector<std::size_t>& heading);
 
 /// Throws InvalidArgument unless every gain is in (0, 1].
 void check_lowpass_gains(const std::vector<double>& gains);

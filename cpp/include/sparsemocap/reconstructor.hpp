@@ -8,6 +8,14 @@
 //      the stream (held samples included) and per clip over the database
 //      (feature_filter.hpp); each low-passed block weighs lowpass_weight
 //      times the sensor's weight;
+//      With orientations (push / run given sensor -> world quaternions, and
+//      every database stores site_orientations), the features end with
+//      each active sensor's orientation in the body heading frame
+//      (orientation_features() of feature_filter.hpp: 9 rotation-matrix
+//      entries per sensor, times orientation_weight), the heading from
+//      the sensors of orientation_heading (default: a sensor on the root
+//      node, the pelvis, when there is one; else the two ankles; else every
+//      active sensor). Without orientations nothing changes;
 //   2. the neighbourhood graph links the hits into paths (temporal and
 //      acceleration-reconstruction edges, graph.hpp);
 //   3. pose synthesis from the best paths' newest nodes p = 1..P, weights
@@ -119,6 +127,14 @@ struct ReconstructorConfig {
   /// (one feature block each); empty = the readings only.
   std::vector<double> feature_lowpass = {0.3, 0.1};
   double lowpass_weight = 2.0;   ///< weight of each low-passed block (finite >= 0)
+  /// Scale of the orientation features (m/s^2 of search distance per unit
+  /// of a rotation-matrix entry; the k-d tree weight is its square), used
+  /// when orientations are pushed; finite > 0.
+  double orientation_weight = 20.0;
+  /// Sensors whose mean heading (twist about the vertical) is the frame of
+  /// the orientation features; empty = auto (root-node sensors, else
+  /// lankle + rankle, else every active sensor). Each must be in sensors.
+  std::vector<std::string> orientation_heading;
   BlendWeighting blend_weighting = BlendWeighting::kKernel;
   double blend_sigma = 3.0;      ///< kernel width, m/s^2 of path cost (finite > 0)
   GraphConfig graph = default_reconstructor_graph();  ///< the neighbourhood graph
@@ -247,6 +263,14 @@ class Reconstructor {
   /// As push(), copying the pose into `out` before the call returns (for
   /// callers that hand it to another thread or language).
   void push(const double* readings, FramePose& out);
+  /// With orientations [S*4] (x-first sensor -> world quaternions, any
+  /// heading, in the order of config().sensors; null = none): the search
+  /// features include them. A sensor's sample is missing when its reading
+  /// or its quaternion is not finite (or zero). Whether a stream has
+  /// orientations is fixed by its first push after construction or reset();
+  /// switching throws ReconstructionError.
+  const FramePose& push(const double* readings, const double* orientations);
+  void push(const double* readings, const double* orientations, FramePose& out);
 
   /// Called by run() after each frame with its index and pose.
   using FrameCallback = std::function<void(std::size_t, const FramePose&)>;
@@ -258,6 +282,9 @@ class Reconstructor {
                 const FrameCallback& on_frame = {});
   RunResult run(const float* readings, std::size_t n_frames, std::optional<Smoothing> smoothing = std::nullopt,
                 const FrameCallback& on_frame = {});
+  /// With orientations [T*S*4] (see push(); null = none).
+  RunResult run(const double* readings, const double* orientations, std::size_t n_frames,
+                std::optional<Smoothing> smoothing = std::nullopt, const FrameCallback& on_frame = {});
 
   /// Forget the stream: windows, filter, gap state, root and counters.
   void reset();

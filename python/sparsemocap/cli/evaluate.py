@@ -120,6 +120,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--smoothing-alpha", type=float, default=None, help="smoothing gain in (0, 1]")
     p.add_argument(
+        "--orientation",
+        action="store_true",
+        help="simulate each test sensor's orientation too (as a fused IMU delivers it) and search "
+        "with the sensors' orientations in the body heading frame (the database's stored site "
+        "orientations; heading from a pelvis sensor when --sensors has one, else the ankles)",
+    )
+    p.add_argument(
+        "--orientation-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help="scale of the orientation features with --orientation (default: the reconstructor's)",
+    )
+    p.add_argument(
         "--plot-take",
         default=None,
         metavar="NAME",
@@ -172,6 +186,8 @@ def _settings(args: argparse.Namespace) -> dict:
         "mode": args.mode,
         "smoothing": args.smoothing,
         "smoothing_alpha": args.smoothing_alpha,
+        "orientation": True if args.orientation else None,
+        "orientation_weight": args.orientation_weight,
     }
 
 
@@ -201,6 +217,8 @@ _OPTIONS = (
     ("--blend", "blend"),
     ("--smoothing", "smoothing"),
     ("--smoothing-alpha", "smoothing_alpha"),
+    ("--orientation", "orientation"),
+    ("--orientation-weight", "orientation_weight"),
     ("--plot-take", "plot_take"),
     ("--take", "take"),
     ("--jobs", "jobs"),

@@ -81,6 +81,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         "or none (default: causal)",
     )
     p.add_argument(
+        "--no-orientation",
+        action="store_true",
+        help="ignore the recording's sensor orientations (by default a recording with orientation "
+        "columns is searched with them: each sensor's orientation in the body heading frame)",
+    )
+    p.add_argument(
+        "--orientation-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help=f"scale of the orientation features (default: {_DEFAULTS['orientation_weight']:g})",
+    )
+    p.add_argument(
         "--positions",
         metavar="FILE",
         help="also write root-relative heading-frame joint positions (.csv or .npz)",
@@ -137,12 +150,24 @@ def run(args: argparse.Namespace) -> int:
         mode=args.mode,
         accel_edges=not args.no_accel_reconstruction,
         smoothing="none" if args.smoothing == "zero-phase" else args.smoothing,
+        orientation_weight=args.orientation_weight,
     )
+    # Every database stores its sites' orientations (a required array), so
+    # the recording decides: with orientation columns they are searched.
+    use_orientation = recording.orientations is not None and not args.no_orientation
+    if use_orientation and not args.quiet:
+        print(
+            "sparsemocap reconstruct: searching with the recording's sensor orientations "
+            "(--no-orientation to ignore them)",
+            file=sys.stderr,
+        )
     view, on_frame = _live_view(args, db, rec) if args.view else (None, None)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            result = rec.run(recording, smoothing=args.smoothing, on_frame=on_frame)
+            result = rec.run(
+                recording, smoothing=args.smoothing, on_frame=on_frame, orientation=use_orientation
+            )
     finally:
         if view is not None:
             view.close()
@@ -155,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         summary = {
             "frames": result.motion.n_frames,
             "sensors": list(result.sensors),
+            "orientation": result.orientation,
             "out": str(args.out),
             **{k: result.stats[k] for k in sorted(result.stats)},
         }

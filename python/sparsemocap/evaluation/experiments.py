@@ -144,6 +144,8 @@ _SETTING_KEYS = (
     "blend_weighting",
     "blend_sigma",
     "smoothing_stages",
+    "orientation_weight",
+    "orientation",
 )
 
 
@@ -158,13 +160,15 @@ def reconstructor_settings(**overrides: object) -> dict:
 
     ``smoothing`` may also be ``"zero-phase"`` (offline: the live filter is
     off and :meth:`Reconstructor.run` smooths forward and backward).
+    ``orientation`` (default False) is not a Reconstructor keyword: True
+    simulates the test takes' sensor orientations and searches with them.
     ``reconstruct_accelerations`` is not a setting: every evaluation runs
     both variants (:data:`METHODS`).
 
     Raises:
         SparsemocapError: an unknown keyword or mode.
     """
-    defaults = default_settings()
+    defaults = dict(default_settings(), orientation=False)
     settings = {k: defaults[k] for k in _SETTING_KEYS}
     unknown = sorted(set(overrides) - set(_SETTING_KEYS))
     if unknown:
@@ -271,15 +275,17 @@ def prepare_takes(
     db: MotionDatabase,
     sensors: Sequence[str] | None = None,
     progress: ProgressCallback | None = None,
+    orientation: bool = False,
 ) -> list[PreparedTake]:
     """:func:`~sparsemocap.evaluation.protocols.prepare_test_take` of every
-    file, keeping its labels."""
+    file, keeping its labels (``orientation``: with the sensors' simulated
+    orientations)."""
     files = list(files)
     out = []
     for i, f in enumerate(files, 1):
         entry = f if isinstance(f, MocapFile) else None
         motion = load_motion(f)
-        truth, signals = prepare_test_take(motion, db, sensors)
+        truth, signals = prepare_test_take(motion, db, sensors, orientation=orientation)
         path = entry.path if entry else Path(f)
         out.append(
             PreparedTake(
@@ -364,6 +370,7 @@ def make_reconstructor(
     smooths offline)."""
     settings = dict(settings)
     smoothing = settings.pop("smoothing")
+    settings.pop("orientation", None)
     live = "none" if smoothing == "zero-phase" else smoothing
     return Reconstructor(db, list(sensors), reconstruct_accelerations=reconstruct, smoothing=live, **settings)
 
@@ -392,7 +399,7 @@ def reconstruct_take(
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # resampling / sensor-dropped notes: the signals are ours
-        result = rec.run(signals, smoothing=smoothing)
+        result = rec.run(signals, smoothing=smoothing, orientation=bool(settings.get("orientation", False)))
     seconds = time.perf_counter() - t0
     metrics = evaluate_take(take.truth, result.motion.rotations, name=take.name)
     return TakeResult(
@@ -686,7 +693,7 @@ def evaluate_database(
             failed,
             runner,
         )
-    takes = prepare_takes(files, db, sensors)
+    takes = prepare_takes(files, db, sensors, orientation=bool(settings["orientation"]))
     done = [0]
 
     def tick() -> None:
@@ -841,7 +848,9 @@ def _evaluate_take(
     db = _worker_db(db_path)
     path = file.path if isinstance(file, MocapFile) else Path(file)
     try:
-        take = prepare_takes([file], db, sensors)[0]
+        take = prepare_takes([file], db, sensors, orientation=bool(dict(settings).get("orientation", False)))[
+            0
+        ]
     except (SparsemocapError, OSError, ValueError) as exc:
         return {"file": str(path), "error": f"{type(exc).__name__}: {exc}"}
     if loto:

@@ -217,7 +217,7 @@ def check_held_out(
 
 
 def prepare_test_take(
-    take: TakeLike, db: MotionDatabase, sensors: Sequence[str] | None = None
+    take: TakeLike, db: MotionDatabase, sensors: Sequence[str] | None = None, orientation: bool = False
 ) -> tuple[Motion, SensorSignals]:
     """The ground truth and virtual sensor input of a held-out take.
 
@@ -225,7 +225,8 @@ def prepare_test_take(
     signals are simulated exactly as the database's features were: the
     canonical sites placed on the take's own skeleton, specific force from
     the source-rate central difference with the database's step, resampled
-    to the database rate.
+    to the database rate; with ``orientation`` also each sensor's
+    orientation (sensor -> world, as a fused IMU delivers it).
 
     Returns:
         ``(truth, signals)`` with ``truth.n_frames == signals.n_frames``.
@@ -234,7 +235,9 @@ def prepare_test_take(
     sensors = list(db.site_names if sensors is None else sensors)
     db.site_indices(sensors)  # refuses unknown sites
     sites = default_sites(motion.skeleton, sensors)
-    signals = simulate(motion, sites, fps_out=db.fps, step=db.manifest.get("sensor_step"))
+    signals = simulate(
+        motion, sites, fps_out=db.fps, step=db.manifest.get("sensor_step"), orientation=orientation
+    )
     truth = resample(motion, db.fps)
     if truth.n_frames != signals.n_frames:  # the two resamplers share their output times
         raise SparsemocapError(

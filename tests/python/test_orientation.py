@@ -1,0 +1,253 @@
+"""Orientation input (issue 10 item 4): each sensor's orientation in the body
+heading frame as search features of the C++ Reconstructor, from the
+database's stored site orientations and a recording's orientation columns."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mocap_fixtures import write_performer
+from scipy.spatial.transform import Rotation
+
+from sparsemocap import _core
+from sparsemocap.cli import main
+from sparsemocap.database import MotionDatabase, build_database
+from sparsemocap.errors import ReconstructionError, SensorError, SparsemocapError
+from sparsemocap.evaluation.experiments import prepare_takes
+from sparsemocap.evaluation.metrics import evaluate_take
+from sparsemocap.reconstruction import Reconstructor, ReconstructorConfig
+from sparsemocap.recording import read_recording
+from sparsemocap.virtual_sensors import SensorSignals
+
+SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
+
+
+def numpy_features(quats: np.ndarray, heading: list[int]) -> np.ndarray:
+    """[T, n, 4] sensor orientations -> [T, 9 n]: each rotation matrix in the
+    frame of the heading sensors' mean twist about +Y (NumPy / SciPy)."""
+    yaw = 2.0 * np.arctan2(quats[:, heading, 1], quats[:, heading, 3])
+    psi = np.arctan2(np.sin(yaw).sum(axis=1), np.cos(yaw).sum(axis=1))
+    inv = Rotation.from_rotvec(np.outer(-psi, [0.0, 1.0, 0.0]))
+    t = quats.shape[0]
+    return np.concatenate(
+        [(inv * Rotation.from_quat(quats[:, i])).as_matrix().reshape(t, 9) for i in range(quats.shape[1])],
+        axis=1,
+    )
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
+    root = tmp_path_factory.mktemp("corpus")
+    write_performer(root, "aa", "walk", takes=2, n_frames=200)
+    write_performer(root, "bb", "walk", takes=2, n_frames=160, scale=1.05)
+    return build_database([root], tmp_path_factory.mktemp("db") / "db")
+
+
+def _replay(db: MotionDatabase, clip: int, yaw_deg: float = 0.0) -> SensorSignals:
+    """A clip's own readings and site orientations (turned by a world heading)."""
+    c = db.clips[clip]
+    rows = slice(c.start, c.start + c.length)
+    idx = db.site_indices(SENSORS)
+    values = np.array(db.accelerations[rows][:, idx], float)
+    quats = np.array(db.site_orientations[rows][:, idx], float)
+    turn = Rotation.from_euler("y", yaw_deg, degrees=True)
+    quats = (turn * Rotation.from_quat(quats.reshape(-1, 4))).as_quat().reshape(quats.shape)
+    return SensorSignals(np.arange(c.length) / db.fps, values, SENSORS, db.fps, orientations=quats)
+
+
+def test_features_match_numpy() -> None:
+    """The C++ features equal the NumPy computation, and a common world
+    heading of the quaternions does not change them."""
+    rng = np.random.default_rng(3)
+    quats = Rotation.random(50 * 4, random_state=4).as_quat().reshape(50, 4, 1, 4)
+    quats = quats.reshape(50, 4, 4) * rng.uniform(0.5, 2.0, (50, 4, 1))  # any norm
+    for heading in ([2, 3], [0], [0, 1, 2, 3]):
+        got = _core.orientation_features(quats, heading)
+        np.testing.assert_allclose(got, numpy_features(quats, heading), atol=1e-6)
+        turned = (
+            Rotation.from_euler("y", 73.0, degrees=True) * Rotation.from_quat(quats.reshape(-1, 4))
+        ).as_quat()
+        np.testing.assert_allclose(
+            _core.orientation_features(turned.reshape(50, 4, 4), heading), got, atol=1e-5
+        )
+
+
+def test_replay_with_orientations_follows_the_clip(db: MotionDatabase) -> None:
+    """The clip's readings and orientations, in another world heading: the
+    orientation features equal the database's, the replay finds its frames."""
+    c = db.clips[1]
+    rec = Reconstructor(db, SENSORS, k=16, blend=1, smoothing="none")
+    out = rec.run(_replay(db, 1, yaw_deg=130.0))
+    assert out.orientation
+    assert np.array_equal(out.database_frames[8:], np.arange(c.start, c.start + c.length)[8:])
+    np.testing.assert_allclose(out.costs[8:], 0.0, atol=2e-3)
+
+
+def test_without_orientations_nothing_changes(db: MotionDatabase) -> None:
+    """orientation=False, or a recording without them, is today's search exactly."""
+    sig = _replay(db, 2)
+    plain = SensorSignals(sig.times, sig.values, SENSORS, db.fps)
+    rec = Reconstructor(db, SENSORS, k=32)
+    a = rec.run(plain)
+    rec.reset()
+    b = rec.run(sig, orientation=False)
+    rec.reset()
+    c = rec.run(sig)
+    assert not a.orientation and not b.orientation and c.orientation
+    np.testing.assert_array_equal(a.motion.rotations, b.motion.rotations)
+    np.testing.assert_array_equal(a.costs, b.costs)
+    # the exact replay finds its own frames either way
+    assert np.array_equal(a.database_frames[8:], c.database_frames[8:])
+
+
+def test_orientation_weight_scales_the_distance(db: MotionDatabase) -> None:
+    """The query's orientation block, turned relative to the clip's, adds
+    distance proportional to the weight (the tree's weight is its square)."""
+    sig = _replay(db, 1)
+    wrong = sig.orientations.copy()
+    tilt = Rotation.from_euler("x", 20.0, degrees=True)
+    wrong[:, 0] = (Rotation.from_quat(wrong[:, 0]) * tilt).as_quat()  # the left wrist's sensor tilted
+    tilted = SensorSignals(sig.times, sig.values, SENSORS, db.fps, orientations=wrong)
+    costs = {}
+    for w in (1.0, 2.0):
+        rec = Reconstructor(db, SENSORS, k=1, blend=1, smoothing="none", orientation_weight=w, window=2)
+        costs[w] = rec.run(tilted).costs
+    # k = 1, window 2: the cost is the mean of two frames' nearest distances; a
+    # 20° tilt is a chordal distance 2·sqrt(2)·sin(10°) ≈ 0.49 per unit weight
+    assert np.median(costs[2.0][4:]) > 1.5 * np.median(costs[1.0][4:])
+
+
+def test_stream_must_keep_its_mode_and_bad_settings(db: MotionDatabase) -> None:
+    sig = _replay(db, 1)
+    rec = Reconstructor(db, SENSORS, k=16)
+    rec.push(sig.values[0], sig.orientations[0])
+    with pytest.raises(ReconstructionError, match="started with orientations"):
+        rec.push(sig.values[1])
+    rec.reset()
+    rec.push(sig.values[0])
+    with pytest.raises(ReconstructionError, match="started without orientations"):
+        rec.push(sig.values[1], sig.orientations[1])
+    with pytest.raises(ReconstructionError, match="orientation_weight"):
+        Reconstructor(db, SENSORS, orientation_weight=0.0)
+    with pytest.raises(ReconstructionError, match="orientation_heading.*'head'"):
+        Reconstructor(db, SENSORS, orientation_heading=["head"])
+    with pytest.raises(SparsemocapError, match="orientation must have shape"):
+        rec.reset()
+        rec.push(sig.values[0], sig.orientations[0][:3])
+    plain = SensorSignals(sig.times, sig.values, SENSORS, db.fps)
+    with pytest.raises(SensorError, match="no sensor orientations"):
+        rec.run(plain, orientation=True)
+    assert (
+        ReconstructorConfig().orientation_weight > 0 and list(ReconstructorConfig().orientation_heading) == []
+    )
+
+
+def test_missing_orientation_is_a_missing_sample(db: MotionDatabase) -> None:
+    """A NaN quaternion holds the sensor's last sample like a NaN reading."""
+    sig = _replay(db, 1)
+    quats = sig.orientations.copy()
+    quats[20:23, 1] = np.nan
+    rec = Reconstructor(db, SENSORS, k=16, blend=1, smoothing="none")
+    out = rec.run(SensorSignals(sig.times, sig.values, SENSORS, db.fps, orientations=quats))
+    assert np.all(np.isfinite(out.motion.rotations))
+    assert out.sensors == SENSORS
+
+
+def test_simulated_orientations_equal_the_database_features(db: MotionDatabase, tmp_path: Path) -> None:
+    """`sparsemocap simulate --orientation` of a database take gives the
+    orientation features the database stores (another heading frame only)."""
+    take = db.clips[0]
+    rec_path = tmp_path / "rec.csv"
+    assert (
+        main(
+            ["simulate", take.source, "--out", str(rec_path), "--orientation", "--sensors", ",".join(SENSORS)]
+        )
+        == 0
+    )
+    recording = read_recording(rec_path)
+    n = min(recording.n_frames, take.length)
+    sim = recording.select(SENSORS).orientations[:n]
+    stored = np.asarray(db.site_orientations[take.start : take.start + n][:, db.site_indices(SENSORS)], float)
+    got = _core.orientation_features(sim, [2, 3])
+    want = _core.orientation_features(stored, [2, 3])
+    assert np.abs(got - want).max() < 0.02  # float32 storage, resampling slerp
+
+
+@pytest.mark.slow
+def test_orientation_lowers_the_error_on_held_out_hdm05_takes(hdm05_dir: Path, tmp_path: Path) -> None:
+    """Performer out on real data (database of bk and dg in four classes,
+    four takes of bd): searching with the sensors' orientations lowers the
+    error, with the ankles' heading and with a pelvis sensor's."""
+    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
+    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
+    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    five = (*SENSORS, "pelvis")
+    takes = prepare_takes(tests, db, five, orientation=True)
+    errors = {}
+    for label, sensors, use in (("plain", SENSORS, False), ("ankles", SENSORS, True), ("pelvis", five, True)):
+        rec = Reconstructor(db, sensors)
+        rms = []
+        for take in takes:
+            rec.reset()
+            out = rec.run(take.signals.select(list(sensors)), orientation=use)
+            rms.append(evaluate_take(take.truth, out.motion.rotations).rms_cm)
+        errors[label] = float(np.mean(rms))
+    assert errors["ankles"] < errors["plain"] - 1.0, errors
+    assert errors["pelvis"] < errors["plain"] - 1.0, errors
+
+
+@pytest.mark.slow
+def test_evaluate_and_reconstruct_cli_with_orientation(hdm05_dir: Path, tmp_path: Path) -> None:
+    """`evaluate --orientation` records the setting and scores below the plain
+    run; `reconstruct` searches with a recording's orientations and says so."""
+    classes = ("squat1Reps", "kickLFront1Reps")
+    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
+    tests = [str(next(p for p in files if "_bd_" in p.name and c in p.name)) for c in classes]
+    docs = {}
+    for label, extra in (("plain", []), ("ori", ["--orientation"])):
+        out = tmp_path / label
+        argv = [
+            "evaluate",
+            "--db",
+            str(db.path),
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-compare",
+            *extra,
+            *tests,
+        ]
+        assert main(argv) == 0
+        docs[label] = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    assert (
+        docs["ori"]["settings"]["orientation"] is True and docs["plain"]["settings"]["orientation"] is False
+    )
+    assert docs["ori"]["mean_rms_cm"] < docs["plain"]["mean_rms_cm"]
+
+    rec_path = tmp_path / "rec.npz"
+    assert (
+        main(["simulate", tests[0], "--out", str(rec_path), "--orientation", "--sensors", ",".join(SENSORS)])
+        == 0
+    )
+    for extra, used in (([], True), (["--no-orientation"], False)):
+        bvh = tmp_path / f"out{used}.bvh"
+        code = main(
+            ["reconstruct", "--db", str(db.path), "--input", str(rec_path), "--out", str(bvh), "-q", *extra]
+        )
+        assert code == 0 and bvh.is_file()
+    # the summary says which
+    import contextlib
+    import io
+
+    buf, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
+        main(
+            ["reconstruct", "--db", str(db.path), "--input", str(rec_path), "--out", str(tmp_path / "s.bvh")]
+        )
+    assert json.loads(buf.getvalue())["orientation"] is True
+    assert "searching with the recording's sensor orientations" in err.getvalue()
