@@ -155,6 +155,8 @@ class Olng:
         sensor_weights=None,
         ori_weight=0.0,
         ori_ref="ankles",
+        ori_lp_alpha=0.3,
+        ori_lp_weight=0.0,
         blend_weights="inv",
         sigma=1.0,
         hysteresis=0.0,
@@ -195,6 +197,9 @@ class Olng:
             blocks.append(lp2 * sw * math.sqrt(self.o["lp2_weight"]))
         if self.o["ori_weight"] > 0:
             blocks.append(ori * self.o["ori_weight"])
+            if self.o["ori_lp_weight"] > 0:  # the orientations' recent past, low-passed like the readings
+                lp = causal_fn(ori, lambda x: ema(x, self.o["ori_lp_alpha"]))
+                blocks.append(lp * self.o["ori_weight"] * math.sqrt(self.o["ori_lp_weight"]))
         return np.ascontiguousarray(np.concatenate(blocks, axis=1), dtype=np.float32)
 
     def db_features(self, fold) -> np.ndarray:
@@ -209,6 +214,8 @@ class Olng:
             self.sensors,
             self.o["ori_weight"],
             self.o["ori_ref"],
+            self.o["ori_lp_alpha"],
+            self.o["ori_lp_weight"],
         )
         if key not in fold.cache:
             raw = fold.db.features(list(self.sensors)).astype(np.float64)

@@ -227,6 +227,10 @@ void ReconstructorConfig::validate() const {
     bad_field("lowpass_weight", "must be finite and >= 0, got " + std::to_string(lowpass_weight));
   if (!std::isfinite(orientation_weight) || !(orientation_weight > 0.0))
     bad_field("orientation_weight", "must be finite and > 0, got " + std::to_string(orientation_weight));
+  if (orientation_window == 1) bad_field("orientation_window", "must be 0 (graph.window) or >= 2, got 1");
+  if (orientation_window != 0 && graph.min_path > orientation_window)
+    bad_field("orientation_window", "must be >= graph.min_path=" + std::to_string(graph.min_path) + ", got " +
+                                        std::to_string(orientation_window));
   for (const std::string& h : orientation_heading)
     if (std::find(sensors.begin(), sensors.end(), h) == sensors.end())
       bad_field("orientation_heading", "'" + h + "' is not one of the sensors " + list_text(sensors));
@@ -419,7 +423,9 @@ struct Reconstructor::Impl {
     std::size_t width = D * (1 + G);
     if (oriented) append_orientation_features(sensors, sites, features, tree_w, width);
     KdTree tree(features.data(), db.n_frames, width, tree_w);
-    NeighbourhoodGraph graph(db.kinematics(), sites, wf, cfg.graph);
+    GraphConfig graph_config = cfg.graph;
+    if (oriented && cfg.orientation_window != 0) graph_config.window = cfg.orientation_window;
+    NeighbourhoodGraph graph(db.kinematics(), sites, wf, graph_config);
     std::unique_ptr<PoseSolver> solver;
     if (cfg.mode == PoseMode::kOptimise) {
       std::vector<std::size_t> used(names.size());

@@ -108,7 +108,8 @@ std::string config_repr(const ReconstructorConfig& c) {
          smoothing_name(c.smoothing) + "', smoothing_alpha=" + fmt(c.smoothing_alpha) +
          ", smoothing_stages=" + std::to_string(c.smoothing_stages) + ", feature_lowpass=" + lowpass +
          ", lowpass_weight=" + fmt(c.lowpass_weight) + ", orientation_weight=" + fmt(c.orientation_weight) +
-         ", orientation_heading=" + heading + ", blend_weighting='" +
+         ", orientation_heading=" + heading + ", orientation_window=" + std::to_string(c.orientation_window) +
+         ", blend_weighting='" +
          (c.blend_weighting == BlendWeighting::kKernel ? "kernel" : "inverse") + "', blend_sigma=" +
          fmt(c.blend_sigma) +
          ", max_gap=" + std::to_string(c.max_gap) + ", graph=" + graph_repr(c.graph) +
@@ -351,7 +352,7 @@ reconstructor.hpp). ReconstructorConfig(**fields) sets the given fields.
 sensors (rows of a reading), weights (k-NN weight per sensor; [] = 1 each),
 k, blend, mode ('select' | 'optimise'), smoothing ('causal' | 'none'),
 smoothing_alpha, smoothing_stages, max_gap, feature_lowpass (gains), lowpass_weight,
-orientation_weight, orientation_heading (sensors; [] = auto),
+orientation_weight, orientation_heading (sensors; [] = auto), orientation_window,
 blend_weighting ('kernel' | 'inverse'), blend_sigma, graph (GraphConfig), solver
 (PoseSolverConfig).
 validate() raises ReconstructionError naming the first bad field.
@@ -394,6 +395,8 @@ validate() raises ReconstructionError naming the first bad field.
           },
           "'kernel' exp(-((c - c_min)/blend_sigma)^2) or 'inverse' 1/c")
       .def_readwrite("blend_sigma", &ReconstructorConfig::blend_sigma, "kernel width, m/s^2 of path cost");
+  size_field(cls, "orientation_window", &ReconstructorConfig::orientation_window,
+             "graph window of a stream with orientations (0 = graph.window)");
   cls.def_readwrite("graph", &ReconstructorConfig::graph)
       .def_readwrite("solver", &ReconstructorConfig::solver)
       .def_property_readonly_static(

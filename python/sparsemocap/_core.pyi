@@ -334,6 +334,7 @@ class ReconstructorConfig:
     max_gap: int
     orientation_weight: float
     orientation_heading: list[str]
+    orientation_window: int
     graph: GraphConfig
     solver: PoseSolverConfig
     def __init__(self, **fields: object) -> None: ...

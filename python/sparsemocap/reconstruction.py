@@ -92,6 +92,7 @@ _CONFIG_FIELDS: dict[str, str] = {
     "blend_sigma": "blend_sigma",
     "orientation_weight": "orientation_weight",
     "orientation_heading": "orientation_heading",
+    "orientation_window": "orientation_window",
 }
 
 
@@ -285,6 +286,8 @@ class Reconstructor:
         orientation_heading: sensors whose mean heading frames the
             orientation features (default: a sensor on the root node — the
             pelvis — else the two ankles, else every sensor).
+        orientation_window: the graph window of a stream with orientations
+            (0 = ``window``; default 4, chosen on the HDM05 screen folds).
         config: a :class:`ReconstructorConfig` to start from; the keyword
             arguments given (not ``None``) override its fields.
 
@@ -318,6 +321,7 @@ class Reconstructor:
         blend_sigma: float | None = None,
         orientation_weight: float | None = None,
         orientation_heading: Sequence[str] | None = None,
+        orientation_window: int | None = None,
         config: ReconstructorConfig | None = None,
     ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
@@ -345,6 +349,7 @@ class Reconstructor:
             blend_sigma=blend_sigma,
             orientation_weight=orientation_weight,
             orientation_heading=orientation_heading,
+            orientation_window=orientation_window,
         )
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdint>
 #include <vector>
 
@@ -47,4 +48,29 @@ TEST(FeatureFilter, NoGainsIsTheReadings) {
   EXPECT_EQ(lowpass_features(raw.data(), 1, 3, clip.data(), {}), raw);
   EXPECT_THROW(lowpass_features(raw.data(), 1, 3, clip.data(), {0.0}), InvalidArgument);
   EXPECT_THROW(check_lowpass_gains({1.5}), InvalidArgument);
+}
+
+TEST(FeatureFilter, OrientationFeaturesAreHeadingFree) {
+  // two sensors: one yawed by 90 degrees, one pitched by 90 degrees about x after the same yaw
+  const double s = std::sqrt(0.5);
+  const double yaw90[4] = {0, s, 0, s};
+  // R_y(90) * R_x(90) = (s*s, s*s, -s*s, s*s) in x y z w
+  const double both[4] = {0.5, 0.5, -0.5, 0.5};
+  const double quats[8] = {yaw90[0], yaw90[1], yaw90[2], yaw90[3], both[0], both[1], both[2], both[3]};
+  float out[18];
+  orientation_features(quats, 2, {0}, out);
+  // in the first sensor's heading: the first is the identity, the second R_x(90)
+  const float identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const float rx90[9] = {1, 0, 0, 0, 0, -1, 0, 1, 0};
+  for (int i = 0; i < 9; ++i) {
+    EXPECT_NEAR(out[i], identity[i], 1e-6);
+    EXPECT_NEAR(out[9 + i], rx90[i], 1e-6);
+  }
+  // a common heading and a scaled quaternion change nothing; the rows use the stored sites
+  const float stored[12] = {0, 0, 0, 1, 0.5f, 0.5f, -0.5f, 0.5f, 0, 2 * static_cast<float>(s), 0, 2 * static_cast<float>(s)};
+  const std::vector<float> rows = orientation_feature_rows(stored, 1, 3, {2, 1}, {0});
+  ASSERT_EQ(rows.size(), 18u);
+  for (int i = 0; i < 18; ++i) EXPECT_NEAR(rows[i], out[i], 1e-6);
+  EXPECT_THROW(orientation_feature_rows(stored, 1, 3, {2, 1}, {}), InvalidArgument);
+  EXPECT_THROW(orientation_feature_rows(stored, 1, 3, {3}, {0}), InvalidArgument);
 }

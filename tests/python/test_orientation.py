@@ -113,7 +113,9 @@ def test_orientation_weight_scales_the_distance(db: MotionDatabase) -> None:
     tilted = SensorSignals(sig.times, sig.values, SENSORS, db.fps, orientations=wrong)
     costs = {}
     for w in (1.0, 2.0):
-        rec = Reconstructor(db, SENSORS, k=1, blend=1, smoothing="none", orientation_weight=w, window=2)
+        rec = Reconstructor(
+            db, SENSORS, k=1, blend=1, smoothing="none", orientation_weight=w, window=2, orientation_window=0
+        )
         costs[w] = rec.run(tilted).costs
     # k = 1, window 2: the cost is the mean of two frames' nearest distances; a
     # 20° tilt is a chordal distance 2·sqrt(2)·sin(10°) ≈ 0.49 per unit weight
@@ -132,6 +134,10 @@ def test_stream_must_keep_its_mode_and_bad_settings(db: MotionDatabase) -> None:
         rec.push(sig.values[1], sig.orientations[1])
     with pytest.raises(ReconstructionError, match="orientation_weight"):
         Reconstructor(db, SENSORS, orientation_weight=0.0)
+    with pytest.raises(ReconstructionError, match="orientation_window"):
+        Reconstructor(db, SENSORS, orientation_window=1)
+    with pytest.raises(ReconstructionError, match="orientation_window"):
+        Reconstructor(db, SENSORS, window=8, min_path=6, orientation_window=4)
     with pytest.raises(ReconstructionError, match="orientation_heading.*'head'"):
         Reconstructor(db, SENSORS, orientation_heading=["head"])
     with pytest.raises(SparsemocapError, match="orientation must have shape"):

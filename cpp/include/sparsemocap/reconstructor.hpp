@@ -135,6 +135,12 @@ struct ReconstructorConfig {
   /// the orientation features; empty = auto (root-node sensors, else
   /// lankle + rankle, else every active sensor). Each must be in sensors.
   std::vector<std::string> orientation_heading;
+  /// Graph window of a stream with orientations (0 = graph.window): the
+  /// orientation features make single frames more telling, and shorter
+  /// paths follow them better (HDM05 screen folds, weight 20: window 4
+  /// against 8 gives 16.97 / 9.94 against 17.54 / 10.05 cm). 0 or >= 2, and
+  /// at least graph.min_path when that is set.
+  std::size_t orientation_window = 4;
   BlendWeighting blend_weighting = BlendWeighting::kKernel;
   double blend_sigma = 3.0;      ///< kernel width, m/s^2 of path cost (finite > 0)
   GraphConfig graph = default_reconstructor_graph();  ///< the neighbourhood graph
