@@ -249,7 +249,11 @@ class Reconstructor:
     paths (σ 3) and two smoothing stages of gain 0.5 (63 ms lag) from issue
     10 (``bench/accuracy``, ``docs/accuracy.md``): leave one performer out
     20.15 → 19.41 cm, leave one take out 12.83 → 11.68 cm, jitter 1143 / 887
-    → 211 / 152 m/s³ (the truth's: 117).
+    → 211 / 152 m/s³ (the truth's: 117).  With the sensors' orientations
+    (:meth:`run`, :meth:`push`) the search adds each sensor's orientation in
+    the body heading frame (weight 20, graph window 4; heading from a
+    pelvis sensor or the ankles): 19.41 → 16.92 cm and 11.68 → 9.87 cm on
+    the same folds (``docs/accuracy.md`` (g)).
 
     Args:
         database: a :class:`MotionDatabase` or the path of one.
@@ -504,6 +508,21 @@ class Reconstructor:
             )
         quats = recording.select(self.sensors).orientations
         assert quats is not None
+        # a sensor without any orientation (e.g. a plain accelerometer beside
+        # fused IMUs) would only be dropped as missing: search without them
+        blank = [s for i, s in enumerate(self.sensors) if not np.isfinite(quats[:, i]).all(axis=-1).any()]
+        if blank:
+            if wanted:
+                raise SensorError(
+                    f"recording {recording.source or ''}: sensor(s) {blank} have no orientation; "
+                    "cannot search with orientation"
+                )
+            warnings.warn(
+                f"recording {recording.source or ''}: sensor(s) {blank} have no orientation; "
+                "searching without orientations",
+                stacklevel=3,
+            )
+            return None
         if abs(recording.fps - self.db.fps) > 1e-6 * self.db.fps:
             quats = resample_orientations(quats, recording.fps, np.arange(n_frames) / self.db.fps)
         return np.ascontiguousarray(quats, dtype=np.float64)

@@ -336,6 +336,11 @@ def _run_experiments(args: argparse.Namespace) -> int:
         raise SparsemocapError(f"unknown experiment(s) {unknown}; known: {', '.join(EXPERIMENTS)}, all")
     if not args.data:
         raise SparsemocapError("--experiment needs --data DIR (the mocap of every fold)")
+    if args.orientation or args.orientation_weight is not None:
+        raise SparsemocapError(
+            "--orientation evaluates held-out takes (--db DB TEST_INPUT...); the experiments "
+            "run without orientation"
+        )
     if args.inputs or args.db:
         raise SparsemocapError(
             "--experiment builds its own fold databases from --data; do not give --db or TEST_INPUT"
