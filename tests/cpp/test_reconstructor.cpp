@@ -128,6 +128,38 @@ TEST(ReconstructorConfig, DefaultsAreValidAndBadFieldsAreNamed) {
   EXPECT_EQ(c.effective().graph.n_paths, 64u);
 }
 
+TEST(Reconstructor, OrientationsJoinTheSearchAndFixTheStreamMode) {
+  const Synthetic d;
+  ReconstructorConfig c = small_config();
+  c.orientation_weight = 0.0;
+  EXPECT_NE(message_of(c).find("ReconstructorConfig.orientation_weight"), std::string::npos);
+  c = small_config();
+  c.orientation_heading = {"pelvis"};
+  EXPECT_NE(message_of(c).find("ReconstructorConfig.orientation_heading"), std::string::npos);
+  c = small_config();
+  c.orientation_window = 1;
+  EXPECT_NE(message_of(c).find("ReconstructorConfig.orientation_window"), std::string::npos);
+  c = small_config();
+  Reconstructor rec(d.view, c);
+  // clip 1 replayed with its site orientations turned by a world heading of 1 rad
+  const double h = 0.5;
+  for (std::size_t r = 40; r < 60; ++r) {
+    const double a = 0.01 * static_cast<double>(r);  // the stored root_q: about +Y by 0.02 r
+    const double q[4] = {0.0, std::sin(a + h), 0.0, std::cos(a + h)};
+    const double quats[8] = {q[0], q[1], q[2], q[3], q[0], q[1], q[2], q[3]};
+    const FramePose& p = rec.push(d.reading(r, {1, 2}).data(), quats);
+    if (r >= 44) {
+      EXPECT_EQ(p.database_frames.at(0), static_cast<std::int64_t>(r));
+      EXPECT_NEAR(p.cost, 0.0, 1e-4);
+    }
+  }
+  EXPECT_THROW(rec.push(d.reading(60, {1, 2}).data()), ReconstructionError);
+  rec.reset();
+  rec.push(d.reading(40, {1, 2}).data());
+  const double identity[8] = {0, 0, 0, 1, 0, 0, 0, 1};
+  EXPECT_THROW(rec.push(d.reading(41, {1, 2}).data(), identity), ReconstructionError);
+}
+
 TEST(Reconstructor, RefusesWhatTheDataCannotServe) {
   const Synthetic d;
   ReconstructorConfig c = small_config();
