@@ -164,6 +164,10 @@ struct Database::Impl {
   std::vector<std::array<double, 3>> node_offsets;
   std::vector<std::string> rotation_orders;
   std::vector<bool> node_is_end;
+  bool has_bone_axes = false;
+  std::vector<std::array<double, 4>> bone_axes;
+  bool has_dofs = false;
+  std::vector<std::vector<std::string>> dofs;
 
   std::vector<SiteInfo> sites;
   std::vector<std::string> site_names;
@@ -258,6 +262,22 @@ void Database::Impl::read_manifest(const ManifestChecker& mc, const Value& root)
   }
   const auto& ends = mc.array_n(mc.member(sk, "is_end", "skeleton"), J, "skeleton.is_end");
   for (std::size_t j = 0; j < J; ++j) node_is_end.push_back(mc.boolean(ends[j], ManifestChecker::idx("skeleton.is_end", j)));
+  // Optional ASF fields (informational; null or absent otherwise).
+  if (const Value* axes = sk.find("bone_axes"); axes != nullptr && !axes->is_null()) {
+    const auto& rows = mc.array_n(*axes, J, "skeleton.bone_axes");
+    for (std::size_t j = 0; j < J; ++j) bone_axes.push_back(mc.numbers<4>(rows[j], ManifestChecker::idx("skeleton.bone_axes", j)));
+    has_bone_axes = true;
+  }
+  if (const Value* dv = sk.find("dofs"); dv != nullptr && !dv->is_null()) {
+    const auto& rows = mc.array_n(*dv, J, "skeleton.dofs");
+    for (std::size_t j = 0; j < J; ++j) {
+      const std::string where = ManifestChecker::idx("skeleton.dofs", j);
+      std::vector<std::string> channels;
+      for (const Value& c : mc.array(rows[j], where)) channels.push_back(mc.string(c, where));
+      dofs.push_back(std::move(channels));
+    }
+    has_dofs = true;
+  }
 
   // Sites.
   const auto& site_list = mc.array(mc.member(root, "sites", ""), "sites");
@@ -454,6 +474,10 @@ const std::vector<int>& Database::node_parents() const noexcept { return impl_->
 const std::vector<std::array<double, 3>>& Database::node_offsets() const noexcept { return impl_->node_offsets; }
 const std::vector<std::string>& Database::rotation_orders() const noexcept { return impl_->rotation_orders; }
 const std::vector<bool>& Database::node_is_end() const noexcept { return impl_->node_is_end; }
+bool Database::has_bone_axes() const noexcept { return impl_->has_bone_axes; }
+const std::vector<std::array<double, 4>>& Database::bone_axes() const noexcept { return impl_->bone_axes; }
+bool Database::has_dofs() const noexcept { return impl_->has_dofs; }
+const std::vector<std::vector<std::string>>& Database::node_dofs() const noexcept { return impl_->dofs; }
 
 std::size_t Database::n_sites() const noexcept { return impl_->sites.size(); }
 const std::vector<SiteInfo>& Database::sites() const noexcept { return impl_->sites; }

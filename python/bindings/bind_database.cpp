@@ -111,6 +111,25 @@ memory-mapped files; they keep the database open while they live.
                              })
       .def_property_readonly("rotation_orders", &Database::rotation_orders)
       .def_property_readonly("node_is_end", &Database::node_is_end)
+      .def_property_readonly(
+          "bone_axes",
+          [](const Database& db) -> py::object {
+            if (!db.has_bone_axes()) return py::none();
+            const auto& q = db.bone_axes();
+            py::array_t<double> a({static_cast<py::ssize_t>(q.size()), py::ssize_t{4}});
+            auto r = a.mutable_unchecked<2>();
+            for (std::size_t j = 0; j < q.size(); ++j)
+              for (py::ssize_t c = 0; c < 4; ++c) r(static_cast<py::ssize_t>(j), c) = q[j][static_cast<std::size_t>(c)];
+            return std::move(a);
+          },
+          "skeleton.bone_axes as float64 [J, 4] (x y z w), or None.")
+      .def_property_readonly(
+          "node_dofs",
+          [](const Database& db) -> py::object {
+            if (!db.has_dofs()) return py::none();
+            return py::cast(db.node_dofs());
+          },
+          "skeleton.dofs: the channel names of each node, or None.")
       .def_property_readonly("n_sites", &Database::n_sites)
       .def_property_readonly("site_names", &Database::site_names)
       .def_property_readonly("sites", &Database::sites)

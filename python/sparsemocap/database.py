@@ -743,6 +743,41 @@ def _skeleton(manifest: dict, mpath: Path) -> Skeleton:
     return Skeleton.from_dict(d)
 
 
+def _manifest_clips(manifest: dict, mpath: Path) -> list[ClipInfo]:
+    """The clip table of a manifest dict, each error naming its clip."""
+    return [
+        _field(
+            mpath,
+            f"clips[{i}]",
+            lambda c=c: ClipInfo(
+                name=str(c["name"]),
+                performer=str(c["performer"]),
+                motion_class=str(c["motion_class"]),
+                source=str(c.get("source", "")),
+                source_fps=float(c.get("source_fps", 0.0)),
+                start=int(c["start"]),
+                length=int(c["length"]),
+            ),
+        )
+        for i, c in enumerate(manifest["clips"])
+    ]
+
+
+def _core_skeleton(core: _core.Database) -> Skeleton:
+    """The skeleton as the C++ reader parsed (and checked) it."""
+    dofs = core.node_dofs
+    return Skeleton(
+        names=tuple(core.node_names),
+        parents=np.asarray(core.node_parents, dtype=np.int64),
+        offsets=core.node_offsets,
+        rotation_orders=tuple(core.rotation_orders),
+        is_end=np.asarray(core.node_is_end, dtype=bool),
+        name=core.skeleton_name,
+        bone_axes=core.bone_axes,
+        dofs=None if dofs is None else tuple(tuple(x) for x in dofs),
+    )
+
+
 class MotionDatabase:
     """A database directory opened read-only by the C++ reader.
 
@@ -756,44 +791,71 @@ class MotionDatabase:
     def __init__(
         self,
         path: Path,
-        manifest: dict,
+        manifest: dict | None,
         arrays: dict[str, np.ndarray],
         core: _core.Database | None = None,
     ) -> None:
+        """``manifest`` None: the metadata come from ``core``, which has read and
+        checked the manifest (what :meth:`open` does); the manifest dict is then
+        parsed only when :attr:`manifest` is read. Otherwise (an in-memory
+        database) every field is taken, and checked, from ``manifest``."""
         self.path = Path(path)
-        self.manifest = manifest
         self.core = core
         self._arrays = arrays
+        self._manifest = manifest
+        self._clips: list[ClipInfo] | None = None
         mpath = self.path / "manifest.json"
-        self.fps = float(manifest["fps"])
-        self.skeleton = _field(mpath, "skeleton", lambda: _skeleton(manifest, mpath))
+        if manifest is None:
+            if core is None:
+                raise ValueError("MotionDatabase: give a manifest or a core Database")
+            self.fps = float(core.fps)
+            self.skeleton = _field(mpath, "skeleton", lambda: _core_skeleton(core))
+            site_fields = [(s.name, s.joint, s.offset, s.mount) for s in core.sites]
+        else:
+            self.fps = float(manifest["fps"])
+            self.skeleton = _field(mpath, "skeleton", lambda: _skeleton(manifest, mpath))
+            site_fields = [
+                _field(mpath, f"sites[{i}]", lambda d=d: (d["name"], d["joint"], d["offset"], d["mount"]))
+                for i, d in enumerate(manifest["sites"])
+            ]
+            self._clips = _manifest_clips(manifest, mpath)
         self.sites = [
             _field(
                 mpath,
                 f"sites[{i}]",
-                lambda d=d: SensorSite(
-                    d["name"], d["joint"], np.asarray(d["offset"], float), np.asarray(d["mount"], float)
-                ),
+                lambda f=f: SensorSite(f[0], f[1], np.asarray(f[2], float), np.asarray(f[3], float)),
             )
-            for i, d in enumerate(manifest["sites"])
+            for i, f in enumerate(site_fields)
         ]
         self.site_names = tuple(s.name for s in self.sites)
-        self.clips = [
-            _field(
-                mpath,
-                f"clips[{i}]",
-                lambda c=c: ClipInfo(
-                    name=str(c["name"]),
-                    performer=str(c["performer"]),
-                    motion_class=str(c["motion_class"]),
-                    source=str(c.get("source", "")),
-                    source_fps=float(c.get("source_fps", 0.0)),
-                    start=int(c["start"]),
-                    length=int(c["length"]),
-                ),
-            )
-            for i, c in enumerate(manifest["clips"])
-        ]
+
+    @property
+    def manifest(self) -> dict:
+        """The manifest as a dict (parsed on first use when the database was opened
+        from a directory: the C++ reader has already read and checked it)."""
+        if self._manifest is None:
+            assert self.core is not None
+            try:
+                self._manifest = json.loads(self.core.manifest_json)
+            except ValueError as exc:  # the C++ parser accepted what Python's does not
+                raise DatabaseError(f"{self.path / 'manifest.json'}: unreadable manifest: {exc}") from None
+        return self._manifest
+
+    @manifest.setter
+    def manifest(self, value: dict) -> None:
+        self._manifest = value
+
+    @property
+    def clips(self) -> list[ClipInfo]:
+        """The clip table, in row order (built on first use from the C++ reader's,
+        which checked it at open)."""
+        if self._clips is None:
+            assert self.core is not None
+            self._clips = [
+                ClipInfo(c.name, c.performer, c.motion_class, c.source, c.source_fps, c.start, c.length)
+                for c in self.core.clips
+            ]
+        return self._clips
 
     # -- opening -----------------------------------------------------------
     @classmethod
@@ -804,7 +866,9 @@ class MotionDatabase:
 
         The C++ reader (``_core.Database``) checks the manifest field by
         field, every array's header and size and the clip table (see
-        ``cpp/include/sparsemocap/database.hpp``); nothing is read twice.
+        ``cpp/include/sparsemocap/database.hpp``); the skeleton, sites and
+        clips are taken from what it parsed, and the manifest is not parsed
+        a second time unless :attr:`manifest` is read.
 
         Args:
             path: the database directory.
@@ -827,12 +891,8 @@ class MotionDatabase:
             raise
         except SparsemocapError as exc:  # a malformed file the reader did not attribute
             raise DatabaseError(f"{path}: {exc}") from None
-        try:
-            manifest = json.loads(core.manifest_json)
-        except ValueError as exc:  # the C++ parser accepted what Python's does not
-            raise DatabaseError(f"{path / 'manifest.json'}: unreadable manifest: {exc}") from None
         arrays = {name: core.array(name) for name in ARRAY_SPECS}
-        db = cls(path, manifest, arrays, core)
+        db = cls(path, None, arrays, core)
         if expect_skeleton is not None and not db.skeleton.same_topology(expect_skeleton):
             raise DatabaseError(
                 f"{path}: database skeleton {db.skeleton.name!r} does not match "
@@ -844,6 +904,8 @@ class MotionDatabase:
     @property
     def n_frames(self) -> int:
         """Number of frames ``N``."""
+        if self._manifest is None and self.core is not None:
+            return int(self.core.n_frames)
         return int(self.manifest["n_frames"])
 
     def __len__(self) -> int:
@@ -862,7 +924,12 @@ class MotionDatabase:
     @property
     def gravity(self) -> tuple[float, float, float]:
         """Gravity of the database's accelerations (the manifest's), m/s², world Y-up."""
-        return tuple(float(g) for g in self.manifest["gravity"])
+        g = (
+            self.core.gravity
+            if self._manifest is None and self.core is not None
+            else self.manifest["gravity"]
+        )
+        return (float(g[0]), float(g[1]), float(g[2]))
 
     @property
     def performers(self) -> list[str]:
@@ -910,8 +977,12 @@ class MotionDatabase:
             "skeleton": self.skeleton.name,
             "nodes": self.skeleton.n_nodes,
             "size_bytes": self.size_bytes(),
-            "schema_version": self.manifest["schema_version"],
-            "package_version": self.manifest["package_version"],
+            "schema_version": self.core.schema_version
+            if self.core is not None
+            else self.manifest["schema_version"],
+            "package_version": self.core.package_version
+            if self.core is not None
+            else self.manifest["package_version"],
             "duration_s": self.n_frames / self.fps,
         }
 

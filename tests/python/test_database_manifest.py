@@ -111,3 +111,46 @@ def test_negative_clip_length_says_so(db_dir: Path, tmp_path: Path) -> None:
     work = _write(db_dir, tmp_path, edit)
     with pytest.raises(DatabaseError, match=r"clips\[0\]\.length: negative clip length"):
         MotionDatabase.open(work, verify=False)
+
+
+def test_open_takes_the_readers_fields_as_the_manifest_gives_them(db_dir: Path) -> None:
+    """open() builds skeleton, sites and clips from the C++ reader's parse; an
+    in-memory database built from the parsed manifest dict gives the same."""
+    import numpy as np
+
+    from sparsemocap import _core
+
+    db = MotionDatabase.open(db_dir)
+    assert db._manifest is None  # not parsed a second time by open()
+    core = _core.Database(db_dir, False)
+    manifest = json.loads(core.manifest_json)
+    old = MotionDatabase(db_dir, manifest, {n: core.array(n) for n in core.array_names})
+    assert db.skeleton.bone_axes is not None and db.skeleton.dofs is not None  # an ASF skeleton
+    for f in ("names", "rotation_orders", "name", "dofs"):
+        assert getattr(db.skeleton, f) == getattr(old.skeleton, f), f
+    for f in ("parents", "offsets", "is_end", "bone_axes"):
+        np.testing.assert_array_equal(getattr(db.skeleton, f), getattr(old.skeleton, f), err_msg=f)
+    assert db.skeleton.bone_axes.dtype == np.float64
+    assert db.site_names == old.site_names
+    for a, b in zip(db.sites, old.sites, strict=True):
+        assert (a.name, a.joint) == (b.name, b.joint)
+        np.testing.assert_array_equal(a.offset, b.offset)
+        np.testing.assert_array_equal(a.mount, b.mount)
+    assert db.clips == old.clips
+    assert (db.fps, db.n_frames, db.gravity) == (old.fps, old.n_frames, old.gravity)
+    assert db.summary() == old.summary()
+    assert db.manifest == manifest  # parsed on demand
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("bone_axes", [[0, 0, 0, 1]]), ("bone_axes", "x"), ("dofs", [["rx"]]), ("dofs", "rx")],
+)
+def test_bad_optional_skeleton_fields_named_by_the_reader(db_dir: Path, tmp_path: Path, field, value) -> None:
+    from sparsemocap import _core
+
+    work = _write(db_dir, tmp_path, lambda m: m["skeleton"].update({field: value}))
+    with pytest.raises(DatabaseError, match=rf"manifest\.json: skeleton\.{field}"):
+        _core.Database(work, False)
+    with pytest.raises(DatabaseError, match=rf"skeleton\.{field}"):
+        MotionDatabase.open(work)

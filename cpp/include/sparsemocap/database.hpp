@@ -101,6 +101,15 @@ class Database {
   const std::vector<std::array<double, 3>>& node_offsets() const noexcept;
   const std::vector<std::string>& rotation_orders() const noexcept;
   const std::vector<bool>& node_is_end() const noexcept;
+  /// ASF skeletons: the bone axis frame of each node, x y z w [J] (the
+  /// manifest's skeleton.bone_axes; has_bone_axes() is false when it is null
+  /// or absent, and bone_axes() is then empty).
+  bool has_bone_axes() const noexcept;
+  const std::vector<std::array<double, 4>>& bone_axes() const noexcept;
+  /// ASF skeletons: the dof channel names of each node [J] (skeleton.dofs;
+  /// has_dofs() is false when it is null or absent).
+  bool has_dofs() const noexcept;
+  const std::vector<std::vector<std::string>>& node_dofs() const noexcept;
 
   // Sensor sites (S of them).
   std::size_t n_sites() const noexcept;
