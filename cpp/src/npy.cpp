@@ -1,3 +1,10 @@
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(SPARSEMOCAP_NO_SHA_NI)
+#define SMC_SHA_NI 1
+#include <cpuid.h>
+#include <immintrin.h>
+#else
+#define SMC_SHA_NI 0
+#endif
 #include "sparsemocap/npy.hpp"
 
 #include <algorithm>
@@ -363,45 +370,133 @@ inline std::uint32_t rotr(std::uint32_t x, int n) { return (x >> n) | (x << (32 
 
 }  // namespace
 
-Sha256::Sha256()
-    : h_{0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19} {}
+Sha256::Sha256(bool allow_hardware)
+    : h_{0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19},
+      allow_hardware_(allow_hardware) {}
 
-void Sha256::block(const std::uint8_t* p) {
-  std::uint32_t w[64];
-  for (int i = 0; i < 16; ++i) {
-    w[i] = (std::uint32_t{p[4 * i]} << 24) | (std::uint32_t{p[4 * i + 1]} << 16) |
-           (std::uint32_t{p[4 * i + 2]} << 8) | std::uint32_t{p[4 * i + 3]};
+namespace detail {
+
+void sha256_blocks_portable(std::uint32_t* state, const std::uint8_t* p, std::size_t n) {
+  for (; n > 0; --n, p += 64) {
+    std::uint32_t w[64];
+    for (int i = 0; i < 16; ++i) {
+      w[i] = (std::uint32_t{p[4 * i]} << 24) | (std::uint32_t{p[4 * i + 1]} << 16) |
+             (std::uint32_t{p[4 * i + 2]} << 8) | std::uint32_t{p[4 * i + 3]};
+    }
+    for (int i = 16; i < 64; ++i) {
+      const std::uint32_t s0 = rotr(w[i - 15], 7) ^ rotr(w[i - 15], 18) ^ (w[i - 15] >> 3);
+      const std::uint32_t s1 = rotr(w[i - 2], 17) ^ rotr(w[i - 2], 19) ^ (w[i - 2] >> 10);
+      w[i] = w[i - 16] + s0 + w[i - 7] + s1;
+    }
+    std::uint32_t a = state[0], b = state[1], c = state[2], d = state[3];
+    std::uint32_t e = state[4], f = state[5], g = state[6], h = state[7];
+    for (int i = 0; i < 64; ++i) {
+      const std::uint32_t S1 = rotr(e, 6) ^ rotr(e, 11) ^ rotr(e, 25);
+      const std::uint32_t ch = (e & f) ^ (~e & g);
+      const std::uint32_t t1 = h + S1 + ch + kRound[i] + w[i];
+      const std::uint32_t S0 = rotr(a, 2) ^ rotr(a, 13) ^ rotr(a, 22);
+      const std::uint32_t maj = (a & b) ^ (a & c) ^ (b & c);
+      const std::uint32_t t2 = S0 + maj;
+      h = g;
+      g = f;
+      f = e;
+      e = d + t1;
+      d = c;
+      c = b;
+      b = a;
+      a = t1 + t2;
+    }
+    state[0] += a;
+    state[1] += b;
+    state[2] += c;
+    state[3] += d;
+    state[4] += e;
+    state[5] += f;
+    state[6] += g;
+    state[7] += h;
   }
-  for (int i = 16; i < 64; ++i) {
-    const std::uint32_t s0 = rotr(w[i - 15], 7) ^ rotr(w[i - 15], 18) ^ (w[i - 15] >> 3);
-    const std::uint32_t s1 = rotr(w[i - 2], 17) ^ rotr(w[i - 2], 19) ^ (w[i - 2] >> 10);
-    w[i] = w[i - 16] + s0 + w[i - 7] + s1;
+}
+
+#if SMC_SHA_NI
+
+namespace {
+
+// The x86 SHA extensions (Goldmont, Zen and later): sha256rnds2 does two
+// rounds on the state held as the register pair ABEF / CDGH; sha256msg1 /
+// sha256msg2 compute four words of the message schedule (the sigma0 and
+// sigma1 parts). Compiled for these instructions only in this function and
+// called only when CPUID reports them.
+__attribute__((target("sha,sse4.1,ssse3"))) void blocks_sha_ni(std::uint32_t* state, const std::uint8_t* p,
+                                                               std::size_t n) {
+  // Big-endian words: reverse the bytes of each 32-bit lane.
+  const __m128i bswap = _mm_set_epi64x(0x0c0d0e0f08090a0bULL, 0x0405060700010203ULL);
+  // (a b c d), (e f g h) -> ABEF = lanes (f e b a), CDGH = lanes (h g d c).
+  __m128i t = _mm_shuffle_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(state)), 0xB1);  // b a d c
+  __m128i cdgh = _mm_shuffle_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(state + 4)), 0x1B);  // h g f e
+  __m128i abef = _mm_alignr_epi8(t, cdgh, 8);
+  cdgh = _mm_blend_epi16(cdgh, t, 0xF0);
+  for (; n > 0; --n, p += 64) {
+    const __m128i abef0 = abef, cdgh0 = cdgh;
+    __m128i m[4];  // m[g % 4] = W[4g .. 4g+3] of the 4-round group g
+    for (int g = 0; g < 16; ++g) {
+      __m128i w;
+      if (g < 4) {
+        w = _mm_shuffle_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * g)), bswap);
+      } else {
+        // W[t..t+3] = W[t-16..] + s0(W[t-15..]) + W[t-7..] + s1(W[t-2..]), t = 4g.
+        __m128i x = _mm_sha256msg1_epu32(m[g % 4], m[(g + 1) % 4]);
+        x = _mm_add_epi32(x, _mm_alignr_epi8(m[(g + 3) % 4], m[(g + 2) % 4], 4));
+        w = _mm_sha256msg2_epu32(x, m[(g + 3) % 4]);
+      }
+      m[g % 4] = w;
+      const __m128i wk = _mm_add_epi32(w, _mm_loadu_si128(reinterpret_cast<const __m128i*>(kRound + 4 * g)));
+      cdgh = _mm_sha256rnds2_epu32(cdgh, abef, wk);  // rounds 4g, 4g+1: the new ABEF
+      abef = _mm_sha256rnds2_epu32(abef, cdgh, _mm_shuffle_epi32(wk, 0x0E));  // rounds 4g+2, 4g+3
+    }
+    abef = _mm_add_epi32(abef, abef0);
+    cdgh = _mm_add_epi32(cdgh, cdgh0);
   }
-  std::uint32_t a = h_[0], b = h_[1], c = h_[2], d = h_[3], e = h_[4], f = h_[5], g = h_[6], h = h_[7];
-  for (int i = 0; i < 64; ++i) {
-    const std::uint32_t S1 = rotr(e, 6) ^ rotr(e, 11) ^ rotr(e, 25);
-    const std::uint32_t ch = (e & f) ^ (~e & g);
-    const std::uint32_t t1 = h + S1 + ch + kRound[i] + w[i];
-    const std::uint32_t S0 = rotr(a, 2) ^ rotr(a, 13) ^ rotr(a, 22);
-    const std::uint32_t maj = (a & b) ^ (a & c) ^ (b & c);
-    const std::uint32_t t2 = S0 + maj;
-    h = g;
-    g = f;
-    f = e;
-    e = d + t1;
-    d = c;
-    c = b;
-    b = a;
-    a = t1 + t2;
-  }
-  h_[0] += a;
-  h_[1] += b;
-  h_[2] += c;
-  h_[3] += d;
-  h_[4] += e;
-  h_[5] += f;
-  h_[6] += g;
-  h_[7] += h;
+  // Back to (a b c d), (e f g h).
+  t = _mm_shuffle_epi32(abef, 0x1B);    // a b e f
+  cdgh = _mm_shuffle_epi32(cdgh, 0xB1);  // g h c d
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(state), _mm_blend_epi16(t, cdgh, 0xF0));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(state + 4), _mm_alignr_epi8(cdgh, t, 8));
+}
+
+bool cpu_has_sha_ni() {
+  unsigned a = 0, b = 0, c = 0, d = 0;
+  if (__get_cpuid(1, &a, &b, &c, &d) == 0) return false;
+  const bool ssse3 = (c >> 9) & 1u, sse41 = (c >> 19) & 1u;
+  if (__get_cpuid_count(7, 0, &a, &b, &c, &d) == 0) return false;
+  return ssse3 && sse41 && ((b >> 29) & 1u);
+}
+
+}  // namespace
+
+bool sha256_hardware_available() {
+  static const bool available = cpu_has_sha_ni();
+  return available;
+}
+
+bool sha256_blocks_hardware(std::uint32_t* state, const std::uint8_t* p, std::size_t n) {
+  if (!sha256_hardware_available()) return false;
+  blocks_sha_ni(state, p, n);
+  return true;
+}
+
+#else
+
+bool sha256_hardware_available() { return false; }
+bool sha256_blocks_hardware(std::uint32_t*, const std::uint8_t*, std::size_t) { return false; }
+
+#endif
+
+}  // namespace detail
+
+void Sha256::blocks(const std::uint8_t* p, std::size_t n) {
+  if (n == 0) return;
+  if (!allow_hardware_ || !detail::sha256_blocks_hardware(h_.data(), p, n))
+    detail::sha256_blocks_portable(h_.data(), p, n);
 }
 
 void Sha256::update(const void* data, std::size_t n) {
@@ -414,15 +509,14 @@ void Sha256::update(const void* data, std::size_t n) {
     p += take;
     n -= take;
     if (buf_len_ == buf_.size()) {
-      block(buf_.data());
+      blocks(buf_.data(), 1);
       buf_len_ = 0;
     }
   }
-  while (n >= 64) {
-    block(p);
-    p += 64;
-    n -= 64;
-  }
+  const std::size_t whole = n / 64;  // all whole blocks in one call: the state stays in registers
+  blocks(p, whole);
+  p += 64 * whole;
+  n -= 64 * whole;
   if (n > 0) {
     std::memcpy(buf_.data(), p, n);
     buf_len_ = n;

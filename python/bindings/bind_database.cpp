@@ -14,6 +14,8 @@
 
 #include "bindings.hpp"
 #include "sparsemocap/database.hpp"
+#include "sparsemocap/errors.hpp"
+#include "sparsemocap/npy.hpp"
 
 namespace py = pybind11;
 using namespace pybind11::literals;
@@ -42,6 +44,22 @@ void add_array_property(py::class_<Database>& cls, const char* name, const char*
 }  // namespace
 
 void bind_database(py::module_& m) {
+  m.def(
+      "sha256_hex",
+      [](const py::buffer& data, bool portable) {
+        const py::buffer_info info = data.request();
+        if (!PyBuffer_IsContiguous(info.view(), 'C'))
+          throw InvalidArgument("sha256_hex: the buffer must be C-contiguous");
+        const auto n = static_cast<std::size_t>(info.size * info.itemsize);
+        py::gil_scoped_release release;
+        Sha256 h(!portable);
+        h.update(info.ptr, n);
+        return Sha256::hex(h.finish());
+      },
+      "data"_a, "portable"_a = false,
+      "Lower-case hex SHA-256 of a contiguous buffer: the C++ SHA-256 that checks database files "
+      "(the CPU's SHA extensions when present; portable=True: always the portable code).");
+  m.attr("SHA256_HARDWARE") = detail::sha256_hardware_available();
   py::class_<ClipInfo>(m, "ClipInfo", "One clip of a database: rows start … start + length - 1.")
       .def_readonly("name", &ClipInfo::name)
       .def_readonly("performer", &ClipInfo::performer)

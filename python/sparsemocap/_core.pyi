@@ -67,6 +67,11 @@ class SiteInfo:
     @property
     def mount(self) -> tuple[float, float, float, float]: ...
 
+SHA256_HARDWARE: bool
+
+def sha256_hex(data: object, portable: bool = False) -> str:
+    """Hex SHA-256 of a C-contiguous buffer (the C++ code that checks database files)."""
+
 class Database:
     """A database directory read by the C++ reader; arrays are read-only zero-copy views."""
 

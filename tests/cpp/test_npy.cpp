@@ -65,6 +65,25 @@ TEST(Sha256, IncrementalEqualsOneShot) {
   }
 }
 
+TEST(Sha256, HardwareEqualsPortable) {
+  // The SHA-extension compression (when this CPU has it) against the
+  // portable one, on pseudo-random data of 0..40 blocks from several states.
+  if (!sparsemocap::detail::sha256_hardware_available()) GTEST_SKIP() << "no SHA extensions on this CPU";
+  std::vector<std::uint8_t> data(64 * 40);
+  std::uint32_t x = 12345;
+  for (auto& byte : data) {
+    x = x * 1664525u + 1013904223u;
+    byte = static_cast<std::uint8_t>(x >> 24);
+  }
+  for (std::size_t n : {1u, 2u, 3u, 7u, 16u, 40u}) {
+    std::uint32_t a[8], b[8];
+    for (int i = 0; i < 8; ++i) a[i] = b[i] = 0x01234567u * static_cast<std::uint32_t>(i + n) + 0x9e3779b9u;
+    sparsemocap::detail::sha256_blocks_portable(a, data.data(), n);
+    ASSERT_TRUE(sparsemocap::detail::sha256_blocks_hardware(b, data.data(), n));
+    for (int i = 0; i < 8; ++i) EXPECT_EQ(a[i], b[i]) << "blocks " << n << " word " << i;
+  }
+}
+
 // --------------------------------------------------------------- headers
 
 // Bytes of a .npy header as NumPy writes it (padded to 64 bytes, '\n').

@@ -88,10 +88,13 @@ class NpyArray {
   const void* data_ = nullptr;
 };
 
-/// SHA-256 (FIPS 180-4), incremental.
+/// SHA-256 (FIPS 180-4), incremental. On x86-64 CPUs with the SHA
+/// extensions (checked with CPUID at run time) the compression uses them
+/// (about 20x the portable code); elsewhere portable C++.
 class Sha256 {
  public:
-  Sha256();
+  /// allow_hardware = false: always the portable code (for comparisons).
+  explicit Sha256(bool allow_hardware = true);
   void update(const void* data, std::size_t n);
   /// The digest; the object must not be updated afterwards.
   std::array<std::uint8_t, 32> finish();
@@ -99,14 +102,24 @@ class Sha256 {
   static std::string hex(const std::array<std::uint8_t, 32>& digest);
 
  private:
-  void block(const std::uint8_t* p);
+  void blocks(const std::uint8_t* p, std::size_t n);
   std::array<std::uint32_t, 8> h_;
   std::array<std::uint8_t, 64> buf_{};
   std::size_t buf_len_ = 0;
   std::uint64_t total_ = 0;
+  bool allow_hardware_ = true;
 };
 
 /// Lower-case hex SHA-256 of a byte range.
 std::string sha256_hex(const void* data, std::size_t n);
+
+namespace detail {
+/// The SHA-256 compression of n 64-byte blocks into state[8]: portable C++.
+void sha256_blocks_portable(std::uint32_t* state, const std::uint8_t* p, std::size_t n);
+/// The same with the x86 SHA extensions; returns false (and does nothing)
+/// when the CPU or the build lacks them. Exposed for the tests.
+bool sha256_blocks_hardware(std::uint32_t* state, const std::uint8_t* p, std::size_t n);
+bool sha256_hardware_available();
+}  // namespace detail
 
 }  // namespace sparsemocap
