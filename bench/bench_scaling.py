@@ -13,6 +13,8 @@
    k-d tree, minus RSS before) and the database arrays' bytes.
 3. Whole step on the real database versus k (w = 8) and versus w (k = 256),
    and the window state (NeighbourhoodGraph.state_bytes) versus k and w.
+The step timings of 2 and of 3 are each taken round robin: one reconstructor
+per configuration, every frame pushed to all of them in turn.
 
 Queries: the out-of-class held-out takes of bench/search_data.py
 (consecutive frames). Writes scaling_search.png, scaling_step.png and
@@ -99,24 +101,33 @@ def search_scaling(rows: np.ndarray, Q: np.ndarray, sizes: list[int], ks: list[i
     return out
 
 
-def step_ms(db: MotionDatabase, readings: np.ndarray, k: int, w: int) -> float:
-    return step_with_memory(db, readings, k, w)[0]
-
-
-def step_with_memory(db: MotionDatabase, readings: np.ndarray, k: int, w: int) -> tuple[float, int]:
-    """Median ms of Reconstructor.push (after one untimed push, which builds
-    the k-d tree of the sensor subset) and the RSS the Reconstructor added."""
+def make_stepper(db: MotionDatabase, first: np.ndarray, k: int, w: int) -> tuple[object, int]:
+    """A Reconstructor's core after one untimed push (which builds the k-d tree
+    of the sensor subset), and the RSS it added."""
     before = rss_bytes()
-    rec = Reconstructor(db, SENSORS4, k=k, window=w, mode="select")
-    core = rec._core
-    core.push(readings[0])
-    grown = rss_bytes() - before
-    times = []
-    for frame in readings[1:]:
-        t0 = time.perf_counter()
-        core.push(frame)
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times)), grown
+    core = Reconstructor(db, SENSORS4, k=k, window=w, mode="select")._core
+    core.push(first)
+    return core, rss_bytes() - before
+
+
+def round_robin_ms(cores: list, readings: np.ndarray) -> list[float]:
+    """Median ms of push per reconstructor, pushing each frame to all of them in
+    turn, so that load changes during the run hit every configuration alike."""
+    times: list[list[float]] = [[] for _ in cores]
+    for frame in readings:
+        for i, core in enumerate(cores):
+            t0 = time.perf_counter()
+            core.push(frame)
+            times[i].append(time.perf_counter() - t0)
+    return [1e3 * float(np.median(t)) for t in times]
+
+
+def explain(core) -> str:
+    """What a reconstructor's time went to: the share of frames that ran the
+    reconstruction edges and the search's share of its time (its own counters)."""
+    st = core.stats
+    share = st["search_seconds_per_frame"] / max(st["seconds_per_frame"], 1e-12)
+    return f"reconstruction at {100 * st['ratio']:.0f} % of frames, search {100 * share:.0f} % of the time"
 
 
 def window_state_bytes(db: MotionDatabase, Q: np.ndarray, k: int, w: int, frames: int = 30) -> int:
@@ -163,12 +174,14 @@ def main() -> None:
     readings = Q.reshape(len(Q), -1, 3).astype(np.float64)
 
     # 3. The real database: step versus k and w, window state.
-    by_k = [(k, step_ms(real, readings, k, 8)) for k in (16, 64, 256, 1024)]
-    by_w = [(w, step_ms(real, readings, 256, w)) for w in (3, 4, 8, 16)]
-    for k, t in by_k:
-        print(f"step k={k} w=8: {t:.3f} ms", flush=True)
-    for w, t in by_w:
-        print(f"step k=256 w={w}: {t:.3f} ms", flush=True)
+    configs = [(k, 8) for k in (16, 64, 256, 1024)] + [(256, w) for w in (3, 4, 16)]
+    cores = [make_stepper(real, readings[0], k, w)[0] for k, w in configs]
+    ms = dict(zip(configs, round_robin_ms(cores, readings[1:]), strict=True))
+    for (k, w), core in zip(configs, cores, strict=True):
+        print(f"step k={k} w={w}: {ms[(k, w)]:.3f} ms; {explain(core)}", flush=True)
+    del cores
+    by_k = [(k, ms[(k, 8)]) for k in (16, 64, 256, 1024)]
+    by_w = [(w, ms[(256, w)]) for w in (3, 4, 8, 16)]
     state = {(k, w): window_state_bytes(real, Q, k, w) for k in (16, 64, 256, 1024) for w in (3, 8, 16)}
 
     # 1, 2. Versus N, up to the augmented database.
@@ -191,21 +204,23 @@ def main() -> None:
     ks = [16, 64, 256, 1024]
     res = search_scaling(rows, Q, sizes, ks)
     del rows
-    steps = []
+    cores, grown, nbytes = [], [], []
     for n in sizes:
         db = first_rows(big, n)
-        ms, grown = step_with_memory(db, readings, 256, 8)
-        steps.append((n, ms, grown, database_bytes(db)))
-        print(
-            f"step N={n} k=256 w=8: {ms:.3f} ms, Reconstructor +{grown / MB:.0f} MB, "
-            f"arrays {database_bytes(db) / MB:.0f} MB, peak RSS {peak_rss_bytes() / MB:.0f} MB",
-            flush=True,
-        )
-        del db
+        core, g = make_stepper(db, readings[0], 256, 8)
+        cores.append(core)
+        grown.append(g)
+        nbytes.append(database_bytes(db))
+        print(f"N={n}: Reconstructor +{g / MB:.0f} MB, peak RSS {peak_rss_bytes() / MB:.0f} MB", flush=True)
+    step = round_robin_ms(cores, readings[1:])
+    steps = list(zip(sizes, step, grown, nbytes, strict=True))
+    for (n, t, _, _), core in zip(steps, cores, strict=True):
+        print(f"step N={n} k=256 w=8: {t:.3f} ms; {explain(core)}", flush=True)
+    del cores
     peak = peak_rss_bytes()
 
     print_tables(res, ks, steps, state, by_k, by_w, real_frames, peak)
-    plots(plt, Path(args.out), res, ks, steps, by_k, by_w, real_frames, len(big))
+    plots(plt, Path(args.out), res, ks, steps, by_k, by_w, real_frames)
 
 
 def print_tables(res, ks, steps, state, by_k, by_w, real_frames, peak) -> None:
@@ -236,7 +251,7 @@ def print_tables(res, ks, steps, state, by_k, by_w, real_frames, peak) -> None:
     print(f"peak RSS of the process: {peak / MB:.0f} MB")
 
 
-def plots(plt, out: Path, res, ks, steps, by_k, by_w, real_frames, n_big) -> None:
+def plots(plt, out: Path, res, ks, steps, by_k, by_w, real_frames) -> None:
     out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6, 4))
     for lib, style in (("ours", "-o"), ("napf", "--s")):
@@ -247,7 +262,7 @@ def plots(plt, out: Path, res, ks, steps, by_k, by_w, real_frames, n_big) -> Non
     ax.axvline(real_frames, color="grey", lw=0.8, ls=":")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel(f"database rows (right of the dotted line: mirrored / time-warped copies, up to {n_big:,})")
+    ax.set_xlabel("database rows (right of the dotted line: with mirrored / time-warped copies)")
     ax.set_ylabel("µs per query (one at a time)")
     ax.set_title("Exact k-NN search, D = 12, real queries")
     ax.legend(fontsize=7, ncol=2)
