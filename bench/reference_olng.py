@@ -26,12 +26,13 @@ to measure its speed-up:
 * the frame's result is the best ``n_paths`` paths with at least M nodes by
   cost (ties: lower hit slot), or the longest paths when none has M nodes.
 
-    python bench/reference_olng.py DB_DIR [--frames 300] [--k 256] [--window 8]
-    python bench/reference_olng.py DB_DIR --defaults      # the Reconstructor's defaults
+    cd bench && python reference_olng.py DB_DIR [--frames 300] [--only LABEL ...]
 
-runs both on the held-out takes of bench/search_data.py, side by side in one
-process, and prints the end-to-end time per frame (search + graph) and the
-speed-up.
+runs both on the held-out out-of-class takes of bench/search_data.py, side
+by side in one process, in three settings (``settings()``: the
+Reconstructor's defaults, the same at k = 256, and the temporal-only graph
+on raw readings), and prints the end-to-end time per frame (search + graph)
+and the speed-up.
 """
 
 from __future__ import annotations
