@@ -212,15 +212,28 @@ def main() -> None:
         grown.append(g)
         nbytes.append(database_bytes(db))
         print(f"N={n}: Reconstructor +{g / MB:.0f} MB, peak RSS {peak_rss_bytes() / MB:.0f} MB", flush=True)
+    # More configurations versus N (k = 64 and 1024, w = 8), in the same round robin.
+    others = [(64, 8), (1024, 8)]
+    for k, w in others:
+        for n in sizes:
+            cores.append(make_stepper(first_rows(big, n), readings[0], k, w)[0])
+    print(f"{len(cores)} reconstructors, peak RSS {peak_rss_bytes() / MB:.0f} MB", flush=True)
     step = round_robin_ms(cores, readings[1:])
-    steps = list(zip(sizes, step, grown, nbytes, strict=True))
-    for (n, t, _, _), core in zip(steps, cores, strict=True):
+    steps = list(zip(sizes, step[: len(sizes)], grown, nbytes, strict=True))
+    by_n = {(256, 8): step[: len(sizes)]}
+    for i, kw in enumerate(others):
+        by_n[kw] = step[len(sizes) * (i + 1) : len(sizes) * (i + 2)]
+    for (n, t, _, _), core in zip(steps, cores[: len(sizes)], strict=True):
         print(f"step N={n} k=256 w=8: {t:.3f} ms; {explain(core)}", flush=True)
+    for i, (k, w) in enumerate(others):
+        for j, n in enumerate(sizes):
+            core = cores[len(sizes) * (i + 1) + j]
+            print(f"step N={n} k={k} w={w}: {by_n[(k, w)][j]:.3f} ms; {explain(core)}", flush=True)
     del cores
     peak = peak_rss_bytes()
 
     print_tables(res, ks, steps, state, by_k, by_w, real_frames, peak)
-    plots(plt, Path(args.out), res, ks, steps, by_k, by_w, real_frames)
+    plots(plt, Path(args.out), res, ks, steps, by_n, sizes, by_k, by_w, real_frames)
 
 
 def print_tables(res, ks, steps, state, by_k, by_w, real_frames, peak) -> None:
@@ -251,7 +264,7 @@ def print_tables(res, ks, steps, state, by_k, by_w, real_frames, peak) -> None:
     print(f"peak RSS of the process: {peak / MB:.0f} MB")
 
 
-def plots(plt, out: Path, res, ks, steps, by_k, by_w, real_frames) -> None:
+def plots(plt, out: Path, res, ks, steps, by_n, sizes, by_k, by_w, real_frames) -> None:
     out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6, 4))
     for lib, style in (("ours", "-o"), ("napf", "--s")):
@@ -270,7 +283,8 @@ def plots(plt, out: Path, res, ks, steps, by_k, by_w, real_frames) -> None:
     fig.savefig(out / "scaling_search.png", dpi=120)
 
     fig, (a0, a1, a2) = plt.subplots(1, 3, figsize=(11, 3.5))
-    a0.plot([p[0] for p in steps], [p[1] for p in steps], "-o", label="k = 256, w = 8")
+    for (k, w), ms in sorted(by_n.items()):
+        a0.plot(sizes, ms, "-o", label=f"k = {k}, w = {w}")
     a0.axvline(real_frames, color="grey", lw=0.8, ls=":")
     a0.set_xscale("log")
     a0.set_xlabel("database rows")
