@@ -14,6 +14,8 @@
 
 #include "bindings.hpp"
 #include "sparsemocap/database.hpp"
+#include "sparsemocap/errors.hpp"
+#include "sparsemocap/npy.hpp"
 
 namespace py = pybind11;
 using namespace pybind11::literals;
@@ -42,6 +44,22 @@ void add_array_property(py::class_<Database>& cls, const char* name, const char*
 }  // namespace
 
 void bind_database(py::module_& m) {
+  m.def(
+      "sha256_hex",
+      [](const py::buffer& data, bool portable) {
+        const py::buffer_info info = data.request();
+        if (!PyBuffer_IsContiguous(info.view(), 'C'))
+          throw InvalidArgument("sha256_hex: the buffer must be C-contiguous");
+        const auto n = static_cast<std::size_t>(info.size * info.itemsize);
+        py::gil_scoped_release release;
+        Sha256 h(!portable);
+        h.update(info.ptr, n);
+        return Sha256::hex(h.finish());
+      },
+      "data"_a, "portable"_a = false,
+      "Lower-case hex SHA-256 of a contiguous buffer: the C++ SHA-256 that checks database files "
+      "(the CPU's SHA extensions when present; portable=True: always the portable code).");
+  m.attr("SHA256_HARDWARE") = detail::sha256_hardware_available();
   py::class_<ClipInfo>(m, "ClipInfo", "One clip of a database: rows start … start + length - 1.")
       .def_readonly("name", &ClipInfo::name)
       .def_readonly("performer", &ClipInfo::performer)
@@ -111,6 +129,25 @@ memory-mapped files; they keep the database open while they live.
                              })
       .def_property_readonly("rotation_orders", &Database::rotation_orders)
       .def_property_readonly("node_is_end", &Database::node_is_end)
+      .def_property_readonly(
+          "bone_axes",
+          [](const Database& db) -> py::object {
+            if (!db.has_bone_axes()) return py::none();
+            const auto& q = db.bone_axes();
+            py::array_t<double> a({static_cast<py::ssize_t>(q.size()), py::ssize_t{4}});
+            auto r = a.mutable_unchecked<2>();
+            for (std::size_t j = 0; j < q.size(); ++j)
+              for (py::ssize_t c = 0; c < 4; ++c) r(static_cast<py::ssize_t>(j), c) = q[j][static_cast<std::size_t>(c)];
+            return std::move(a);
+          },
+          "skeleton.bone_axes as float64 [J, 4] (x y z w), or None.")
+      .def_property_readonly(
+          "node_dofs",
+          [](const Database& db) -> py::object {
+            if (!db.has_dofs()) return py::none();
+            return py::cast(db.node_dofs());
+          },
+          "skeleton.dofs: the channel names of each node, or None.")
       .def_property_readonly("n_sites", &Database::n_sites)
       .def_property_readonly("site_names", &Database::site_names)
       .def_property_readonly("sites", &Database::sites)

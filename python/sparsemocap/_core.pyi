@@ -67,6 +67,11 @@ class SiteInfo:
     @property
     def mount(self) -> tuple[float, float, float, float]: ...
 
+SHA256_HARDWARE: bool
+
+def sha256_hex(data: object, portable: bool = False) -> str:
+    """Hex SHA-256 of a C-contiguous buffer (the C++ code that checks database files)."""
+
 class Database:
     """A database directory read by the C++ reader; arrays are read-only zero-copy views."""
 
@@ -105,6 +110,10 @@ class Database:
     def rotation_orders(self) -> list[str]: ...
     @property
     def node_is_end(self) -> list[bool]: ...
+    @property
+    def bone_axes(self) -> npt.NDArray[np.float64] | None: ...
+    @property
+    def node_dofs(self) -> list[list[str]] | None: ...
     @property
     def n_sites(self) -> int: ...
     @property
