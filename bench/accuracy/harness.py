@@ -326,10 +326,12 @@ def _line(label: str, options: dict, res: dict) -> str:
 
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
+    import scorer
     import variants
 
+    all_variants = {**variants.VARIANTS, "learned": scorer.Learned}
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variant", default="default", choices=sorted(variants.VARIANTS))
+    ap.add_argument("--variant", default="default", choices=sorted(all_variants))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="variant option")
     ap.add_argument(
         "--run",
@@ -353,7 +355,7 @@ def main(argv=None) -> int:
     for protocol in args.protocol:
         folds = load_folds(protocol)
         for label, options in runs:
-            variant = variants.VARIANTS[args.variant](**options)
+            variant = all_variants[args.variant](**options)
             res = score(variant, protocol, args.subset, folds)
             res.update(variant=args.variant, options=options, label=label)
             print(_line(label, options, res), flush=True)

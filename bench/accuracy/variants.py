@@ -245,7 +245,7 @@ class Olng:
             min_path=None,
             max_step=self.o["max_step"],
             n_paths=self.n_paths,
-            reconstruct=self.o["reconstruct"],
+            accel_edges=self.o["reconstruct"],
             threshold=math.inf,
             trigger=self.o["trigger"],
             reconstruction_cost_weight=self.o["rec_weight"],

@@ -1,0 +1,517 @@
+"""A learned candidate scorer trained on the database itself (issue 10, item 2).
+
+The Reconstructor blends the poses of its best 64 graph paths with a kernel
+of the path cost, exp(-(c - c_min)^2 / sigma^2).  Here the blend weights are
+``softmax(X beta)`` instead, X being per-candidate features (cost and its gap
+to the best, rank, path length, per-sensor residuals of the raw and
+low-passed features, a cost over a longer horizon than the graph's window,
+continuity with the previous output, distance to the kernel blend's
+consensus) and ``beta`` learned **inside the database** that the test take is
+reconstructed against, never on a test take:
+
+* training data: inside the database (without the test performer's takes —
+  for LOPO the fold database itself, for LOTO the rows of the other two
+  performers, so the test take's clip and its performer never train the
+  scorer), each performer in turn is held out; its clips are run through the
+  same candidate generation (k-NN search over the remaining performers' rows,
+  neighbourhood graph) and every frame's candidates are recorded with the
+  truth (the held-out clip's own joint positions);
+* objective: the RMS joint-position error of the *blended* pose,
+  ``|| sum_i p_i J_i - y ||`` with ``p = softmax(X beta)`` (J: the candidates'
+  root-relative heading-frame joint positions), minimised by L-BFGS with an
+  analytic gradient from the per-frame Gram matrices; a small ridge term;
+  ``beta`` starts at the kernel blend (the feature (c - c_min)^2 / sigma^2
+  with weight -1), so the kernel is inside the model class;
+* alternatives: ``objective="expected"`` (mean of the candidates' own errors
+  under p, a winner-take-all target) and ``objective="ridge"`` (ridge
+  regression of each candidate's error, weights softmax(-pred / temp)).
+
+The variant :class:`Learned` runs the Reconstructor's select loop (as
+``variants.Olng``) with these weights; with ``scorer="horizon"`` it uses no
+model but the kernel of a cost that mixes in the straight-back window cost
+over ``horizon`` frames (the path costs over a longer horizon than w).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+from variants import Olng, _blend_quaternions
+
+F2 = dict(
+    feat="raw+lp",
+    lp_weight=2,
+    blend=64,
+    n_paths=64,
+    blend_weights="kernel",
+    sensor_weights=[1, 1, 2, 2],
+    out_filter="ema2",
+    alpha_out=0.5,
+    k=512,
+    lp2_alpha=0.1,
+    lp2_weight=2,
+    sigma=3,
+)
+
+FEATURES = (
+    "dc",  # cost - min cost (m/s^2)
+    "dc2",  # (cost - min)^2 / sigma^2: the kernel's exponent
+    "rank",  # rank / n
+    "logrank",  # log(1 + rank)
+    "length",  # path length / w
+    "nrec",  # reconstruction edges on the path
+    "cont",  # 1 when the newest node continues the previous frame's top candidate
+    "d_cons",  # cm from the kernel blend's joint positions
+    "d_prev",  # cm from the previous output's joint positions
+    "dH",  # straight-back cost over the horizon minus its min
+    "dH2",  # its square / sigma^2
+    "nn_dist",  # k-NN distance of the newest node minus the min
+) + tuple(  # per-sensor residual |q - f| of each feature block (raw, low-pass 1, low-pass 2)
+    f"res_{b}_{s}" for b in ("raw", "lp1", "lp2") for s in range(4)
+)
+
+
+@dataclass
+class Records:
+    """Training records of many frames: features [N, P, F], Gram [N, P, P],
+    cross terms g [N, P], |y|^2 [N], number of joints E (RMS over joints), mask [N, P]."""
+
+    x: np.ndarray
+    gram: np.ndarray
+    g: np.ndarray
+    yy: np.ndarray
+    e: int
+    mask: np.ndarray
+
+    def candidate_err_cm(self) -> np.ndarray:
+        d = np.einsum("npp->np", self.gram) - 2 * self.g + self.yy[:, None]
+        return np.sqrt(np.maximum(d, 0) / self.e) * 100.0
+
+
+def pack(recs: list, e: int) -> Records:
+    """Records from per-frame tuples (features [P, F], Gram [P, P], g [P], |y|^2)."""
+    p = max(len(r[0]) for r in recs)
+    n, nf = len(recs), recs[0][0].shape[1]
+    x = np.zeros((n, p, nf))
+    gram = np.zeros((n, p, p))
+    g = np.zeros((n, p))
+    yy = np.zeros(n)
+    mask = np.zeros((n, p), dtype=bool)
+    for i, (xi, gi, ci, yi) in enumerate(recs):
+        m = len(xi)
+        x[i, :m], gram[i, :m, :m], g[i, :m], yy[i], mask[i, :m] = xi, gi, ci, yi, True
+    return Records(x, gram, g, yy, e, mask)
+
+
+def concat(parts: list[Records]) -> Records:
+    """Records of several sets (same P, F and E) in one."""
+    return Records(
+        *(np.concatenate([getattr(r, a) for r in parts]) for a in ("x", "gram", "g", "yy")),
+        parts[0].e,
+        np.concatenate([r.mask for r in parts]),
+    )
+
+
+def softmax_masked(s: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    s = np.where(mask, s, -np.inf)
+    s = s - s.max(axis=-1, keepdims=True)
+    w = np.exp(s)
+    return w / w.sum(axis=-1, keepdims=True)
+
+
+def blend_loss(beta: np.ndarray, rec: Records, lam: float, objective: str) -> tuple[float, np.ndarray]:
+    """Mean over frames of the blended pose's RMS error (cm) and its gradient in beta."""
+    s = rec.x @ beta
+    p = softmax_masked(s, rec.mask)
+    if objective == "blend":
+        gp = np.einsum("nij,nj->ni", rec.gram, p)
+        sq = np.einsum("ni,ni->n", p, gp) - 2 * np.einsum("ni,ni->n", p, rec.g) + rec.yy
+        sq = np.maximum(sq, 1e-12)
+        rms = np.sqrt(sq / rec.e) * 100.0
+        dl_dp = (2 * gp - 2 * rec.g) * (100.0 / (2 * np.sqrt(sq * rec.e)))[:, None]
+        loss_t = rms
+    else:  # expected candidate error
+        err = np.where(rec.mask, rec.candidate_err_cm(), 0.0)
+        loss_t = np.einsum("ni,ni->n", p, err)
+        dl_dp = err
+    ds = p * (dl_dp - np.einsum("ni,ni->n", p, dl_dp)[:, None])
+    n = s.shape[0]
+    grad = np.einsum("ni,nif->f", ds, rec.x) / n + 2 * lam * beta
+    return float(loss_t.mean() + lam * beta @ beta), grad
+
+
+class Model:
+    """Standardisation and weights of a learned scorer."""
+
+    def __init__(self, objective: str = "blend", lam: float = 1e-3, features=FEATURES, temp: float = 1.0):
+        self.objective, self.lam, self.features, self.temp = objective, lam, tuple(features), temp
+        self.cols = [FEATURES.index(f) for f in self.features]
+
+    def fit(self, rec: Records, sigma: float) -> dict:
+        x = rec.x[..., self.cols]
+        m = rec.mask[..., None]
+        cnt = m.sum()
+        self.mu = (x * m).sum(axis=(0, 1)) / cnt
+        self.sd = np.sqrt((((x - self.mu) * m) ** 2).sum(axis=(0, 1)) / cnt) + 1e-9
+        z = np.where(m, (x - self.mu) / self.sd, 0.0)
+        beta0 = np.zeros(len(self.cols))
+        if "dc2" in self.features:
+            beta0[self.features.index("dc2")] = -self.sd[self.features.index("dc2")]  # the kernel
+        zrec = Records(z, rec.gram, rec.g, rec.yy, rec.e, rec.mask)
+        if self.objective == "ridge":
+            err = rec.candidate_err_cm()
+            zz = z[rec.mask]
+            ee = err[rec.mask]
+            a = zz.T @ zz + self.lam * len(ee) * np.eye(zz.shape[1])
+            coef = np.linalg.solve(a, zz.T @ (ee - ee.mean()))
+            self.beta = -coef / self.temp
+        else:
+            res = minimize(
+                blend_loss, beta0, args=(zrec, self.lam, self.objective), jac=True, method="L-BFGS-B"
+            )
+            self.beta = res.x
+        before = blend_loss(beta0, zrec, 0.0, "blend")[0]
+        after = blend_loss(self.beta, zrec, 0.0, "blend")[0]
+        oracle = float(np.where(rec.mask, rec.candidate_err_cm(), np.inf).min(axis=1).mean())
+        return {"kernel_cm": before, "learned_cm": after, "best_candidate_cm": oracle, "frames": len(rec.yy)}
+
+    def score(self, x: np.ndarray) -> np.ndarray:
+        """Log-weights of the candidates; for the blend objectives divided by
+        ``temp`` (> 1 softens the learned weights: less switching, less jitter)."""
+        s = ((x[:, self.cols] - self.mu) / self.sd) @ self.beta
+        return s if self.objective == "ridge" else s / self.temp
+
+
+class Learned(Olng):
+    """Olng's select loop (F2 defaults) with a learned or horizon scorer.
+
+    Options beyond Olng's:
+        scorer: "learned" | "horizon" | "kernel" (F2 itself, through this loop).
+        horizon: frames of the straight-back cost; horizon_mix gamma: the
+            "horizon" scorer's cost (1 - gamma) c + gamma c_H.
+        objective, lam, features (comma-separated names), temp: the model.
+        train_every: every n-th clip of each held-out performer is run for training
+            (frame_every: every n-th frame of it recorded).
+        train_protocol: "lopo" | "loto" | "same" (the fold's): how the training
+            clips are searched inside the database (see training_records).
+    """
+
+    def __init__(
+        self,
+        scorer="learned",
+        horizon=24,
+        horizon_mix=0.5,
+        objective="blend",
+        lam=1e-3,
+        features=None,
+        temp=1.0,
+        train_every=2,
+        frame_every=2,
+        train_protocol="same",
+        **options,
+    ):
+        opts = dict(F2)
+        opts.update(options)
+        super().__init__(**opts)
+        self.scorer, self.horizon, self.horizon_mix = scorer, int(horizon), float(horizon_mix)
+        self.objective, self.lam, self.temp = objective, float(lam), float(temp)
+        if isinstance(features, str):
+            features = [features]
+        self.feature_names = tuple(features) if features else FEATURES
+        self.train_every, self.frame_every = int(train_every), int(frame_every)
+        self.train_protocol = train_protocol
+        self.model: Model | None = None
+        self.models: dict[tuple, Model] = {}  # per (protocol, fold, test performer)
+
+    # -- helpers -----------------------------------------------------------------
+    def prepare_fold(self, fold) -> None:
+        super().prepare_fold(fold)
+        if "clip_start" not in fold.cache:
+            fold.cache["clip_start"] = np.array([c.start for c in fold.db.clips])
+            fold.cache["performer"] = np.array([c.performer for c in fold.db.clips])
+        self.clip_start = fold.cache["clip_start"]
+        self.performer = fold.cache["performer"]
+        self.fold = fold
+
+    def _horizon_cost(self, q: np.ndarray, t: int, paths, frames: np.ndarray) -> np.ndarray:
+        """Mean distance over the last ``horizon`` frames between the query
+        features and the database frames straight back from each candidate
+        (the path's mean step per frame, clamped at its clip's start)."""
+        h = np.arange(min(self.horizon, t + 1))
+        steps = np.array(
+            [(p.nodes[-1] - p.nodes[0]) / (p.length - 1) if p.length > 1 else 1.0 for p in paths]
+        )
+        # a path across a reconstruction edge has no meaningful mean step
+        steps = np.clip(steps, 0.5, self.o["max_step"])
+        dbf = frames[:, None] - np.rint(steps[:, None] * h[None, :]).astype(np.int64)
+        dbf = np.maximum(dbf, self.clip_start[self.clip[frames]][:, None])
+        d = self.feats[dbf] - q[t - h][None, :, :]
+        return np.sqrt(np.einsum("phd,phd->ph", d, d)).mean(axis=1)
+
+    def candidate_features(self, q, t, paths, frames, costs, dist_of, prev_pos, prev_best) -> np.ndarray:
+        n = len(frames)
+        sig2 = float(self.o["sigma"]) ** 2
+        dc = costs - costs.min()
+        w0 = np.exp(-(dc**2) / sig2)
+        w0 /= w0.sum()
+        pos = self.jp[frames]
+        nj = pos.shape[1] / 3
+        cons = w0 @ pos
+        d_cons = np.sqrt(np.sum((pos - cons) ** 2, axis=1) / nj) * 100.0
+        d_prev = (
+            np.zeros(n) if prev_pos is None else np.sqrt(np.sum((pos - prev_pos) ** 2, axis=1) / nj) * 100.0
+        )
+        ms = self.o["max_step"]
+        if prev_best is None:
+            cont = np.zeros(n)
+        else:
+            step = frames - prev_best
+            cont = ((self.clip[frames] == self.clip[prev_best]) & (step >= 1) & (step <= ms)).astype(float)
+        hc = self._horizon_cost(q, t, paths, frames)
+        dh = hc - hc.min()
+        rank = np.arange(n, dtype=float)
+        lengths = np.array([p.length for p in paths], dtype=float) / self.o["window"]
+        nrec = np.array([p.n_reconstructed for p in paths], dtype=float)
+        nn = dist_of(frames)
+        nn = nn - nn.min()
+        cols = [
+            dc,
+            dc**2 / sig2,
+            rank / 64.0,
+            np.log1p(rank),
+            lengths,
+            nrec,
+            cont,
+            d_cons,
+            d_prev,
+            dh,
+            dh**2 / sig2,
+            nn,
+        ]
+        d = (self.feats[frames] - q[t]).reshape(n, -1, 3)
+        res = np.sqrt(np.einsum("pbc,pbc->pb", d, d))  # [P, blocks * sensors]
+        return np.concatenate([np.stack(cols, axis=1), res], axis=1)
+
+    # -- the loop ----------------------------------------------------------------
+    def loop(self, q, raw, idx, dist, truth_pos=None):
+        """Run the select loop over one stream. Returns the output rotations
+        and, when ``truth_pos`` [T, 3J] is given, the training records."""
+        self.graph.reset()
+        filt = self.make_filter()
+        t_n = q.shape[0]
+        out = np.empty((t_n,) + self.rot.shape[1:])
+        prev_pos, prev_best = None, None
+        recs = []
+        sig2 = float(self.o["sigma"]) ** 2
+        for t in range(t_n):
+            paths = self.graph.push(idx[t], dist[t], raw[t].astype(np.float32))
+            paths = paths[: self.o["blend"]]
+            frames = np.array([p.nodes[-1] for p in paths], dtype=np.int64)
+            costs = np.array([p.cost for p in paths])
+            lookup = dict(zip(idx[t].tolist(), dist[t].tolist()))
+            big = float(dist[t].max())
+
+            def dist_of(fr, lookup=lookup, big=big):
+                return np.array([lookup.get(int(f), big) for f in fr])
+
+            need_x = truth_pos is not None or self.scorer == "learned"
+            x = (
+                self.candidate_features(q, t, paths, frames, costs, dist_of, prev_pos, prev_best)
+                if need_x
+                else None
+            )
+            if self.scorer == "learned" and self.model is not None and truth_pos is None:
+                s = self.model.score(x)
+                w = np.exp(s - s.max())
+            elif self.scorer == "horizon":
+                hc = self._horizon_cost(q, t, paths, frames)
+                c = (1 - self.horizon_mix) * costs + self.horizon_mix * hc
+                w = np.exp(-((c - c.min()) ** 2) / sig2)
+            else:
+                w = np.exp(-((costs - costs.min()) ** 2) / sig2)
+            w = w / w.sum()
+            pos = self.jp[frames]
+            if truth_pos is not None and t % self.frame_every == 0:
+                y = truth_pos[t]
+                recs.append((x, pos @ pos.T, pos @ y, float(y @ y)))
+            prev_pos = w @ pos
+            prev_best = frames[int(np.argmax(w))]
+            pose = _blend_quaternions(self.rot[frames], w)
+            out[t] = filt(pose) if filt is not None else pose
+        return out, recs
+
+    # -- training inside the database -----------------------------------------------
+    def training_records(
+        self, fold, exclude_performer: str | None, protocol: str = "lopo"
+    ) -> dict[str, Records]:
+        """Records per held-out performer: every ``train_every``-th clip of
+        each performer of the database (other than ``exclude_performer``),
+        run against the rows of the remaining performers (``protocol``
+        "lopo") or against every row but the clip's own ("loto": leave one
+        take out inside the database, the test protocol's situation); never
+        against ``exclude_performer``'s rows."""
+        from sparsemocap import _core
+
+        db = fold.db
+        perf_rows = self.performer[self.clip]
+        performers = sorted(set(self.performer.tolist()) - {exclude_performer})
+        raw_all = db.features(list(self.sensors)).astype(np.float64)
+        out = {}
+        for held in performers:
+            rows = np.flatnonzero((perf_rows != held) & (perf_rows != exclude_performer))
+            tree = _core.KdTree(np.ascontiguousarray(self.feats[rows]))
+            clips = [i for i, c in enumerate(db.clips) if c.performer == held][:: self.train_every]
+            recs = []
+            for ci in clips:
+                c = db.clips[ci]
+                sl = slice(c.start, c.start + c.length)
+                q = np.asarray(self.feats[sl], dtype=np.float64)
+                if protocol == "loto":
+                    rows = np.flatnonzero((perf_rows != exclude_performer) & (self.clip != ci))
+                    tree = _core.KdTree(np.ascontiguousarray(self.feats[rows]))
+                idx, dist = tree.query(self.feats[sl], self.o["k"])
+                idx = rows[idx]
+                _, r = self.loop(q, raw_all[sl], idx, dist, truth_pos=self.jp[sl])
+                recs += r
+            out[held] = pack(recs, self.jp.shape[1] // 3)
+        return out
+
+    def model_for(self, fold, performer: str) -> Model:
+        """The scorer of a test performer, trained on the fold's database
+        without that performer's rows (cached per fold)."""
+        excl = performer if performer in set(self.performer.tolist()) else None
+        proto = fold.protocol if self.train_protocol == "same" else self.train_protocol
+        key = (
+            "records",
+            excl,
+            proto,
+            self.train_every,
+            self.frame_every,
+            tuple(sorted(self.o.items(), key=str).__repr__()),
+        )
+        if key not in fold.cache:
+            fold.cache[key] = self.training_records(fold, excl, proto)
+        model = Model(self.objective, self.lam, self.feature_names, self.temp)
+        info = model.fit(concat(list(fold.cache[key].values())), float(self.o["sigma"]))
+        print(
+            f"  scorer for {performer} (database without {excl}): {info} beta "
+            + " ".join(f"{f}={b:+.3f}" for f, b in zip(model.features, model.beta)),
+            flush=True,
+        )
+        return model
+
+    def run_take(self, fold, take, rows) -> dict:
+        raw, idx, dist = self.search(fold, take, rows)
+        q = np.asarray(self.features(raw, lambda x, fn: fn(x)), dtype=np.float64)
+        if self.scorer == "learned":
+            key = (fold.protocol, fold.name, take.performer)
+            if key not in self.models:
+                self.models[key] = self.model_for(fold, take.performer)
+            self.model = self.models[key]
+        out, _ = self.loop(q, raw, idx, dist)
+        return {"rotations": out, "hits": idx}
+
+
+def _math_check() -> None:
+    """Finite-difference check of blend_loss's gradient (run: python scorer.py)."""
+    rng = np.random.default_rng(0)
+    n, p, f, e = 5, 7, 4, 6
+    j = rng.normal(size=(n, p, e))
+    y = rng.normal(size=(n, e))
+    mask = np.ones((n, p), dtype=bool)
+    mask[0, 5:] = False
+    rec = Records(
+        rng.normal(size=(n, p, f)),
+        np.einsum("npe,nqe->npq", j, j),
+        np.einsum("npe,ne->np", j, y),
+        np.einsum("ne,ne->n", y, y),
+        e,
+        mask,
+    )
+    for obj in ("blend", "expected"):
+        b = rng.normal(size=f)
+        _, gr = blend_loss(b, rec, 0.01, obj)
+        num = np.array(
+            [
+                (
+                    blend_loss(b + 1e-6 * np.eye(f)[i], rec, 0.01, obj)[0]
+                    - blend_loss(b - 1e-6 * np.eye(f)[i], rec, 0.01, obj)[0]
+                )
+                / 2e-6
+                for i in range(f)
+            ]
+        )
+        assert np.allclose(gr, num, rtol=1e-4, atol=1e-6), (obj, gr, num)
+    print("gradient ok", math.pi > 3)
+
+
+CV_MODELS = {
+    "kernel features (dc, dc2)": dict(features=("dc", "dc2")),
+    "+ nn_dist": dict(features=("dc", "dc2", "nn_dist")),
+    "+ horizon": dict(features=("dc", "dc2", "dH", "dH2")),
+    "+ residuals": dict(features=("dc", "dc2", "nn_dist") + FEATURES[12:]),
+    "+ poses (d_cons, d_prev, cont)": dict(features=("dc", "dc2", "nn_dist", "d_cons", "d_prev", "cont")),
+    "all, blend, lam 1e-3": dict(),
+    "all, blend, lam 1e-2": dict(lam=1e-2),
+    "all, expected error": dict(objective="expected"),
+}
+
+
+def cross_validate(protocol: str = "lopo", train_every: int = 2) -> None:
+    """Inside each fold's database, train on one held-out performer's records
+    and validate on the other's (and the reverse): the blended pose's error
+    in the database's joint-position space, kernel blend against each model.
+    Records are cached as pickles next to the harness cache."""
+    import pickle
+    from pathlib import Path
+
+    import harness
+
+    for fold in harness.load_folds(protocol):
+        v = Learned(train_every=train_every)
+        v.prepare_fold(fold)
+        pkl = Path(harness.CACHE) / f"records-{fold.name}-{Path(fold.db.path).name}-e{train_every}.pkl"
+        if pkl.is_file():
+            with open(pkl, "rb") as fh:
+                recs = pickle.load(fh)
+        else:
+            recs = v.training_records(fold, fold.name if protocol == "lopo" else None)
+            with open(pkl, "wb") as fh:
+                pickle.dump(recs, fh)
+        for r in recs.values():
+            r.e = v.jp.shape[1] // 3  # joints (pickles of the first version held 3 J)
+        names = sorted(recs)
+        for label, opts in CV_MODELS.items():
+            cells = []
+            for a, b in ((names[0], names[1]), (names[1], names[0])):
+                m = Model(**opts)
+                info = m.fit(recs[a], float(v.o["sigma"]))
+                zb = Records(
+                    np.where(recs[b].mask[..., None], (recs[b].x[..., m.cols] - m.mu) / m.sd, 0.0),
+                    recs[b].gram,
+                    recs[b].g,
+                    recs[b].yy,
+                    recs[b].e,
+                    recs[b].mask,
+                )
+                beta0 = np.zeros(len(m.cols))
+                beta0[m.features.index("dc2")] = -m.sd[m.features.index("dc2")]
+                k = blend_loss(beta0, zb, 0.0, "blend")[0]
+                lv = blend_loss(m.beta, zb, 0.0, "blend")[0]
+                cells.append(
+                    f"{a}->{b}: train {info['kernel_cm']:.2f}->{info['learned_cm']:.2f}, "
+                    f"val {k:.2f}->{lv:.2f}"
+                )
+            print(f"{fold.name} | {label} | " + " | ".join(cells), flush=True)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:2] == ["cv"]:
+        cross_validate()
+    else:
+        _math_check()
