@@ -34,7 +34,6 @@ over ``horizon`` frames (the path costs over a longer horizon than w).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,32 +121,76 @@ def softmax_masked(s: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return w / w.sum(axis=-1, keepdims=True)
 
 
-def blend_loss(beta: np.ndarray, rec: Records, lam: float, objective: str) -> tuple[float, np.ndarray]:
-    """Mean over frames of the blended pose's RMS error (cm) and its gradient in beta."""
-    s = rec.x @ beta
+def blend_loss_s(s: np.ndarray, rec: Records, objective: str) -> tuple[float, np.ndarray]:
+    """Mean over frames of the blended pose's RMS error (cm) for log-weights
+    ``s`` [N, P], and its gradient in ``s``."""
     p = softmax_masked(s, rec.mask)
-    if objective == "blend":
+    if objective in ("blend", "mlp"):
         gp = np.einsum("nij,nj->ni", rec.gram, p)
         sq = np.einsum("ni,ni->n", p, gp) - 2 * np.einsum("ni,ni->n", p, rec.g) + rec.yy
         sq = np.maximum(sq, 1e-12)
-        rms = np.sqrt(sq / rec.e) * 100.0
+        loss_t = np.sqrt(sq / rec.e) * 100.0
         dl_dp = (2 * gp - 2 * rec.g) * (100.0 / (2 * np.sqrt(sq * rec.e)))[:, None]
-        loss_t = rms
     else:  # expected candidate error
         err = np.where(rec.mask, rec.candidate_err_cm(), 0.0)
         loss_t = np.einsum("ni,ni->n", p, err)
         dl_dp = err
     ds = p * (dl_dp - np.einsum("ni,ni->n", p, dl_dp)[:, None])
-    n = s.shape[0]
-    grad = np.einsum("ni,nif->f", ds, rec.x) / n + 2 * lam * beta
-    return float(loss_t.mean() + lam * beta @ beta), grad
+    return float(loss_t.mean()), ds / s.shape[0]
+
+
+def blend_loss(beta: np.ndarray, rec: Records, lam: float, objective: str) -> tuple[float, np.ndarray]:
+    """Loss of the linear scorer s = X beta (+ lam |beta|^2) and its gradient in beta."""
+    loss, ds = blend_loss_s(rec.x @ beta, rec, objective)
+    grad = np.einsum("ni,nif->f", ds, rec.x) + 2 * lam * beta
+    return loss + lam * float(beta @ beta), grad
+
+
+def mlp_unpack(theta: np.ndarray, f: int, h: int):
+    """(beta [F], W [H, F], b [H], v [H]) from the flat parameter vector."""
+    beta, rest = theta[:f], theta[f:]
+    w = rest[: h * f].reshape(h, f)
+    b = rest[h * f : h * f + h]
+    v = rest[h * f + h :]
+    return beta, w, b, v
+
+
+def mlp_scores(theta: np.ndarray, z: np.ndarray, h: int):
+    """Scores s = z beta + v . tanh(W z + b) of a linear model with one hidden layer."""
+    beta, w, b, v = mlp_unpack(theta, z.shape[-1], h)
+    hid = np.tanh(z @ w.T + b)
+    return z @ beta + hid @ v, hid
+
+
+def mlp_loss(theta: np.ndarray, rec: Records, lam: float, h: int) -> tuple[float, np.ndarray]:
+    """Blend loss of the one-hidden-layer scorer; ridge lam on the hidden layer's weights."""
+    z = rec.x
+    beta, w, b, v = mlp_unpack(theta, z.shape[-1], h)
+    s, hid = mlp_scores(theta, z, h)
+    loss, ds = blend_loss_s(s, rec, "mlp")
+    dbeta = np.einsum("np,npf->f", ds, z)
+    dv = np.einsum("np,nph->h", ds, hid)
+    da = ds[..., None] * v * (1 - hid**2)
+    dw = np.einsum("nph,npf->hf", da, z) + 2 * lam * w
+    db = da.sum(axis=(0, 1))
+    dv = dv + 2 * lam * v
+    reg = lam * (float(np.sum(w * w)) + float(v @ v))
+    return loss + reg, np.concatenate([dbeta, dw.ravel(), db, dv])
 
 
 class Model:
     """Standardisation and weights of a learned scorer."""
 
-    def __init__(self, objective: str = "blend", lam: float = 1e-3, features=FEATURES, temp: float = 1.0):
+    def __init__(
+        self,
+        objective: str = "blend",
+        lam: float = 1e-3,
+        features=FEATURES,
+        temp: float = 1.0,
+        hidden: int = 16,
+    ):
         self.objective, self.lam, self.features, self.temp = objective, lam, tuple(features), temp
+        self.hidden = hidden
         self.cols = [FEATURES.index(f) for f in self.features]
 
     def fit(self, rec: Records, sigma: float) -> dict:
@@ -170,18 +213,41 @@ class Model:
             self.beta = -coef / self.temp
         else:
             res = minimize(
-                blend_loss, beta0, args=(zrec, self.lam, self.objective), jac=True, method="L-BFGS-B"
+                blend_loss,
+                beta0,
+                args=(zrec, self.lam, "blend" if self.objective == "mlp" else self.objective),
+                jac=True,
+                method="L-BFGS-B",
             )
             self.beta = res.x
         before = blend_loss(beta0, zrec, 0.0, "blend")[0]
         after = blend_loss(self.beta, zrec, 0.0, "blend")[0]
+        self.theta = None
+        if self.objective == "mlp":
+            # start at the linear solution, a small random hidden layer (seeded), v = 0
+            rng = np.random.default_rng(0)
+            f, h = len(self.cols), self.hidden
+            theta0 = np.concatenate([self.beta, 0.3 * rng.normal(size=h * f), np.zeros(h), np.zeros(h)])
+            res = minimize(
+                mlp_loss,
+                theta0,
+                args=(zrec, self.lam, h),
+                jac=True,
+                method="L-BFGS-B",
+                options={"maxiter": 300},
+            )
+            self.theta = res.x
+            after = mlp_loss(self.theta, zrec, 0.0, h)[0]
         oracle = float(np.where(rec.mask, rec.candidate_err_cm(), np.inf).min(axis=1).mean())
         return {"kernel_cm": before, "learned_cm": after, "best_candidate_cm": oracle, "frames": len(rec.yy)}
 
     def score(self, x: np.ndarray) -> np.ndarray:
         """Log-weights of the candidates; for the blend objectives divided by
         ``temp`` (> 1 softens the learned weights: less switching, less jitter)."""
-        s = ((x[:, self.cols] - self.mu) / self.sd) @ self.beta
+        z = (x[..., self.cols] - self.mu) / self.sd
+        if self.theta is not None:
+            return mlp_scores(self.theta, z, self.hidden)[0] / self.temp
+        s = z @ self.beta
         return s if self.objective == "ridge" else s / self.temp
 
 
@@ -192,11 +258,15 @@ class Learned(Olng):
         scorer: "learned" | "horizon" | "kernel" (F2 itself, through this loop).
         horizon: frames of the straight-back cost; horizon_mix gamma: the
             "horizon" scorer's cost (1 - gamma) c + gamma c_H.
-        objective, lam, features (comma-separated names), temp: the model.
+        objective ("blend" | "expected" | "ridge" | "mlp": one hidden tanh layer
+            of ``hidden`` units beside the linear term), lam, features
+            (comma-separated names), temp: the model.
         train_every: every n-th clip of each held-out performer is run for training
             (frame_every: every n-th frame of it recorded).
         train_protocol: "lopo" | "loto" | "same" (the fold's): how the training
             clips are searched inside the database (see training_records).
+        track_paths: also report best_of_paths_cm, the best of the blended
+            paths' newest nodes per frame (mean over takes).
     """
 
     def __init__(
@@ -208,21 +278,24 @@ class Learned(Olng):
         lam=1e-3,
         features=None,
         temp=1.0,
+        hidden=16,
         train_every=2,
         frame_every=2,
         train_protocol="same",
+        track_paths=False,
         **options,
     ):
         opts = dict(F2)
         opts.update(options)
         super().__init__(**opts)
         self.scorer, self.horizon, self.horizon_mix = scorer, int(horizon), float(horizon_mix)
-        self.objective, self.lam, self.temp = objective, float(lam), float(temp)
+        self.objective, self.lam, self.temp, self.hidden = objective, float(lam), float(temp), int(hidden)
         if isinstance(features, str):
             features = [features]
         self.feature_names = tuple(features) if features else FEATURES
         self.train_every, self.frame_every = int(train_every), int(frame_every)
         self.train_protocol = train_protocol
+        self.track_paths = bool(track_paths)
         self.model: Model | None = None
         self.models: dict[tuple, Model] = {}  # per (protocol, fold, test performer)
 
@@ -305,6 +378,8 @@ class Learned(Olng):
         out = np.empty((t_n,) + self.rot.shape[1:])
         prev_pos, prev_best = None, None
         recs = []
+        if self.track_paths:
+            self.path_frames = np.empty((t_n, int(self.o["blend"])), dtype=np.int64)
         sig2 = float(self.o["sigma"]) ** 2
         for t in range(t_n):
             paths = self.graph.push(idx[t], dist[t], raw[t].astype(np.float32))
@@ -339,6 +414,9 @@ class Learned(Olng):
                 recs.append((x, pos @ pos.T, pos @ y, float(y @ y)))
             prev_pos = w @ pos
             prev_best = frames[int(np.argmax(w))]
+            if self.track_paths:
+                self.path_frames[t] = frames[0]
+                self.path_frames[t, : len(frames)] = frames
             pose = _blend_quaternions(self.rot[frames], w)
             out[t] = filt(pose) if filt is not None else pose
         return out, recs
@@ -394,7 +472,7 @@ class Learned(Olng):
         )
         if key not in fold.cache:
             fold.cache[key] = self.training_records(fold, excl, proto)
-        model = Model(self.objective, self.lam, self.feature_names, self.temp)
+        model = Model(self.objective, self.lam, self.feature_names, self.temp, self.hidden)
         info = model.fit(concat(list(fold.cache[key].values())), float(self.o["sigma"]))
         print(
             f"  scorer for {performer} (database without {excl}): {info} beta "
@@ -412,7 +490,15 @@ class Learned(Olng):
                 self.models[key] = self.model_for(fold, take.performer)
             self.model = self.models[key]
         out, _ = self.loop(q, raw, idx, dist)
-        return {"rotations": out, "hits": idx}
+        res = {"rotations": out, "hits": idx}
+        if self.track_paths:
+            from harness import best_of_k_cm
+
+            # per frame the closest to the truth of the blended paths' newest
+            # nodes: what any reweighting of the blend could reach at best
+            # (mean over the take's frames; the harness averages over takes)
+            res["extra"] = {"best_of_paths_cm": float(best_of_k_cm(fold, take, self.path_frames).mean())}
+        return res
 
 
 def _math_check() -> None:
@@ -445,7 +531,22 @@ def _math_check() -> None:
             ]
         )
         assert np.allclose(gr, num, rtol=1e-4, atol=1e-6), (obj, gr, num)
-    print("gradient ok", math.pi > 3)
+    h = 3
+    theta = rng.normal(size=f + h * f + 2 * h)
+    _, gr = mlp_loss(theta, rec, 0.01, h)
+    eye = np.eye(theta.size)
+    num = np.array(
+        [
+            (
+                mlp_loss(theta + 1e-6 * eye[i], rec, 0.01, h)[0]
+                - mlp_loss(theta - 1e-6 * eye[i], rec, 0.01, h)[0]
+            )
+            / 2e-6
+            for i in range(theta.size)
+        ]
+    )
+    assert np.allclose(gr, num, rtol=1e-4, atol=1e-6), ("mlp", gr, num)
+    print("gradients ok")
 
 
 CV_MODELS = {
@@ -457,6 +558,8 @@ CV_MODELS = {
     "all, blend, lam 1e-3": dict(),
     "all, blend, lam 1e-2": dict(lam=1e-2),
     "all, expected error": dict(objective="expected"),
+    "all, MLP 16 hidden, lam 1e-2": dict(objective="mlp", lam=1e-2),
+    "all, MLP 16 hidden, lam 1e-1": dict(objective="mlp", lam=1e-1),
 }
 
 
@@ -500,7 +603,7 @@ def cross_validate(protocol: str = "lopo", train_every: int = 2) -> None:
                 beta0 = np.zeros(len(m.cols))
                 beta0[m.features.index("dc2")] = -m.sd[m.features.index("dc2")]
                 k = blend_loss(beta0, zb, 0.0, "blend")[0]
-                lv = blend_loss(m.beta, zb, 0.0, "blend")[0]
+                lv = blend_loss_s(m.score(recs[b].x) * m.temp, zb, "blend")[0]
                 cells.append(
                     f"{a}->{b}: train {info['kernel_cm']:.2f}->{info['learned_cm']:.2f}, "
                     f"val {k:.2f}->{lv:.2f}"
