@@ -255,7 +255,9 @@ class Learned(Olng):
     """Olng's select loop (F2 defaults) with a learned or horizon scorer.
 
     Options beyond Olng's:
-        scorer: "learned" | "horizon" | "kernel" (F2 itself, through this loop).
+        scorer: "learned" | "horizon" | "kernel" (F2 itself, through this loop) |
+            "modeseek" (the kernel weights restricted to the top candidate's pose
+            mode, mode_bandwidth cm, mode_iters mean-shift steps).
         horizon: frames of the straight-back cost; horizon_mix gamma: the
             "horizon" scorer's cost (1 - gamma) c + gamma c_H.
         objective ("blend" | "expected" | "ridge" | "mlp": one hidden tanh layer
@@ -283,6 +285,8 @@ class Learned(Olng):
         frame_every=2,
         train_protocol="same",
         track_paths=False,
+        mode_bandwidth=15.0,
+        mode_iters=3,
         **options,
     ):
         opts = dict(F2)
@@ -296,6 +300,7 @@ class Learned(Olng):
         self.train_every, self.frame_every = int(train_every), int(frame_every)
         self.train_protocol = train_protocol
         self.track_paths = bool(track_paths)
+        self.mode_bandwidth, self.mode_iters = float(mode_bandwidth), int(mode_iters)
         self.model: Model | None = None
         self.models: dict[tuple, Model] = {}  # per (protocol, fold, test performer)
 
@@ -368,6 +373,21 @@ class Learned(Olng):
         res = np.sqrt(np.einsum("pbc,pbc->pb", d, d))  # [P, blocks * sensors]
         return np.concatenate([np.stack(cols, axis=1), res], axis=1)
 
+    def _mode_seek(self, pos: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Kernel weights restricted to the mode of the candidates' poses that
+        holds the best-weighted one: mean-shift in joint-position space
+        (Gaussian of bandwidth ``mode_bandwidth`` cm RMS per joint) started
+        at the top candidate, the final weights w_i exp(-d_i^2 / h^2)."""
+        nj = pos.shape[1] / 3
+        centre = pos[int(np.argmax(w))]
+        h2 = (self.mode_bandwidth / 100.0) ** 2
+        for _ in range(self.mode_iters):
+            d2 = np.sum((pos - centre) ** 2, axis=1) / nj
+            wm = w * np.exp(-d2 / h2)
+            wm /= wm.sum()
+            centre = wm @ pos
+        return wm
+
     # -- the loop ----------------------------------------------------------------
     def loop(self, q, raw, idx, dist, truth_pos=None):
         """Run the select loop over one stream. Returns the output rotations
@@ -409,6 +429,8 @@ class Learned(Olng):
                 w = np.exp(-((costs - costs.min()) ** 2) / sig2)
             w = w / w.sum()
             pos = self.jp[frames]
+            if self.scorer == "modeseek":
+                w = self._mode_seek(pos, w)
             if truth_pos is not None and t % self.frame_every == 0:
                 y = truth_pos[t]
                 recs.append((x, pos @ pos.T, pos @ y, float(y @ y)))
