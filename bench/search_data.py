@@ -11,6 +11,15 @@ bow, dance-short, kick). Build the database with that labels file and both
         --exclude-performer heldout-in --exclude-performer heldout-out
 
     python bench/search_data.py DB_DIR OUT_PREFIX   # raw .f32 files for bench/cpp/knn_profile
+
+Two feature spaces: the raw readings ``[T, 3S]`` (D = 12 for 4 sensors), and
+the space the Reconstructor's tree actually searches (``search_space``): the
+readings followed by their causal low-passes (``ReconstructorConfig``'s
+``feature_lowpass``, D = 36 for 4 sensors with the defaults), every column
+scaled by the square root of its weight (sensor weight, times
+``lowpass_weight`` for a low-passed block), exactly as ``KdTree`` folds the
+weights in. Unweighted Euclidean search over those rows is the
+Reconstructor's search, so every library can be given them as they are.
 """
 
 from __future__ import annotations
@@ -70,6 +79,62 @@ def heldout_queries(group: str, sensors: list[str], fps: float, limit: int | Non
     return out
 
 
+def default_sensor_weight(sensor: str) -> float:
+    """The Reconstructor's k-NN weight of a sensor when none is given (reconstructor.cpp)."""
+    return 2.0 if sensor in ("lankle", "rankle") else 1.0
+
+
+def lowpass(raw: np.ndarray, starts: np.ndarray, gains: list[float]) -> np.ndarray:
+    """``[T, D * (1 + G)]`` float32: the readings, then one causal low-pass per gain,
+    restarted at every row where ``starts`` is true; the arithmetic of
+    cpp/src/feature_filter.cpp (double state, s += a (x - s)), so the rows equal
+    the C++ features bit for bit."""
+    x = np.asarray(raw, np.float64)
+    out = [np.asarray(raw, np.float32)]
+    for a in gains:
+        y = np.empty_like(x)
+        s = x[0].copy()
+        for t in range(len(x)):
+            s = x[t].copy() if starts[t] else s + a * (x[t] - s)
+            y[t] = s
+        out.append(y.astype(np.float32))
+    return np.ascontiguousarray(np.concatenate(out, axis=1))
+
+
+def search_scale(sensors: list[str], n_gains: int, lowpass_weight: float) -> np.ndarray:
+    """Per-column float32 sqrt(weight) of the search space (KdTree's scale)."""
+    w = [default_sensor_weight(s) for s in sensors for _ in range(3)]
+    per_col = np.array(w + [x * lowpass_weight for _ in range(n_gains) for x in w], np.float32)
+    return np.sqrt(per_col).astype(np.float32)
+
+
+def search_space(features: np.ndarray, starts: np.ndarray, sensors: list[str]) -> np.ndarray:
+    """Rows of the Reconstructor's default search space from raw readings ``[T, 3S]``."""
+    from sparsemocap import _core
+
+    cfg = _core.ReconstructorConfig()
+    gains = list(cfg.feature_lowpass)
+    rows = lowpass(features, starts, gains)
+    return np.ascontiguousarray(
+        rows * search_scale(sensors, len(gains), cfg.lowpass_weight)[None, :], np.float32
+    )
+
+
+def database_search_space(db, sensors: list[str]) -> np.ndarray:
+    """The database's rows in the Reconstructor's search space (filters restart per clip)."""
+    clip = np.asarray(db.clip_index)
+    starts = np.ones(len(clip), bool)
+    starts[1:] = clip[1:] != clip[:-1]
+    return search_space(np.asarray(db.features(sensors), np.float32), starts, sensors)
+
+
+def take_search_space(take: np.ndarray, sensors: list[str]) -> np.ndarray:
+    """A query stream in the search space: its filters start at its first frame, as a stream's do."""
+    starts = np.zeros(len(take), bool)
+    starts[0] = True
+    return search_space(take, starts, sensors)
+
+
 def write_f32(path: str | Path, rows: np.ndarray) -> None:
     """Raw matrix file for bench/cpp/knn_profile: uint64 n, uint64 dim, float32 rows."""
     rows = np.ascontiguousarray(rows, np.float32)
@@ -84,9 +149,14 @@ def main(argv: list[str]) -> None:
     db_dir, prefix = argv[1], argv[2]
     db = _core.Database(db_dir)
     write_f32(f"{prefix}-rows4.f32", db.features(SENSORS4))
+    write_f32(f"{prefix}-feat4.f32", database_search_space(db, SENSORS4))
     for group in ("heldout-in", "heldout-out"):
-        q = np.concatenate(heldout_queries(group, SENSORS4, db.fps))
+        takes = heldout_queries(group, SENSORS4, db.fps)
+        q = np.concatenate(takes)
         write_f32(f"{prefix}-{group}4.f32", q)
+        write_f32(
+            f"{prefix}-{group}-feat4.f32", np.concatenate([take_search_space(t, SENSORS4) for t in takes])
+        )
         print(f"{group}: {len(q)} query frames")
 
 

@@ -1,14 +1,22 @@
 // Profiling driver for sparsemocap::KdTree, for callgrind instruction counts
 // and quick native timings of one query at a time, as the online step does.
 //
-//   knn_profile ROWS.f32 QUERIES.f32 K MODE [LEAF_SIZE] [REPEAT]
+//   knn_profile ROWS.f32 QUERIES.f32 K MODE [LEAF_SIZE] [REPEAT] [ROTATION]
 //
 // ROWS/QUERIES: raw files written by bench/search_data.py (uint64 n, uint64
 // dim, then n*dim float32). MODE: "plain" (KdTree::query per frame), "warm"
-// (KnnSession, seeded with the previous frame's hits) or "batch".
+// (KnnSession, seeded with the previous frame's hits) or "batch". ROTATION:
+// "auto" (default), "on" or "off" (KdTree::Rotation). The rows are searched
+// unweighted: give rows already in the search space (search_data.py's
+// *-feat4.f32 files are the Reconstructor's weighted features).
 // Under callgrind, count only the searches:
 //   valgrind --tool=callgrind --collect-atstart=no --toggle-collect='run_queries*'
 //     (continued)  ./knn_profile rows.f32 queries.f32 256 plain
+// Built with -DKNN_PROFILE_CALLGRIND (needs valgrind/callgrind.h), the
+// instrumentation is switched on only around the queries, so under
+// `valgrind --tool=callgrind --instr-atstart=no` the tree build runs several
+// times faster (the counts are the same).
+#include <algorithm>
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
@@ -19,6 +27,13 @@
 #include <vector>
 
 #include "sparsemocap/knn.hpp"
+
+#ifdef KNN_PROFILE_CALLGRIND
+#include <valgrind/callgrind.h>
+#else
+#define CALLGRIND_START_INSTRUMENTATION
+#define CALLGRIND_STOP_INSTRUMENTATION
+#endif
 
 namespace {
 
@@ -67,7 +82,8 @@ __attribute__((noinline)) std::uint64_t run_queries(const sparsemocap::KdTree& t
 
 int main(int argc, char** argv) {
   if (argc < 5) {
-    std::fprintf(stderr, "usage: %s ROWS.f32 QUERIES.f32 K plain|warm|batch [LEAF_SIZE] [REPEAT]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s ROWS.f32 QUERIES.f32 K plain|warm|batch [LEAF_SIZE] [REPEAT] [auto|on|off]\n",
+                 argv[0]);
     return 2;
   }
   const Matrix rows = load(argv[1]);
@@ -77,21 +93,30 @@ int main(int argc, char** argv) {
   const std::size_t leaf = argc > 5 ? static_cast<std::size_t>(std::atoll(argv[5]))
                                     : sparsemocap::KdTree::kDefaultLeafSize;
   const int repeat = argc > 6 ? std::atoi(argv[6]) : 1;
+  const std::string rot = argc > 7 ? argv[7] : "auto";
+  using Rotation = sparsemocap::KdTree::Rotation;
+  if (rot != "auto" && rot != "on" && rot != "off") {
+    std::fprintf(stderr, "ROTATION must be auto, on or off, got %s\n", rot.c_str());
+    return 2;
+  }
+  const Rotation rotation = rot == "on" ? Rotation::kOn : rot == "off" ? Rotation::kOff : Rotation::kAuto;
   const auto t0 = std::chrono::steady_clock::now();
-  const sparsemocap::KdTree tree(rows.values.data(), rows.n, rows.dim, {}, leaf);
+  const sparsemocap::KdTree tree(rows.values.data(), rows.n, rows.dim, {}, leaf, rotation);
   const auto t1 = std::chrono::steady_clock::now();
   std::uint64_t sum = 0;
   double best = 1e30;
   for (int r = 0; r < repeat; ++r) {
     const auto a = std::chrono::steady_clock::now();
+    CALLGRIND_START_INSTRUMENTATION;
     sum = run_queries(tree, queries, k, mode);
+    CALLGRIND_STOP_INSTRUMENTATION;
     const auto b = std::chrono::steady_clock::now();
     best = std::min(best, std::chrono::duration<double>(b - a).count());
   }
-  std::printf("rows %llu dim %llu queries %llu k %zu mode %s leaf %zu: build %.1f ms, %.1f us/query, "
+  std::printf("rows %llu dim %llu queries %llu k %zu mode %s leaf %zu rotated %d: build %.1f ms, %.1f us/query, "
               "checksum %016llx\n",
               static_cast<unsigned long long>(rows.n), static_cast<unsigned long long>(rows.dim),
-              static_cast<unsigned long long>(queries.n), k, mode.c_str(), leaf,
+              static_cast<unsigned long long>(queries.n), k, mode.c_str(), leaf, tree.rotated() ? 1 : 0,
               1e3 * std::chrono::duration<double>(t1 - t0).count(), 1e6 * best / static_cast<double>(queries.n),
               static_cast<unsigned long long>(sum));
   return 0;

@@ -169,12 +169,20 @@ inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) {
   for (std::size_t c = 0; c < dim; ++c) out[c] = F4{q[c], q[c], q[c], q[c]};
 }
 
-/// Squared distance from a point to a box, both padded to whole registers
-/// (padding: box -inf..+inf, so it adds 0). A lower bound for pruning only.
-inline float box_distance(const float* q, const float* lo, const float* hi, std::size_t padded_dim) {
+inline bool any_lane(const I4& pass) {
+  std::uint64_t bits[2];
+  std::memcpy(bits, &pass, sizeof bits);
+  return (bits[0] | bits[1]) != 0;
+}
+
+/// Whether the squared distance from a point to a box, both padded to whole
+/// registers (padding: box -inf..+inf, so it adds 0), exceeds `limit`: a lower
+/// bound for pruning only. Stops as soon as the partial sum exceeds the limit
+/// (the sum of non-negative floats never decreases as terms are added).
+inline bool box_beyond(const float* q, const float* lo, const float* hi, std::size_t padded_dim, double limit) {
   F4 acc = {0, 0, 0, 0};
   const F4 zero = {0, 0, 0, 0};
-  for (std::size_t c = 0; c < padded_dim; c += 4) {
+  auto columns = [&](std::size_t c) {  // four columns
     F4 qc, l, h;
     std::memcpy(&qc, q + c, sizeof qc);
     std::memcpy(&l, lo + c, sizeof l);
@@ -184,16 +192,35 @@ inline float box_distance(const float* q, const float* lo, const float* hi, std:
     F4 gap = below > above ? below : above;
     gap = gap > zero ? gap : zero;
     acc += gap * gap;
+  };
+  auto beyond = [&] { return static_cast<double>((acc[0] + acc[1]) + (acc[2] + acc[3])) > limit; };
+  std::size_t c = 0;
+  for (; c + 8 < padded_dim; c += 8) {  // a test every 8 columns
+    columns(c);
+    columns(c + 4);
+    if (beyond()) return true;
   }
-  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
+  for (; c < padded_dim; c += 4) columns(c);
+  return beyond();
 }
 
-/// Distances into d2[0..kLanes); returns whether any is <= limit.
-template <std::size_t D>
+/// Columns summed between two tests of the early exit (measured:
+/// docs/performance.md; overridable for those measurements).
+#ifndef SPARSEMOCAP_KNN_STAGE
+#define SPARSEMOCAP_KNN_STAGE 8
+#endif
+constexpr std::size_t kStage = SPARSEMOCAP_KNN_STAGE;
+
+/// Squared distances of a block's rows into d2[0..kLanes); returns whether any
+/// is <= limit. With Exit, returns false as soon as no lane's partial sum is
+/// <= limit (d2 is then not written): partial sums of non-negative floats only
+/// grow, so no lane could pass later. The sums are the same floats either way.
+template <std::size_t D, bool Exit>
 inline bool block_distances(const float* block, const F4* qv, std::size_t dim, float limit, float* d2) {
   const std::size_t n = D ? D : dim;
   F4 a0 = {0, 0, 0, 0}, a1 = {0, 0, 0, 0};
-  for (std::size_t c = 0; c < n; ++c) {
+  const F4 lim = {limit, limit, limit, limit};
+  auto column = [&](std::size_t c) {
     F4 x0, x1;
     std::memcpy(&x0, block + c * kLanes, sizeof x0);
     std::memcpy(&x1, block + c * kLanes + 4, sizeof x1);
@@ -203,29 +230,37 @@ inline bool block_distances(const float* block, const F4* qv, std::size_t dim, f
     const F4 s1 = t1 * t1;
     a0 += s0;
     a1 += s1;
+  };
+  std::size_t c = 0;
+  if (Exit) {
+    // Whole stages, each followed by the test (unrolled: the loop and the
+    // test would otherwise cost as much as the arithmetic).
+    for (; c + kStage < n; c += kStage) {
+#pragma GCC unroll 16
+      for (std::size_t j = 0; j < kStage; ++j) column(c + j);
+      if (!any_lane((a0 <= lim) | (a1 <= lim))) return false;
+    }
   }
+#pragma GCC unroll 16
+  for (; c < n; ++c) column(c);
   std::memcpy(d2, &a0, sizeof a0);
   std::memcpy(d2 + 4, &a1, sizeof a1);
-  const F4 lim = {limit, limit, limit, limit};
-  const I4 pass = (a0 <= lim) | (a1 <= lim);
-  std::uint64_t bits[2];
-  std::memcpy(bits, &pass, sizeof bits);
-  return (bits[0] | bits[1]) != 0;
+  return any_lane((a0 <= lim) | (a1 <= lim));
 }
 #else
-inline float box_distance(const float* q, const float* lo, const float* hi, std::size_t padded_dim) {
+inline bool box_beyond(const float* q, const float* lo, const float* hi, std::size_t padded_dim, double limit) {
   float acc = 0.0f;
   for (std::size_t c = 0; c < padded_dim; ++c) {
     const float gap = std::max(0.0f, std::max(lo[c] - q[c], q[c] - hi[c]));
     acc += gap * gap;
   }
-  return acc;
+  return static_cast<double>(acc) > limit;
 }
 
 using QueryRegs = std::vector<float>;
 inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) { out.assign(q, q + dim); }
 
-template <std::size_t D>
+template <std::size_t D, bool Exit>
 inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2) {
   const std::size_t n = D ? D : dim;
   float acc[kLanes] = {};
@@ -252,6 +287,9 @@ struct SearchScratch {
   KeyHeap heap;
   std::vector<float> query;       // scaled query, zero-padded to padded_dim
   QueryRegs qregs;                // the scaled query, broadcast for the block kernel
+  std::vector<float> rquery;      // rotated trees: the rotated query, zero-padded
+  QueryRegs rqregs;               // rotated trees: the rotated query, broadcast
+  double rotation_error = 0.0;    // rotated trees: bound of the rotation's rounding (see Thresholds)
   std::vector<double> offsets;    // per-dimension squared distance to the current cell
   std::vector<RowIndex> seed_positions;  // seed rows (tree positions)
   std::vector<Key> seed_keys;     // keys of the seed rows
@@ -271,13 +309,32 @@ struct KdTree::Impl {
   std::vector<float> box_lo, box_hi;  // bounding box of all rows
   std::size_t padded_dim = 0;         // dim rounded up to a multiple of 4
   std::vector<float> leaf_box;        // per leaf: padded_dim lows, then padded_dim highs of its rows
+  // Rotation (knn.hpp): the tree's cells, boxes and the first pruning test of
+  // a block live in the search space, y = R (x - mean) rounded to float, R
+  // orthonormal (the principal axes, by decreasing variance); unrotated trees
+  // search the scaled rows themselves. Distances are always computed from
+  // `blocks`.
+  bool rotated = false;
+  std::vector<double> mean;      // [dim]
+  std::vector<double> rotation;  // [dim * dim], row p = axis p
+  double max_norm = 0.0;         // max over rows of |x - mean|
+  std::vector<float> rblocks;    // rotated rows in tree order, block layout
 
   float value(std::size_t pos, std::size_t c) const {
     return blocks[((pos / kLanes) * dim + c) * kLanes + pos % kLanes];
   }
+  const std::vector<float>& search_blocks() const { return rotated ? rblocks : blocks; }
+  float search_value(std::size_t pos, std::size_t c) const {
+    return search_blocks()[((pos / kLanes) * dim + c) * kLanes + pos % kLanes];
+  }
 
   void build(const std::vector<float>& rows);
+  void fit_rotation(const std::vector<float>& rows);
+  /// R (x - mean) rounded to float into out[0..dim); returns |x - mean|.
+  double rotate(const float* x, float* out) const;
   void prepare(const float* q, float* out, std::size_t query_row, bool batch) const;
+  /// The search-space query in s (rotated trees), from s.query.
+  void prepare_search_space(SearchScratch& s) const;
   void check_k(std::size_t k) const;
   void search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds,
               bool distinct_seeds = false) const;
@@ -354,19 +411,44 @@ struct Builder {
 /// next float up: `row` is a float at or above that square. `cell` bounds
 /// cells: a cell's computed lower bound may exceed a member row's computed
 /// squared distance by the rounding of both (relative (dim + 3) 2^-24 for the
-/// float sum, ~1e-15 for the double bound), covered by the factor.
+/// float sum, ~1e-15 for the double bound), covered by the factor `slack`.
+///
+/// Rotated trees. Cells and the first test of a block are in the search space
+/// y = R (x - mean). A row that can still enter has computed d2 <= row, so its
+/// exact (real) distance to the query is delta <= sqrt(row / (1 - gamma))
+/// (gamma bounds the relative rounding of d2). Rotation keeps exact distances;
+/// rounding the rotated coordinates to float moves each point by at most
+/// 2^-24 |x - mean| (plus double rounding, ~1e-13 relative), so the real
+/// distance between the rotated float points is at most delta + `error`, with
+/// error = 2^-22 (max row norm + query norm) + 2^-60 (4x margin; the last
+/// term covers subnormal squares). Blocks and cells farther than that in the
+/// search space (with the same rounding factors) hold no row that can enter.
 struct Thresholds {
-  float row = std::numeric_limits<float>::infinity();
-  double cell = std::numeric_limits<double>::infinity();
+  float row = std::numeric_limits<float>::infinity();     // original space, computed d2
+  float srow = std::numeric_limits<float>::infinity();    // search space, computed d2 of a block row
+  double cell = std::numeric_limits<double>::infinity();  // search space, cell lower bound
+  double slack = 1.0;   // 1 + gamma
+  double error = 0.0;   // rotated trees: the rotation's rounding bound (above)
+  bool rotated = false;
 
-  void update(Key kth, double slack) {
+  void update(Key kth) {
     const float kth_distance = key_distance(kth);
     if (!(kth_distance < std::numeric_limits<float>::infinity())) return;  // overflowed: keep +inf
     const double next = next_up(kth_distance);
     const double sq = next * next;
     const float sq_float = static_cast<float>(sq);
     row = sq_float < std::numeric_limits<float>::infinity() ? next_up(sq_float) : sq_float;
-    cell = sq * slack;
+    if (!rotated) {
+      srow = row;
+      cell = sq * slack;
+      return;
+    }
+    const double gamma = slack - 1.0;
+    const double reach = std::sqrt(static_cast<double>(row) / (1.0 - gamma)) + error;
+    const double reach_sq = reach * reach;
+    const float limit = static_cast<float>(reach_sq * slack);
+    srow = limit < std::numeric_limits<float>::infinity() ? next_up(limit) : limit;
+    cell = reach_sq * slack;
   }
 
  private:
@@ -380,9 +462,12 @@ class Searcher {
   /// `cap`: a key known to be >= the true k-th key (a warm start), or the
   /// largest key (none).
   Searcher(const KdTree::Impl& tree, SearchScratch& s, Key cap)
-      : t_(tree), s_(s), q_(s.query.data()), qv_(s.qregs.data()), off_(s.offsets.data()), cap_(cap),
-        slack_(1.0 + static_cast<double>(tree.dim + 8) * std::ldexp(1.0, -22)) {
-    if (cap_ != kNoCap) th_.update(cap_, slack_);
+      : t_(tree), s_(s), q_(tree.rotated ? s.rquery.data() : s.query.data()), qv_(s.qregs.data()),
+        sqv_(tree.rotated ? s.rqregs.data() : s.qregs.data()), off_(s.offsets.data()), cap_(cap) {
+    th_.slack = 1.0 + static_cast<double>(tree.dim + 8) * std::ldexp(1.0, -22);
+    th_.rotated = tree.rotated;
+    th_.error = s.rotation_error;
+    if (cap_ != kNoCap) th_.update(cap_);
   }
 
   void run() {
@@ -408,10 +493,10 @@ class Searcher {
     KeyHeap& heap = s_.heap;
     if (!heap.full()) {
       heap.push(key);
-      if (heap.full() && heap.top() < cap_) th_.update(heap.top(), slack_);
+      if (heap.full() && heap.top() < cap_) th_.update(heap.top());
     } else if (key < heap.top()) {
       heap.replace_top(key);
-      if (heap.top() < cap_) th_.update(heap.top(), slack_);
+      if (heap.top() < cap_) th_.update(heap.top());
     }
   }
 
@@ -420,12 +505,16 @@ class Searcher {
     // The leaf's bounding box is a much tighter bound than its cell on rows
     // that lie near a low-dimensional manifold.
     const float* lo = t_.leaf_box.data() + static_cast<std::size_t>(leaf.right) * 2 * t_.padded_dim;
-    if (static_cast<double>(box_distance(s_.query.data(), lo, lo + t_.padded_dim, t_.padded_dim)) > th_.cell) return;
+    if (box_beyond(q_, lo, lo + t_.padded_dim, t_.padded_dim, th_.cell)) return;
     float d2[kLanes];
     const std::size_t first_block = leaf.begin / kLanes;
     const std::size_t last_block = (leaf.end - 1) / kLanes;
+    const float* rblocks = t_.rblocks.data();
     for (std::size_t b = first_block; b <= last_block; ++b) {
-      if (!block_distances<D>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2)) continue;
+      // Rotated trees: a first test in the search space, where the leading
+      // columns carry most of the distance, so the early exit comes soon.
+      if (t_.rotated && !block_distances<D, true>(rblocks + b * dim * kLanes, sqv_, dim, th_.srow, d2)) continue;
+      if (!block_distances<D, true>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2)) continue;
       const std::size_t base = b * kLanes;
       const std::size_t j0 = std::max<std::size_t>(leaf.begin, base) - base;
       const std::size_t j1 = std::min<std::size_t>(leaf.end, base + kLanes) - base;
@@ -469,10 +558,10 @@ class Searcher {
   const KdTree::Impl& t_;
   SearchScratch& s_;
   const float* q_;
-  const QueryRegs::value_type* qv_;
+  const QueryRegs::value_type* qv_;   // the scaled query (distances)
+  const QueryRegs::value_type* sqv_;  // the search-space query (first test of a block)
   double* off_;
   Key cap_;
-  double slack_;
   Thresholds th_;
 };
 
@@ -491,7 +580,7 @@ Key seed_cap(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex
     for (std::size_t j = 0; j < m; ++j) {
       for (std::size_t c = 0; c < dim; ++c) s.seed_block[c * kLanes + j] = t.value(positions[i + j], c);
     }
-    block_distances<D>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2);
+    block_distances<D, false>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2);
     for (std::size_t j = 0; j < m; ++j) s.seed_keys.push_back(make_key(std::sqrt(d2[j]), t.row_of[positions[i + j]]));
   }
   std::vector<Key>& keys = s.seed_keys;
@@ -515,21 +604,158 @@ void search_dim(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIn
 
 // ---------------------------------------------------------------- Impl
 
+namespace {
+
+/// Eigenvectors of the symmetric matrix a [d * d] (destroyed), by cyclic
+/// Jacobi rotations: returns v with column j the eigenvector of eigenvalue
+/// a[j * d + j] (left on the diagonal of a).
+std::vector<double> jacobi_eigenvectors(std::vector<double>& a, std::size_t d) {
+  std::vector<double> v(d * d, 0.0);
+  for (std::size_t i = 0; i < d; ++i) v[i * d + i] = 1.0;
+  for (int sweep = 0; sweep < 100; ++sweep) {
+    double off = 0.0, diag = 0.0;
+    for (std::size_t i = 0; i < d; ++i) {
+      diag += a[i * d + i] * a[i * d + i];
+      for (std::size_t j = i + 1; j < d; ++j) off += a[i * d + j] * a[i * d + j];
+    }
+    if (off <= 1e-30 * diag || off == 0.0) break;
+    for (std::size_t p = 0; p < d; ++p) {
+      for (std::size_t q = p + 1; q < d; ++q) {
+        const double apq = a[p * d + q];
+        if (apq == 0.0) continue;
+        const double theta = (a[q * d + q] - a[p * d + p]) / (2.0 * apq);
+        const double t = (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+        const double c = 1.0 / std::sqrt(t * t + 1.0), sn = t * c;
+        for (std::size_t k = 0; k < d; ++k) {  // a <- J^T a J, columns then rows
+          const double akp = a[k * d + p], akq = a[k * d + q];
+          a[k * d + p] = c * akp - sn * akq;
+          a[k * d + q] = sn * akp + c * akq;
+        }
+        for (std::size_t k = 0; k < d; ++k) {
+          const double apk = a[p * d + k], aqk = a[q * d + k];
+          a[p * d + k] = c * apk - sn * aqk;
+          a[q * d + k] = sn * apk + c * aqk;
+        }
+        for (std::size_t k = 0; k < d; ++k) {
+          const double vkp = v[k * d + p], vkq = v[k * d + q];
+          v[k * d + p] = c * vkp - sn * vkq;
+          v[k * d + q] = sn * vkp + c * vkq;
+        }
+      }
+    }
+  }
+  return v;
+}
+
+}  // namespace
+
+// The principal axes of (a sample of) the rows. Any orthonormal R keeps the
+// search exact (Thresholds); the principal axes make it fast: cells split the
+// directions the rows actually spread in, and a block's first columns carry
+// most of its distance.
+void KdTree::Impl::fit_rotation(const std::vector<float>& rows) {
+  const std::size_t step = std::max<std::size_t>(1, n / 65536);
+  mean.assign(dim, 0.0);
+  std::size_t m = 0;
+  for (std::size_t r = 0; r < n; r += step, ++m)
+    for (std::size_t c = 0; c < dim; ++c) mean[c] += rows[r * dim + c];
+  for (double& v : mean) v /= static_cast<double>(m);
+  std::vector<double> cov(dim * dim, 0.0), x(dim);
+  for (std::size_t r = 0; r < n; r += step) {
+    for (std::size_t c = 0; c < dim; ++c) x[c] = rows[r * dim + c] - mean[c];
+    for (std::size_t i = 0; i < dim; ++i)
+      for (std::size_t j = i; j < dim; ++j) cov[i * dim + j] += x[i] * x[j];
+  }
+  for (std::size_t i = 0; i < dim; ++i)
+    for (std::size_t j = 0; j < i; ++j) cov[i * dim + j] = cov[j * dim + i];
+  const std::vector<double> v = jacobi_eigenvectors(cov, dim);
+  std::vector<std::size_t> axis(dim);
+  std::iota(axis.begin(), axis.end(), std::size_t{0});
+  std::stable_sort(axis.begin(), axis.end(),
+                   [&](std::size_t a, std::size_t b) { return cov[a * dim + a] > cov[b * dim + b]; });
+  rotation.assign(dim * dim, 0.0);
+  for (std::size_t p = 0; p < dim; ++p)
+    for (std::size_t c = 0; c < dim; ++c) rotation[p * dim + c] = v[c * dim + axis[p]];
+  // Re-orthonormalise (Gram-Schmidt, twice) so R is orthonormal to double
+  // rounding whatever the Jacobi iteration left.
+  bool degenerate = false;
+  for (int pass = 0; pass < 2 && !degenerate; ++pass) {
+    for (std::size_t p = 0; p < dim && !degenerate; ++p) {
+      double* rp = rotation.data() + p * dim;
+      for (std::size_t q = 0; q < p; ++q) {
+        const double* rq = rotation.data() + q * dim;
+        double dot = 0.0;
+        for (std::size_t c = 0; c < dim; ++c) dot += rp[c] * rq[c];
+        for (std::size_t c = 0; c < dim; ++c) rp[c] -= dot * rq[c];
+      }
+      double norm = 0.0;
+      for (std::size_t c = 0; c < dim; ++c) norm += rp[c] * rp[c];
+      norm = std::sqrt(norm);
+      degenerate = !(norm > 0.5);  // not for eigenvectors of a finite matrix; guarded all the same
+      if (!degenerate)
+        for (std::size_t c = 0; c < dim; ++c) rp[c] /= norm;
+    }
+  }
+  if (degenerate) {  // the identity is orthonormal too: still exact, only slower
+    std::fill(rotation.begin(), rotation.end(), 0.0);
+    for (std::size_t p = 0; p < dim; ++p) rotation[p * dim + p] = 1.0;
+  }
+}
+
+double KdTree::Impl::rotate(const float* x, float* out) const {
+  thread_local std::vector<double> d;
+  d.resize(dim);
+  double norm = 0.0;
+  for (std::size_t c = 0; c < dim; ++c) {
+    d[c] = static_cast<double>(x[c]) - mean[c];
+    norm += d[c] * d[c];
+  }
+  for (std::size_t p = 0; p < dim; ++p) {
+    const double* rp = rotation.data() + p * dim;
+    double y = 0.0;
+    for (std::size_t c = 0; c < dim; ++c) y += rp[c] * d[c];
+    out[p] = static_cast<float>(y);
+  }
+  return std::sqrt(norm);
+}
+
+void KdTree::Impl::prepare_search_space(SearchScratch& s) const {
+  if (!rotated) return;
+  s.rquery.assign(padded_dim, 0.0f);
+  const double norm = rotate(s.query.data(), s.rquery.data());
+  s.rotation_error = std::ldexp(max_norm + norm, -22) + std::ldexp(1.0, -60);
+  broadcast_query(s.rquery.data(), dim, s.rqregs);
+}
+
 void KdTree::Impl::build(const std::vector<float>& rows) {
+  // The search space: the rows themselves, or their rotation.
+  std::vector<float> rotated_rows;
+  if (rotated) {
+    fit_rotation(rows);
+    rotated_rows.resize(n * dim);
+    max_norm = 0.0;
+    for (std::size_t r = 0; r < n; ++r)
+      max_norm = std::max(max_norm, rotate(rows.data() + r * dim, rotated_rows.data() + r * dim));
+  }
+  const std::vector<float>& space = rotated ? rotated_rows : rows;
+
   std::vector<RowIndex> order(n);
   std::iota(order.begin(), order.end(), RowIndex{0});
   nodes.clear();
   nodes.reserve(2 * (n / std::max<std::size_t>(1, leaf_size / 2) + 1));
-  Builder{rows, dim, leaf_size, order, nodes}.make(0, n);
+  Builder{space, dim, leaf_size, order, nodes}.make(0, n);
 
   const std::size_t n_blocks = (n + kLanes - 1) / kLanes;
   blocks.assign(n_blocks * dim * kLanes, 0.0f);
+  if (rotated) rblocks.assign(n_blocks * dim * kLanes, 0.0f);
   position.resize(n);
   for (std::size_t pos = 0; pos < n; ++pos) {
     const RowIndex r = order[pos];
     position[r] = static_cast<RowIndex>(pos);
-    float* dst = blocks.data() + (pos / kLanes) * dim * kLanes + pos % kLanes;
-    for (std::size_t c = 0; c < dim; ++c) dst[c * kLanes] = rows[static_cast<std::size_t>(r) * dim + c];
+    const std::size_t at = (pos / kLanes) * dim * kLanes + pos % kLanes;
+    for (std::size_t c = 0; c < dim; ++c) blocks[at + c * kLanes] = rows[static_cast<std::size_t>(r) * dim + c];
+    if (rotated)
+      for (std::size_t c = 0; c < dim; ++c) rblocks[at + c * kLanes] = space[static_cast<std::size_t>(r) * dim + c];
   }
   row_of = std::move(order);
 
@@ -548,21 +774,21 @@ void KdTree::Impl::build(const std::vector<float>& rows) {
       lo[c] = -std::numeric_limits<float>::infinity();
       hi[c] = std::numeric_limits<float>::infinity();
     }
-    for (std::size_t c = 0; c < dim; ++c) lo[c] = hi[c] = value(node.begin, c);
+    for (std::size_t c = 0; c < dim; ++c) lo[c] = hi[c] = search_value(node.begin, c);
     for (std::size_t pos = node.begin + 1; pos < node.end; ++pos) {
       for (std::size_t c = 0; c < dim; ++c) {
-        lo[c] = std::min(lo[c], value(pos, c));
-        hi[c] = std::max(hi[c], value(pos, c));
+        lo[c] = std::min(lo[c], search_value(pos, c));
+        hi[c] = std::max(hi[c], search_value(pos, c));
       }
     }
   }
 
-  box_lo.assign(rows.begin(), rows.begin() + static_cast<std::ptrdiff_t>(dim));
+  box_lo.assign(space.begin(), space.begin() + static_cast<std::ptrdiff_t>(dim));
   box_hi = box_lo;
   for (std::size_t r = 1; r < n; ++r) {
     for (std::size_t c = 0; c < dim; ++c) {
-      box_lo[c] = std::min(box_lo[c], rows[r * dim + c]);
-      box_hi[c] = std::max(box_hi[c], rows[r * dim + c]);
+      box_lo[c] = std::min(box_lo[c], space[r * dim + c]);
+      box_hi[c] = std::max(box_hi[c], space[r * dim + c]);
     }
   }
 }
@@ -610,6 +836,7 @@ void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* s
     s.seed_positions.push_back(position[static_cast<std::size_t>(r)]);
   }
   broadcast_query(s.query.data(), dim, s.qregs);
+  prepare_search_space(s);
   const auto& sp = s.seed_positions;
   switch (dim) {
     case 3: search_dim<3>(*this, s, sp, k, distinct_seeds); break;
@@ -619,6 +846,11 @@ void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* s
     case 15: search_dim<15>(*this, s, sp, k, distinct_seeds); break;
     case 18: search_dim<18>(*this, s, sp, k, distinct_seeds); break;
     case 21: search_dim<21>(*this, s, sp, k, distinct_seeds); break;
+    case 24: search_dim<24>(*this, s, sp, k, distinct_seeds); break;
+    case 27: search_dim<27>(*this, s, sp, k, distinct_seeds); break;
+    case 36: search_dim<36>(*this, s, sp, k, distinct_seeds); break;
+    case 45: search_dim<45>(*this, s, sp, k, distinct_seeds); break;
+    case 54: search_dim<54>(*this, s, sp, k, distinct_seeds); break;
     default: search_dim<0>(*this, s, sp, k, distinct_seeds); break;
   }
 }
@@ -626,7 +858,7 @@ void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* s
 // ---------------------------------------------------------------- KdTree
 
 KdTree::KdTree(const float* data, std::size_t n, std::size_t dim, std::vector<float> weights,
-               std::size_t leaf_size)
+               std::size_t leaf_size, Rotation rotation)
     : impl_(std::make_unique<Impl>()) {
   if (n == 0) throw InvalidArgument("KdTree: the database is empty (0 rows)");
   if (dim == 0) throw InvalidArgument("KdTree: rows must have at least one column (dim = 0)");
@@ -669,6 +901,7 @@ KdTree::KdTree(const float* data, std::size_t n, std::size_t dim, std::vector<fl
   im.scale.resize(dim);
   for (std::size_t c = 0; c < dim; ++c) im.scale[c] = std::sqrt(im.weights[c]);
   im.leaf_size = leaf_size;
+  im.rotated = rotation == Rotation::kOn || (rotation == Rotation::kAuto && dim >= kAutoRotateMinDim);
 
   // The weights are folded into the rows once.
   std::vector<float> rows(n * dim);
@@ -697,6 +930,7 @@ KdTree& KdTree::operator=(KdTree&&) noexcept = default;
 std::size_t KdTree::size() const noexcept { return impl_ ? impl_->n : 0; }
 std::size_t KdTree::dim() const noexcept { return impl_ ? impl_->dim : 0; }
 std::size_t KdTree::leaf_size() const noexcept { return impl_ ? impl_->leaf_size : 0; }
+bool KdTree::rotated() const noexcept { return impl_ && impl_->rotated; }
 const std::vector<float>& KdTree::weights() const noexcept {
   static const std::vector<float> none;
   return impl_ ? impl_->weights : none;
@@ -714,7 +948,7 @@ void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out) const {
 
 void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
                    std::size_t n_seeds) const {
-  SearchScratch scratch;
+  thread_local SearchScratch scratch;  // reused: no allocation per query once warm
   query_with(q, k, out, seed_indices, n_seeds, false, scratch);
 }
 

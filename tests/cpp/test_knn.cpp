@@ -100,9 +100,20 @@ struct Case {
   bool duplicates;
 };
 
+void check_tree(const Case& c, const std::vector<float>& data, const KdTree& tree, std::uint32_t seed);
+
+// Every case is checked on an unrotated and a rotated tree (knn.hpp,
+// "Rotation"): both must equal the brute force bit for bit.
 void check_case(const Case& c, std::uint32_t seed, std::size_t leaf = KdTree::kDefaultLeafSize) {
   const auto data = c.duplicates ? rows_with_duplicates(c.n, c.dim, seed) : random_rows(c.n, c.dim, seed);
-  KdTree tree(data.data(), c.n, c.dim, c.weights, leaf);
+  for (const auto rotation : {KdTree::Rotation::kOff, KdTree::Rotation::kOn}) {
+    KdTree tree(data.data(), c.n, c.dim, c.weights, leaf, rotation);
+    ASSERT_EQ(tree.rotated(), rotation == KdTree::Rotation::kOn);
+    check_tree(c, data, tree, seed);
+  }
+}
+
+void check_tree(const Case& c, const std::vector<float>& data, const KdTree& tree, std::uint32_t seed) {
   ASSERT_EQ(tree.size(), c.n);
   ASSERT_EQ(tree.dim(), c.dim);
   // Queries: fresh random points, and database rows themselves (distance 0
@@ -116,7 +127,8 @@ void check_case(const Case& c, std::uint32_t seed, std::size_t leaf = KdTree::kD
   }
   for (std::size_t i = 0; i < m; ++i) {
     const float* q = queries.data() + i * c.dim;
-    const std::string where = "n=" + std::to_string(c.n) + " dim=" + std::to_string(c.dim) +
+    const std::string where = std::string(tree.rotated() ? "rotated " : "") + "n=" + std::to_string(c.n) +
+                              " dim=" + std::to_string(c.dim) +
                               " k=" + std::to_string(c.k) + " w=" + std::to_string(c.weights.size()) +
                               (c.duplicates ? " dup" : "") + " query " + std::to_string(i);
     expect_equal_hits(tree.query(q, c.k), brute_force(data, c.dim, c.weights, q, c.k), where);
@@ -163,7 +175,7 @@ void check_case(const Case& c, std::uint32_t seed, std::size_t leaf = KdTree::kD
 
 TEST(KdTree, EqualsBruteForceOnRandomData) {
   std::uint32_t seed = 1;
-  for (std::size_t dim : {3u, 6u, 9u, 12u, 15u, 18u, 21u}) {
+  for (std::size_t dim : {3u, 6u, 9u, 12u, 15u, 18u, 21u, 36u, 54u}) {
     for (std::size_t k : {1u, 16u, 256u}) {
       check_case({3000, dim, k, {}, false}, seed++);
     }
@@ -312,6 +324,73 @@ TEST(KdTree, RefusesBadInput) {
   // Every InvalidArgument is a sparsemocap::Error and a std::runtime_error.
   EXPECT_THROW(tree.query(q.data(), 1), sparsemocap::Error);
   EXPECT_THROW(tree.query(q.data(), 1), std::runtime_error);
+}
+
+// Features as the Reconstructor searches them: a smooth signal and two causal
+// low-passes of it (strongly correlated columns), far from the origin (so the
+// rotation's rounding, relative to the rows' norm, is large against the
+// neighbour distances), on a coarse grid (many exact ties), plus duplicates.
+std::vector<float> lowpass_rows(std::size_t n, std::size_t base_dim, float offset, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> step(0.0f, 1.0f);
+  const std::size_t dim = 3 * base_dim;
+  std::vector<float> v(n * dim);
+  std::vector<double> x(base_dim, 0.0), l1(base_dim, 0.0), l2(base_dim, 0.0);
+  for (std::size_t r = 0; r < n; ++r) {
+    if (r % 97 == 5) {  // an exact duplicate of an earlier row
+      std::copy_n(v.begin() + static_cast<std::ptrdiff_t>((r / 2) * dim), dim,
+                  v.begin() + static_cast<std::ptrdiff_t>(r * dim));
+      continue;
+    }
+    for (std::size_t i = 0; i < base_dim; ++i) {
+      x[i] = 0.9 * x[i] + step(rng);
+      l1[i] += 0.3 * (x[i] - l1[i]);
+      l2[i] += 0.1 * (x[i] - l2[i]);
+      const double cols[3] = {x[i], l1[i], l2[i]};
+      for (std::size_t g = 0; g < 3; ++g)
+        v[r * dim + g * base_dim + i] = offset + std::round(8.0f * static_cast<float>(cols[g])) / 8.0f;
+    }
+  }
+  return v;
+}
+
+TEST(KdTree, RotatedEqualsBruteForceOnCorrelatedFeatures) {
+  std::uint32_t seed = 900;
+  for (std::size_t base_dim : {1u, 4u, 12u, 18u}) {
+    for (float offset : {0.0f, 1000.0f}) {
+      const std::size_t n = 2500, dim = 3 * base_dim;
+      const auto data = lowpass_rows(n + 20, base_dim, offset, seed++);
+      const std::vector<float> rows(data.begin(), data.begin() + static_cast<std::ptrdiff_t>(n * dim));
+      std::vector<float> w(dim / 3, 1.0f);
+      w[0] = 2.0f;
+      for (std::size_t leaf : {1u, 8u, 32u}) {
+        const KdTree tree(rows.data(), n, dim, w, leaf, KdTree::Rotation::kOn);
+        ASSERT_TRUE(tree.rotated());
+        sparsemocap::KnnSession session(tree);
+        // Queries: the 20 rows after the database (a continuation of the
+        // stream) and database rows themselves (distance 0, duplicates).
+        for (std::size_t i = 0; i < 30; ++i) {
+          const float* q = i < 20 ? data.data() + (n + i) * dim : rows.data() + (i * 211 % n) * dim;
+          for (std::size_t k : {1u, 17u, 256u}) {
+            const std::string where = "base_dim " + std::to_string(base_dim) + " offset " +
+                                      std::to_string(offset) + " leaf " + std::to_string(leaf) + " query " +
+                                      std::to_string(i) + " k " + std::to_string(k);
+            const auto want = brute_force(rows, dim, w, q, k);
+            expect_equal_hits(tree.query(q, k), want, where);
+            if (k == 17) expect_equal_hits(session.query(q, k), want, where + " (session)");
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(KdTree, AutoRotationFollowsTheDimension) {
+  const auto small = random_rows(200, KdTree::kAutoRotateMinDim - 1, 5);
+  const auto large = random_rows(200, KdTree::kAutoRotateMinDim, 6);
+  EXPECT_FALSE(KdTree(small.data(), 200, KdTree::kAutoRotateMinDim - 1).rotated());
+  EXPECT_TRUE(KdTree(large.data(), 200, KdTree::kAutoRotateMinDim).rotated());
+  EXPECT_FALSE(KdTree(large.data(), 200, KdTree::kAutoRotateMinDim, {}, 32, KdTree::Rotation::kOff).rotated());
 }
 
 TEST(KdTree, EqualsBruteForceAtEveryLeafSize) {

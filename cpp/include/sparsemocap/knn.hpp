@@ -21,6 +21,15 @@
 // e.g. duplicate rows) are resolved by ascending row index, deterministically
 // and identically to a brute-force scan, also at the k-th boundary.
 //
+// Rotation. The tree may search an orthonormal rotation of the scaled rows
+// (their principal axes, found at build), which makes axis-aligned cells fit
+// correlated features (a reading and its low-passes) far better. Rotation
+// changes only which rows are compared, never a reported distance or the
+// order: a row is pruned in the rotated space only when its rotated distance
+// exceeds the k-th distance by more than every rounding of the rotation can
+// account for, and the distance of every row that is not pruned is computed
+// in the original scaled space with the arithmetic above.
+//
 // Warm start. A query may be given seed rows (any rows; typically the previous
 // frame's hits, whose distances to the new reading bound the new k-th
 // distance from above, so the search prunes most of the tree at once). Seeds
@@ -57,6 +66,11 @@ class KdTree {
   /// Default maximum number of rows in a leaf of the tree.
   static constexpr std::size_t kDefaultLeafSize = 32;
 
+  /// Whether the tree searches a rotation of the rows (see "Rotation").
+  /// kAuto: rotate when dim >= kAutoRotateMinDim.
+  enum class Rotation { kAuto, kOff, kOn };
+  static constexpr std::size_t kAutoRotateMinDim = 13;
+
   /// Build a tree over `n` rows of `dim` floats (row-major, `data[r*dim + c]`).
   /// The rows are copied (and scaled by the weights); `data` may be freed
   /// afterwards.
@@ -70,7 +84,7 @@ class KdTree {
   /// value in the data (the message names the row and column), or
   /// leaf_size == 0.
   KdTree(const float* data, std::size_t n, std::size_t dim, std::vector<float> weights = {},
-         std::size_t leaf_size = kDefaultLeafSize);
+         std::size_t leaf_size = kDefaultLeafSize, Rotation rotation = Rotation::kAuto);
   ~KdTree();
   KdTree(KdTree&&) noexcept;
   KdTree& operator=(KdTree&&) noexcept;
@@ -85,6 +99,8 @@ class KdTree {
   std::size_t leaf_size() const noexcept;
   /// The weight of each dimension (expanded from per-sensor weights).
   const std::vector<float>& weights() const noexcept;
+  /// Whether the tree searches a rotation of the rows (Rotation, resolved).
+  bool rotated() const noexcept;
 
   /// The k nearest rows of the query `q` (`dim()` floats, unscaled), sorted
   /// by (distance, index). Throws InvalidArgument when k == 0, k > size()
