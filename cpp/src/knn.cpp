@@ -35,6 +35,7 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
 #include <limits>
@@ -47,6 +48,10 @@
 #include <utility>
 
 #include "sparsemocap/errors.hpp"
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>  // movemask and horizontal sums in the kernels (knn_search.inc)
+#endif
 
 // The distance of a row must not depend on how the compiler schedules it:
 // no fused multiply-add anywhere in this file (GCC: -ffp-contract=off is
@@ -151,58 +156,9 @@ std::string describe_value(float v) {
 
 // ---------------------------------------------------------------- kernel
 
-// The block kernel: squared distances of the kLanes rows of one block to the
-// query, summed per row over the columns in order, in float. With GCC/Clang
-// vector extensions (SSE2, NEON, ...): two 4-float registers per column;
-// elsewhere the same operations lane by lane (identical results: IEEE
-// arithmetic per lane, no FMA).
-#if defined(__GNUC__) || defined(__clang__)
-#define SPARSEMOCAP_KNN_VECTOR 1
-typedef float F4 __attribute__((vector_size(16)));
-typedef std::int32_t I4 __attribute__((vector_size(16)));
-static_assert(kLanes == 8, "the vector kernel handles blocks of two F4");
-
-/// The query, each column broadcast to a register.
-using QueryRegs = std::vector<F4>;
-inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) {
-  out.resize(dim);
-  for (std::size_t c = 0; c < dim; ++c) out[c] = F4{q[c], q[c], q[c], q[c]};
-}
-
-inline bool any_lane(const I4& pass) {
-  std::uint64_t bits[2];
-  std::memcpy(bits, &pass, sizeof bits);
-  return (bits[0] | bits[1]) != 0;
-}
-
-/// Whether the squared distance from a point to a box, both padded to whole
-/// registers (padding: box -inf..+inf, so it adds 0), exceeds `limit`: a lower
-/// bound for pruning only. Stops as soon as the partial sum exceeds the limit
-/// (the sum of non-negative floats never decreases as terms are added).
-inline bool box_beyond(const float* q, const float* lo, const float* hi, std::size_t padded_dim, double limit) {
-  F4 acc = {0, 0, 0, 0};
-  const F4 zero = {0, 0, 0, 0};
-  auto columns = [&](std::size_t c) {  // four columns
-    F4 qc, l, h;
-    std::memcpy(&qc, q + c, sizeof qc);
-    std::memcpy(&l, lo + c, sizeof l);
-    std::memcpy(&h, hi + c, sizeof h);
-    const F4 below = l - qc;
-    const F4 above = qc - h;
-    F4 gap = below > above ? below : above;
-    gap = gap > zero ? gap : zero;
-    acc += gap * gap;
-  };
-  auto beyond = [&] { return static_cast<double>((acc[0] + acc[1]) + (acc[2] + acc[3])) > limit; };
-  std::size_t c = 0;
-  for (; c + 8 < padded_dim; c += 8) {  // a test every 8 columns
-    columns(c);
-    columns(c + 4);
-    if (beyond()) return true;
-  }
-  for (; c < padded_dim; c += 4) columns(c);
-  return beyond();
-}
+/// The query broadcast for the block kernels: kBroadcast copies of each
+/// column (a register of 4 or 8 floats loads the column's first copies).
+constexpr std::size_t kBroadcast = 8;
 
 /// Columns summed between two tests of the early exit (measured:
 /// docs/performance.md; overridable for those measurements).
@@ -210,75 +166,11 @@ inline bool box_beyond(const float* q, const float* lo, const float* hi, std::si
 #define SPARSEMOCAP_KNN_STAGE 8
 #endif
 constexpr std::size_t kStage = SPARSEMOCAP_KNN_STAGE;
-
-/// Squared distances of a block's rows into d2[0..kLanes); returns whether any
-/// is <= limit. With Exit, returns false as soon as no lane's partial sum is
-/// <= limit (d2 is then not written): partial sums of non-negative floats only
-/// grow, so no lane could pass later. The sums are the same floats either way.
-template <std::size_t D, bool Exit>
-inline bool block_distances(const float* block, const F4* qv, std::size_t dim, float limit, float* d2) {
-  const std::size_t n = D ? D : dim;
-  F4 a0 = {0, 0, 0, 0}, a1 = {0, 0, 0, 0};
-  const F4 lim = {limit, limit, limit, limit};
-  auto column = [&](std::size_t c) {
-    F4 x0, x1;
-    std::memcpy(&x0, block + c * kLanes, sizeof x0);
-    std::memcpy(&x1, block + c * kLanes + 4, sizeof x1);
-    const F4 t0 = x0 - qv[c];
-    const F4 t1 = x1 - qv[c];
-    const F4 s0 = t0 * t0;
-    const F4 s1 = t1 * t1;
-    a0 += s0;
-    a1 += s1;
-  };
-  std::size_t c = 0;
-  if (Exit) {
-    // Whole stages, each followed by the test (unrolled: the loop and the
-    // test would otherwise cost as much as the arithmetic).
-    for (; c + kStage < n; c += kStage) {
-#pragma GCC unroll 16
-      for (std::size_t j = 0; j < kStage; ++j) column(c + j);
-      if (!any_lane((a0 <= lim) | (a1 <= lim))) return false;
-    }
-  }
-#pragma GCC unroll 16
-  for (; c < n; ++c) column(c);
-  std::memcpy(d2, &a0, sizeof a0);
-  std::memcpy(d2 + 4, &a1, sizeof a1);
-  return any_lane((a0 <= lim) | (a1 <= lim));
-}
-#else
-inline bool box_beyond(const float* q, const float* lo, const float* hi, std::size_t padded_dim, double limit) {
-  float acc = 0.0f;
-  for (std::size_t c = 0; c < padded_dim; ++c) {
-    const float gap = std::max(0.0f, std::max(lo[c] - q[c], q[c] - hi[c]));
-    acc += gap * gap;
-  }
-  return static_cast<double>(acc) > limit;
+inline void broadcast_query(const float* q, std::size_t dim, std::vector<float>& out) {
+  out.resize(dim * kBroadcast);
+  for (std::size_t c = 0; c < dim; ++c) std::fill_n(out.begin() + static_cast<std::ptrdiff_t>(c * kBroadcast), kBroadcast, q[c]);
 }
 
-using QueryRegs = std::vector<float>;
-inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) { out.assign(q, q + dim); }
-
-template <std::size_t D, bool Exit>
-inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2) {
-  const std::size_t n = D ? D : dim;
-  float acc[kLanes] = {};
-  for (std::size_t c = 0; c < n; ++c) {
-    for (std::size_t j = 0; j < kLanes; ++j) {
-      const float t = block[c * kLanes + j] - qv[c];
-      const float sq = t * t;
-      acc[j] += sq;
-    }
-  }
-  bool any = false;
-  for (std::size_t j = 0; j < kLanes; ++j) {
-    d2[j] = acc[j];
-    any |= acc[j] <= limit;
-  }
-  return any;
-}
-#endif
 
 }  // namespace
 
@@ -286,9 +178,9 @@ inline bool block_distances(const float* block, const float* qv, std::size_t dim
 struct SearchScratch {
   KeyHeap heap;
   std::vector<float> query;       // scaled query, zero-padded to padded_dim
-  QueryRegs qregs;                // the scaled query, broadcast for the block kernel
+  std::vector<float> qregs;       // the scaled query, broadcast for the block kernel (kBroadcast per column)
   std::vector<float> rquery;      // rotated trees: the rotated query, zero-padded
-  QueryRegs rqregs;               // rotated trees: the rotated query, broadcast
+  std::vector<float> rqregs;      // rotated trees: the rotated query, broadcast
   double rotation_error = 0.0;    // rotated trees: bound of the rotation's rounding (see Thresholds)
   std::vector<double> offsets;    // per-dimension squared distance to the current cell
   std::vector<RowIndex> seed_positions;  // seed rows (tree positions)
@@ -307,7 +199,7 @@ struct KdTree::Impl {
   std::vector<RowIndex> position;   // original row -> tree position
   std::vector<Node> nodes;          // preorder; nodes[0] is the root
   std::vector<float> box_lo, box_hi;  // bounding box of all rows
-  std::size_t padded_dim = 0;         // dim rounded up to a multiple of 4
+  std::size_t padded_dim = 0;         // dim rounded up to a multiple of 8 (one AVX register)
   std::vector<float> leaf_box;        // per leaf: padded_dim lows, then padded_dim highs of its rows
   // Rotation (knn.hpp): the tree's cells, boxes and the first pruning test of
   // a block live in the search space, y = R (x - mean) rounded to float, R
@@ -456,148 +348,63 @@ struct Thresholds {
   static float next_up(float f) { return bits_float(float_bits(f) + 1); }
 };
 
-template <std::size_t D>
-class Searcher {
- public:
-  /// `cap`: a key known to be >= the true k-th key (a warm start), or the
-  /// largest key (none).
-  Searcher(const KdTree::Impl& tree, SearchScratch& s, Key cap)
-      : t_(tree), s_(s), q_(tree.rotated ? s.rquery.data() : s.query.data()), qv_(s.qregs.data()),
-        sqv_(tree.rotated ? s.rqregs.data() : s.qregs.data()), off_(s.offsets.data()), cap_(cap) {
-    th_.slack = 1.0 + static_cast<double>(tree.dim + 8) * std::ldexp(1.0, -22);
-    th_.rotated = tree.rotated;
-    th_.error = s.rotation_error;
-    if (cap_ != kNoCap) th_.update(cap_);
-  }
+// The searcher and the kernels, compiled once for the baseline instruction
+// set and, on x86-64 with GCC or Clang, once more for AVX2 (chosen at run
+// time). Both do the same float operations lane by lane (no FMA), so they
+// give the same floats: only the register width differs.
+#define SPARSEMOCAP_KNN_NS base
+#define SPARSEMOCAP_KNN_WIDTH 4
+#include "knn_search.inc"
+#undef SPARSEMOCAP_KNN_NS
+#undef SPARSEMOCAP_KNN_WIDTH
 
-  void run() {
-    const std::size_t dim = t_.dim;
-    double start = 0.0;
-    for (std::size_t c = 0; c < dim; ++c) {
-      const double v = q_[c];
-      double d = 0.0;
-      if (v < t_.box_lo[c]) d = t_.box_lo[c] - v;
-      if (v > t_.box_hi[c]) d = v - t_.box_hi[c];
-      off_[c] = d * d;
-      start += off_[c];
-    }
-    visit(0, start);
-  }
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define SPARSEMOCAP_KNN_AVX2 1
+#if defined(__clang__)
+#pragma clang attribute push(__attribute__((target("avx2"))), apply_to = function)
+#else
+#pragma GCC push_options
+#pragma GCC target("avx2")
+#endif
+#define SPARSEMOCAP_KNN_NS avx2
+#define SPARSEMOCAP_KNN_WIDTH 8
+#include "knn_search.inc"
+#undef SPARSEMOCAP_KNN_NS
+#undef SPARSEMOCAP_KNN_WIDTH
+#if defined(__clang__)
+#pragma clang attribute pop
+#else
+#pragma GCC pop_options
+#endif
+#endif
 
-  static constexpr Key kNoCap = std::numeric_limits<Key>::max();
-
- private:
-  /// Offer row `pos` (tree order) with squared distance d2 (already <= th_.row).
-  void offer(float d2, std::size_t pos) {
-    const Key key = make_key(std::sqrt(d2), t_.row_of[pos]);
-    KeyHeap& heap = s_.heap;
-    if (!heap.full()) {
-      heap.push(key);
-      if (heap.full() && heap.top() < cap_) th_.update(heap.top());
-    } else if (key < heap.top()) {
-      heap.replace_top(key);
-      if (heap.top() < cap_) th_.update(heap.top());
-    }
-  }
-
-  void scan(const Node& leaf) {
-    const std::size_t dim = t_.dim;
-    // The leaf's bounding box is a much tighter bound than its cell on rows
-    // that lie near a low-dimensional manifold.
-    const float* lo = t_.leaf_box.data() + static_cast<std::size_t>(leaf.right) * 2 * t_.padded_dim;
-    if (box_beyond(q_, lo, lo + t_.padded_dim, t_.padded_dim, th_.cell)) return;
-    float d2[kLanes];
-    const std::size_t first_block = leaf.begin / kLanes;
-    const std::size_t last_block = (leaf.end - 1) / kLanes;
-    const float* rblocks = t_.rblocks.data();
-    for (std::size_t b = first_block; b <= last_block; ++b) {
-      // Rotated trees: a first test in the search space, where the leading
-      // columns carry most of the distance, so the early exit comes soon.
-      if (t_.rotated && !block_distances<D, true>(rblocks + b * dim * kLanes, sqv_, dim, th_.srow, d2)) continue;
-      if (!block_distances<D, true>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2)) continue;
-      const std::size_t base = b * kLanes;
-      const std::size_t j0 = std::max<std::size_t>(leaf.begin, base) - base;
-      const std::size_t j1 = std::min<std::size_t>(leaf.end, base + kLanes) - base;
-      for (std::size_t j = j0; j < j1; ++j) {
-        if (d2[j] <= th_.row) offer(d2[j], base + j);
-      }
-    }
-  }
-
-  void visit(std::uint32_t id, double mindist) {
-    const Node& node = t_.nodes[id];
-    if (node.dim < 0) {
-      scan(node);
-      return;
-    }
-    const auto c = static_cast<std::size_t>(node.dim);
-    const double v = q_[c];
-    const double to_lo = v - node.lo;  // > 0: the query is above the left child
-    const double to_hi = v - node.hi;  // < 0: the query is below the right child
-    std::uint32_t near_child, far_child;
-    double cut;
-    if (to_lo + to_hi < 0) {
-      near_child = id + 1;
-      far_child = node.right;
-      cut = to_hi * to_hi;
-    } else {
-      near_child = node.right;
-      far_child = id + 1;
-      cut = to_lo * to_lo;
-    }
-    visit(near_child, mindist);
-    const double saved = off_[c];
-    const double far_dist = mindist + cut - saved;
-    if (far_dist <= th_.cell) {
-      off_[c] = cut;
-      visit(far_child, far_dist);
-      off_[c] = saved;
-    }
-  }
-
-  const KdTree::Impl& t_;
-  SearchScratch& s_;
-  const float* q_;
-  const QueryRegs::value_type* qv_;   // the scaled query (distances)
-  const QueryRegs::value_type* sqv_;  // the search-space query (first test of a block)
-  double* off_;
-  Key cap_;
-  Thresholds th_;
-};
-
-/// The k-th smallest key of the seed rows (tree positions in s.seed_keys'
-/// place: see Impl::search), scored through the same block kernel as the
-/// leaves, or kNoCap when there are fewer than k distinct seeds.
-template <std::size_t D>
-Key seed_cap(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex>& positions, std::size_t k,
-             bool distinct) {
-  const std::size_t dim = t.dim;
-  s.seed_block.assign(dim * kLanes, 0.0f);
-  s.seed_keys.clear();
-  float d2[kLanes];
-  for (std::size_t i = 0; i < positions.size(); i += kLanes) {
-    const std::size_t m = std::min(kLanes, positions.size() - i);
-    for (std::size_t j = 0; j < m; ++j) {
-      for (std::size_t c = 0; c < dim; ++c) s.seed_block[c * kLanes + j] = t.value(positions[i + j], c);
-    }
-    block_distances<D, false>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2);
-    for (std::size_t j = 0; j < m; ++j) s.seed_keys.push_back(make_key(std::sqrt(d2[j]), t.row_of[positions[i + j]]));
-  }
-  std::vector<Key>& keys = s.seed_keys;
-  if (!distinct) {  // a key names its row: equal keys are repeated seeds
-    std::sort(keys.begin(), keys.end());
-    keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
-  }
-  if (keys.size() < k) return Searcher<D>::kNoCap;
-  std::nth_element(keys.begin(), keys.begin() + static_cast<std::ptrdiff_t>(k - 1), keys.end());
-  return keys[k - 1];
+/// Whether the AVX2 searcher runs: the CPU has AVX2, unless the environment
+/// variable SPARSEMOCAP_KNN_ISA is "base" (to measure one against the other;
+/// read once). Both give the same results.
+bool use_avx2() {
+#ifdef SPARSEMOCAP_KNN_AVX2
+  static const bool use = [] {
+    const char* isa = std::getenv("SPARSEMOCAP_KNN_ISA");
+    if (isa != nullptr && std::string(isa) == "base") return false;
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") != 0;
+  }();
+  return use;
+#else
+  return false;
+#endif
 }
 
 template <std::size_t D>
 void search_dim(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex>& seeds, std::size_t k,
                 bool distinct) {
-  const Key cap = seeds.size() >= k ? seed_cap<D>(t, s, seeds, k, distinct) : Searcher<D>::kNoCap;
-  Searcher<D>(t, s, cap).run();
+#ifdef SPARSEMOCAP_KNN_AVX2
+  if (use_avx2()) {
+    avx2::search_dim<D>(t, s, seeds, k, distinct);
+    return;
+  }
+#endif
+  base::search_dim<D>(t, s, seeds, k, distinct);
 }
 
 }  // namespace
@@ -764,7 +571,7 @@ void KdTree::Impl::build(const std::vector<float>& rows) {
     if (node.dim >= 0) continue;
     node.right = static_cast<std::uint32_t>(n_leaves++);
   }
-  padded_dim = (dim + 3) / 4 * 4;
+  padded_dim = (dim + 7) / 8 * 8;
   leaf_box.assign(n_leaves * 2 * padded_dim, 0.0f);
   for (const Node& node : nodes) {
     if (node.dim >= 0) continue;

@@ -25,8 +25,16 @@ namespace {
 
 using FloatArray = py::array_t<float, py::array::c_style | py::array::forcecast>;
 
+KdTree::Rotation parse_rotation(const std::string& rotation) {
+  if (rotation == "auto") return KdTree::Rotation::kAuto;
+  if (rotation == "on") return KdTree::Rotation::kOn;
+  if (rotation == "off") return KdTree::Rotation::kOff;
+  throw InvalidArgument("KdTree: rotation must be 'auto', 'on' or 'off', got '" + rotation + "'");
+}
+
 std::unique_ptr<KdTree> make_tree(const FloatArray& data, const std::optional<FloatArray>& weights,
-                                  std::int64_t leaf_size) {
+                                  std::int64_t leaf_size, const std::string& rotation) {
+  const KdTree::Rotation rot = parse_rotation(rotation);
   if (data.ndim() != 2) {
     throw InvalidArgument("KdTree: data must be a 2-D array [N, D], got " + std::to_string(data.ndim()) +
                           " dimensions");
@@ -41,7 +49,7 @@ std::unique_ptr<KdTree> make_tree(const FloatArray& data, const std::optional<Fl
   const auto n = static_cast<std::size_t>(data.shape(0));
   const auto dim = static_cast<std::size_t>(data.shape(1));
   py::gil_scoped_release release;
-  return std::make_unique<KdTree>(ptr, n, dim, std::move(w), static_cast<std::size_t>(leaf_size));
+  return std::make_unique<KdTree>(ptr, n, dim, std::move(w), static_cast<std::size_t>(leaf_size), rot);
 }
 
 using IndexArray = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>;
@@ -131,12 +139,15 @@ void bind_knn(py::module_& m) {
   py::class_<KdTree>(m, "KdTree", R"doc(
 Exact k-nearest-neighbour search, weighted Euclidean metric (k-d tree).
 
-KdTree(data, weights=None, leaf_size=16)
+KdTree(data, weights=None, leaf_size=96, rotation="auto")
 
 data: [N, D] rows (float32; a float32 C-contiguous array is read in place,
     others are converted). The tree keeps its own copy, scaled by the weights.
 weights: None (all 1), D weights (one per column) or D/3 (one per sensor,
     i.e. per 3-column block); finite and >= 0.
+rotation: "auto" (rotate when D >= 13), "on" or "off": whether the tree
+    searches the rows' principal axes (faster on correlated features; the
+    results are the same either way).
 
 Distances are plain (not squared) weighted Euclidean distances,
 sqrt(sum_i w_i (q_i - x_i)^2), as float32. Hits are sorted by (distance,
@@ -145,7 +156,7 @@ Raises InvalidArgumentError (a ValueError) on empty data, NaN/inf, bad
 shapes or weights.
 )doc")
       .def(py::init(&make_tree), "data"_a, "weights"_a = py::none(),
-           "leaf_size"_a = static_cast<std::int64_t>(KdTree::kDefaultLeafSize))
+           "leaf_size"_a = static_cast<std::int64_t>(KdTree::kDefaultLeafSize), "rotation"_a = "auto")
       .def("query", &query, "q"_a, "k"_a, "threads"_a = 1, "warm_start"_a = false, "seeds"_a = py::none(),
            R"doc(
 The k nearest rows of each query.
@@ -162,6 +173,7 @@ Returns (indices int64, distances float32), each [k] for a [D] query or
       .def_property_readonly("size", &KdTree::size, "Number of rows.")
       .def_property_readonly("dim", &KdTree::dim, "Columns per row (D).")
       .def_property_readonly("leaf_size", &KdTree::leaf_size)
+      .def_property_readonly("rotated", &KdTree::rotated, "Whether the tree searches a rotation of the rows.")
       .def_property_readonly(
           "weights",
           [](const KdTree& t) {

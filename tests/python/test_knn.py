@@ -114,7 +114,35 @@ def test_hypothesis_against_brute_force(sensors, n, data):
     q = data.draw(hnp.arrays(np.float32, (3, dim), elements=finite))
     if rows.dtype == np.float32 and data.draw(st.booleans()):
         q = np.round(q / 25.0).astype(np.float32)
-    tree = _core.KdTree(rows, weights, leaf_size=data.draw(st.integers(1, 32)))
+    rotation = data.draw(st.sampled_from(["auto", "on", "off"]))
+    tree = _core.KdTree(rows, weights, leaf_size=data.draw(st.integers(1, 32)), rotation=rotation)
+    idx, dist = tree.query(q, k)
+    ref_idx, ref_dist = brute_force(rows, weights, q, k)
+    assert_matches(idx, dist, ref_idx, ref_dist, rows, weights, q)
+
+
+@settings(max_examples=60, deadline=None)
+@given(sensors=st.integers(1, 6), n=st.integers(1, 400), offset=st.sampled_from([0.0, 500.0]), data=st.data())
+def test_hypothesis_rotated_on_lowpass_features(sensors, n, offset, data):
+    """The Reconstructor's feature space: readings plus two low-passes (strongly
+    correlated columns), far from the origin, on a grid (ties): the rotated tree
+    equals brute force bit for bit."""
+    steps = data.draw(hnp.arrays(np.float32, (n + 3, 3 * sensors), elements=st.floats(-8, 8, width=32)))
+    x = np.cumsum(steps, axis=0)
+    blocks = [x]
+    for a in (0.3, 0.1):
+        y = np.empty_like(x)
+        y[0] = x[0]
+        for t in range(1, len(x)):
+            y[t] = y[t - 1] + a * (x[t] - y[t - 1])
+        blocks.append(y)
+    feats = (offset + np.round(np.concatenate(blocks, axis=1) * 4.0) / 4.0).astype(np.float32)
+    rows, q = feats[:n], feats[n:]
+    sensor_w = np.where(np.arange(sensors) % 2 == 1, 2.0, 1.0).astype(np.float32)  # "ankles" weigh 2
+    weights = np.concatenate([sensor_w, 2 * sensor_w, 2 * sensor_w])  # one per 3-column block
+    k = data.draw(st.integers(1, n))
+    tree = _core.KdTree(rows, weights, leaf_size=data.draw(st.integers(1, 100)), rotation="on")
+    assert tree.rotated
     idx, dist = tree.query(q, k)
     ref_idx, ref_dist = brute_force(rows, weights, q, k)
     assert_matches(idx, dist, ref_idx, ref_dist, rows, weights, q)

@@ -64,7 +64,7 @@ struct Hit {
 class KdTree {
  public:
   /// Default maximum number of rows in a leaf of the tree.
-  static constexpr std::size_t kDefaultLeafSize = 32;
+  static constexpr std::size_t kDefaultLeafSize = 96;
 
   /// Whether the tree searches a rotation of the rows (see "Rotation").
   /// kAuto: rotate when dim >= kAutoRotateMinDim.
