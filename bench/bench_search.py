@@ -1,11 +1,16 @@
 """Exact k-NN search alone: our KdTree against napf, pykdtree, scipy cKDTree and faiss.
 
-    python bench/bench_search.py DB_DIR [--k 16 64 256] [--frames 400] [--repeat 5]
+    python bench/bench_search.py DB_DIR [--k 16 64 256 512] [--frames 400] [--repeat 5]
+        [--space features readings] [--skip "faiss HNSW"]
 
-Every library searches the same rows (the database's virtual accelerometer
-features, 4 sensors, D = 12) with the same real queries (the virtual sensors
-of held-out Bandai takes, bench/search_data.py): consecutive frames of an
-in-class and an out-of-class take. All run in this one process, single
+Every library searches the same rows with the same real queries (the virtual
+sensors of held-out Bandai takes, bench/search_data.py): consecutive frames
+of an in-class and an out-of-class take, 4 sensors, in one or both spaces:
+
+* ``features``: the space the Reconstructor searches (readings and their two
+  causal low-passes, weights folded in: D = 36; search_data.search_space);
+* ``readings``: the raw readings alone (D = 12; the previous sessions' space).
+ All run in this one process, single
 thread, round robin over ``--repeat`` rounds (the median round is
 reported), so machine load affects them alike. Two ways of querying:
 
@@ -37,9 +42,9 @@ import numpy as np
 from sparsemocap import _core
 
 try:
-    from search_data import SENSORS4, heldout_queries
+    from search_data import SENSORS4, database_search_space, heldout_queries, take_search_space
 except ImportError:  # run from elsewhere
-    from bench.search_data import SENSORS4, heldout_queries
+    from bench.search_data import SENSORS4, database_search_space, heldout_queries, take_search_space
 
 
 def load_libraries() -> dict:
@@ -60,7 +65,12 @@ class Method:
         self.reset = reset or (lambda: None)
 
 
-def methods(rows: np.ndarray, libs: dict) -> list[Method]:
+def methods(rows: np.ndarray, libs: dict, skip: set[str]) -> list[Method]:
+    out = [m for m in all_methods(rows, libs) if m.name not in skip]
+    return out
+
+
+def all_methods(rows: np.ndarray, libs: dict) -> list[Method]:
     out = []
     tree = _core.KdTree(rows)
     out.append(Method("KdTree", tree, lambda q, k: tree.query(q, k)[0], lambda Q, k: tree.query(Q, k)[0]))
@@ -176,46 +186,66 @@ def check_exact(rows: np.ndarray, Q: np.ndarray, k: int, ms: list[Method], libs:
     return out
 
 
+def space_data(db, space: str, frames: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Rows and the two query sets (in-class, out-of-class) of one space."""
+    if space == "features":
+        rows = database_search_space(db, SENSORS4)
+    else:
+        rows = np.ascontiguousarray(db.features(SENSORS4), np.float32)
+    queries = {}
+    for group, label in (("heldout-in", "in-class"), ("heldout-out", "out-of-class")):
+        takes = heldout_queries(group, SENSORS4, db.fps, limit=frames)
+        if space == "features":  # each take's filters start at its first frame, as a stream's do
+            takes = [take_search_space(t, SENSORS4) for t in takes]
+        queries[label] = np.ascontiguousarray(np.concatenate(takes)[:frames], np.float32)
+    return rows, queries
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("db")
-    ap.add_argument("--k", type=int, nargs="+", default=[16, 64, 256])
+    ap.add_argument("--k", type=int, nargs="+", default=[16, 64, 256, 512])
     ap.add_argument("--frames", type=int, default=400, help="query frames per take group")
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--space", nargs="+", choices=["features", "readings"], default=["features", "readings"])
+    ap.add_argument("--skip", nargs="*", default=[], help="method names to leave out, e.g. 'faiss HNSW'")
     args = ap.parse_args()
 
     libs = load_libraries()
     db = _core.Database(args.db)
-    rows = np.ascontiguousarray(db.features(SENSORS4), np.float32)
-    queries = {}
-    for group, label in (("heldout-in", "in-class"), ("heldout-out", "out-of-class")):
-        takes = heldout_queries(group, SENSORS4, db.fps, limit=args.frames)
-        queries[label] = np.ascontiguousarray(np.concatenate(takes)[: args.frames], np.float32)
-    t0 = time.perf_counter()
-    ms = methods(rows, libs)
     print(
-        f"database {args.db}: {len(rows)} rows, D = {rows.shape[1]}; indices built in "
-        f"{time.perf_counter() - t0:.1f} s; machine: {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} cores; one thread; median of {args.repeat} round-robin rounds"
+        f"database {args.db}: machine: {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f}; one thread; "
+        f"median of {args.repeat} round-robin rounds"
     )
-    print("| queries | k | method | one at a time µs | batched µs/query | exact / recall |")
-    print("|---|---|---|---|---|---|")
-    for label, Q in queries.items():
-        for k in args.k:
-            agree = check_exact(rows, Q, k, ms, libs)
-            one = {m.name: [] for m in ms}
-            batch = {m.name: [] for m in ms}
-            for _ in range(args.repeat):
+    print("| space | queries | k | method | one at a time µs | batched µs/query | exact / recall |")
+    print("|---|---|---|---|---|---|---|")
+    for space in args.space:
+        rows, queries = space_data(db, space, args.frames)
+        t0 = time.perf_counter()
+        ms = methods(rows, libs, set(args.skip))
+        print(
+            f"({space}: {len(rows)} rows, D = {rows.shape[1]}; indices built in "
+            f"{time.perf_counter() - t0:.1f} s; our tree rotated: {ms[0].build.rotated})"
+        )
+        for label, Q in queries.items():
+            for k in args.k:
+                agree = check_exact(rows, Q, k, ms, libs)
+                one = {m.name: [] for m in ms}
+                batch = {m.name: [] for m in ms}
+                for _ in range(args.repeat):
+                    for m in ms:
+                        one[m.name].append(time_one(m, Q, k))
+                        batch[m.name].append(time_batch(m, Q, k))
                 for m in ms:
-                    one[m.name].append(time_one(m, Q, k))
-                    batch[m.name].append(time_batch(m, Q, k))
-            for m in ms:
-                a = agree.get(m.name)
-                tag = "" if a is None else (f"{a:.0%} exact" if m.exact else f"recall {a:.3f}")
-                print(
-                    f"| {label} ({len(Q)}) | {k} | {m.name} | {1e6 * statistics.median(one[m.name]):.0f} | "
-                    f"{1e6 * statistics.median(batch[m.name]):.0f} | {tag} |"
-                )
+                    a = agree.get(m.name)
+                    tag = "" if a is None else (f"{a:.0%} exact" if m.exact else f"recall {a:.3f}")
+                    print(
+                        f"| {space} | {label} ({len(Q)}) | {k} | {m.name} | "
+                        f"{1e6 * statistics.median(one[m.name]):.0f} | "
+                        f"{1e6 * statistics.median(batch[m.name]):.0f} | {tag} |",
+                        flush=True,
+                    )
 
 
 if __name__ == "__main__":

@@ -5,9 +5,13 @@
 // range of positions) and stored in blocks of kLanes rows, column-major inside
 // a block: block b holds value (row b*kLanes + j, column c) at
 // [(b*dim + c)*kLanes + j]. A leaf's distances are then computed kLanes at a
-// time (the vector kernel below: a subtract, a multiply and an add per column
-// for 4 lanes at once), summed per row in column order, so the same row gives
-// the same float in every code path (leaf scan, seeds, brute force). A node
+// time (the vector kernel of knn_search.inc: a subtract, a multiply and an add
+// per column for 4 or, with AVX2, 8 lanes at once, with an exit as soon as no
+// lane can pass), summed per row in column order, so the same row gives the
+// same float in every code path (leaf scan, seeds, brute force, SSE or AVX2).
+// Rotated trees (knn.hpp) also keep the rotated rows in the same layout: cells,
+// leaf boxes and a block's first test are in the rotated space, the distances
+// from the rows themselves. A node
 // splits the widest side of its rows' bounding box at the middle, with the
 // left child rounded to whole blocks, so leaves start at block boundaries and
 // only the very last block has padding. Every leaf keeps its rows' bounding
@@ -15,19 +19,21 @@
 //
 // Search. Depth first, nearer child first, with nanoflann's incremental
 // squared distance from the query to each cell (per-dimension offsets in
-// double); a leaf is scanned only if its bounding box is within the bound. The result set is a bounded max-heap of (distance, row) packed into
-// one 64-bit key, so comparing two hits is one integer comparison and the order
-// is total: the k smallest keys are exactly brute force's first k hits. Cells
+// double); a leaf is scanned only if its bounding box is within the bound.
+// The result set holds (distance, row) packed into one 64-bit key, so
+// comparing two hits is one integer comparison and the order is total: the k
+// smallest keys are exactly brute force's first k hits. It is a buffer cut
+// to its k smallest keys whenever it fills (KeyReservoir), not a heap. Cells
 // and rows are pruned against a bound slightly above the squared k-th
 // distance (see Thresholds) so that every row that could still enter is
 // compared exactly.
 //
 // Warm start. Seed rows (e.g. the previous frame's hits) are scored first;
 // the k-th smallest of their keys is an upper bound of the true k-th key, so
-// the search prunes with it from the start (before its own heap is full).
-// The seeds are not put in the heap: the tree search meets them again, and
+// the search prunes with it from the start (before its own result set is
+// full). The seeds are not put in the result set: the tree search meets them again, and
 // every row within the bound is admitted, so the result is the same set of k
-// keys. (Filling the heap with the seeds instead costs more than it saves: a
+// keys. (Filling the result set with the seeds instead cost more than it saved: a
 // sift per seed, and a duplicate check per admitted row.)
 #include "sparsemocap/knn.hpp"
 
@@ -89,54 +95,56 @@ inline Key make_key(float distance, RowIndex row) {
 inline float key_distance(Key key) { return bits_float(static_cast<std::uint32_t>(key >> 32)); }
 inline RowIndex key_row(Key key) { return static_cast<RowIndex>(key & 0xffffffffu); }
 
-// ---------------------------------------------------------------- heap
+// ---------------------------------------------------------------- result set
 
-/// Bounded max-heap of keys; the root is the current k-th hit.
-class KeyHeap {
+/// The k smallest keys offered, kept loosely: keys below the bound are
+/// appended, and when the buffer holds `cap` of them it is cut to its k
+/// smallest (nth_element): O(1) amortised per offer instead of a heap's
+/// O(log k) sift (measured: docs/performance.md). bound() is the k-th
+/// smallest key offered as of the last cut (the largest key before the first
+/// k), so it is never below the true k-th key: a valid pruning bound.
+class KeyReservoir {
  public:
+  static constexpr Key kNone = std::numeric_limits<Key>::max();
+
   void reset(std::size_t k) {
     k_ = k;
+#ifndef SPARSEMOCAP_KNN_SPARE
+#define SPARSEMOCAP_KNN_SPARE 50
+#endif
+    cap_ = k + std::max<std::size_t>(k * SPARSEMOCAP_KNN_SPARE / 100, 8);  // spare room between cuts
     v_.clear();
-    v_.reserve(k);
+    v_.reserve(cap_);
+    bound_ = kNone;
   }
-  std::size_t size() const { return v_.size(); }
-  bool full() const { return v_.size() == k_; }
-  Key top() const { return v_.front(); }
+  Key bound() const { return bound_; }
 
-  void push(Key key) {  // only while not full
+  /// Offer a key below bound(); returns whether bound() dropped.
+  bool offer(Key key) {
     v_.push_back(key);
-    std::size_t i = v_.size() - 1;
-    while (i > 0) {
-      const std::size_t parent = (i - 1) / 2;
-      if (v_[parent] >= key) break;
-      v_[i] = v_[parent];
-      i = parent;
+    if (v_.size() == cap_ || (v_.size() == k_ && bound_ == kNone)) {
+      cut();
+      return true;
     }
-    v_[i] = key;
+    return false;
   }
 
-  void replace_top(Key key) {  // key < top(), heap full
-    const std::size_t n = v_.size();
-    std::size_t i = 0;
-    for (;;) {
-      std::size_t child = 2 * i + 1;
-      if (child >= n) break;
-      if (child + 1 < n && v_[child + 1] > v_[child]) ++child;
-      if (v_[child] <= key) break;
-      v_[i] = v_[child];
-      i = child;
-    }
-    v_[i] = key;
-  }
-
-  /// The keys in ascending order (destroys the heap property).
+  /// The k smallest keys offered, ascending (leaves k keys).
   const std::vector<Key>& sorted() {
+    if (v_.size() > k_) cut();
     std::sort(v_.begin(), v_.end());
     return v_;
   }
 
  private:
-  std::size_t k_ = 0;
+  void cut() {
+    std::nth_element(v_.begin(), v_.begin() + static_cast<std::ptrdiff_t>(k_ - 1), v_.end());
+    bound_ = v_[k_ - 1];
+    v_.resize(k_);
+  }
+
+  std::size_t k_ = 0, cap_ = 0;
+  Key bound_ = kNone;
   std::vector<Key> v_;
 };
 
@@ -176,7 +184,7 @@ inline void broadcast_query(const float* q, std::size_t dim, std::vector<float>&
 
 /// Scratch of one search (reused across queries to avoid allocation).
 struct SearchScratch {
-  KeyHeap heap;
+  KeyReservoir results;
   std::vector<float> query;       // scaled query, zero-padded to padded_dim
   std::vector<float> qregs;       // the scaled query, broadcast for the block kernel (kBroadcast per column)
   std::vector<float> rquery;      // rotated trees: the rotated query, zero-padded
@@ -628,10 +636,10 @@ void KdTree::Impl::check_k(std::size_t k) const {
   }
 }
 
-// `s.query` holds the scaled query; leaves the sorted keys in s.heap.
+// `s.query` holds the scaled query; leaves the sorted keys in s.results.
 void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds,
                           bool distinct_seeds) const {
-  s.heap.reset(k);
+  s.results.reset(k);
   s.offsets.resize(dim);
   s.seed_positions.clear();
   for (std::size_t i = 0; i < n_seeds; ++i) {
@@ -769,7 +777,7 @@ void KdTree::query_with(const float* q, std::size_t k, std::vector<Hit>& out, co
   scratch.query.assign(im.padded_dim, 0.0f);  // padding columns: see box_distance
   im.prepare(q, scratch.query.data(), 0, false);
   im.search(k, scratch, seed_indices, n_seeds, distinct_seeds);
-  const std::vector<Key>& keys = scratch.heap.sorted();
+  const std::vector<Key>& keys = scratch.results.sorted();
   out.resize(k);
   for (std::size_t i = 0; i < k; ++i) out[i] = Hit{static_cast<std::int64_t>(key_row(keys[i])), key_distance(keys[i])};
 }
@@ -823,7 +831,7 @@ void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int6
           std::copy_n(scaled.begin() + static_cast<std::ptrdiff_t>(i * dim), dim, s.query.begin());
           const bool seeded = warm_start && i > begin;
           im.search(k, s, seeded ? indices + (i - 1) * k : nullptr, seeded ? k : 0, true);
-          const std::vector<Key>& keys = s.heap.sorted();
+          const std::vector<Key>& keys = s.results.sorted();
           for (std::size_t j = 0; j < k; ++j) {
             indices[i * k + j] = static_cast<std::int64_t>(key_row(keys[j]));
             distances[i * k + j] = key_distance(keys[j]);

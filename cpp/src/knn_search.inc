@@ -182,14 +182,9 @@ class Searcher {
   /// Offer row `pos` (tree order) with squared distance d2 (already <= th_.row).
   void offer(float d2, std::size_t pos) {
     const Key key = make_key(std::sqrt(d2), t_.row_of[pos]);
-    KeyHeap& heap = s_.heap;
-    if (!heap.full()) {
-      heap.push(key);
-      if (heap.full() && heap.top() < cap_) th_.update(heap.top());
-    } else if (key < heap.top()) {
-      heap.replace_top(key);
-      if (heap.top() < cap_) th_.update(heap.top());
-    }
+    KeyReservoir& results = s_.results;
+    if (key >= results.bound()) return;
+    if (results.offer(key) && results.bound() < cap_) th_.update(results.bound());
   }
 
   void scan(const Node& leaf) {
