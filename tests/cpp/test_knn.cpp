@@ -327,9 +327,11 @@ TEST(KdTree, RefusesBadInput) {
 }
 
 // Features as the Reconstructor searches them: a smooth signal and two causal
-// low-passes of it (strongly correlated columns), far from the origin (so the
-// rotation's rounding, relative to the rows' norm, is large against the
-// neighbour distances), on a coarse grid (many exact ties), plus duplicates.
+// low-passes of it (strongly correlated columns), on a coarse grid (many exact
+// ties), plus duplicates; with `offset`, runs of 64 rows alternate between
+// +offset and -offset, so the rows spread far from their mean and the
+// rotation's rounding (relative to |x - mean|) is large against the neighbour
+// distances: without its margin in Thresholds, this test fails.
 std::vector<float> lowpass_rows(std::size_t n, std::size_t base_dim, float offset, std::uint32_t seed) {
   std::mt19937 rng(seed);
   std::normal_distribution<float> step(0.0f, 1.0f);
@@ -348,7 +350,8 @@ std::vector<float> lowpass_rows(std::size_t n, std::size_t base_dim, float offse
       l2[i] += 0.1 * (x[i] - l2[i]);
       const double cols[3] = {x[i], l1[i], l2[i]};
       for (std::size_t g = 0; g < 3; ++g)
-        v[r * dim + g * base_dim + i] = offset + std::round(8.0f * static_cast<float>(cols[g])) / 8.0f;
+        v[r * dim + g * base_dim + i] =
+            ((r / 64) % 2 == 0 ? offset : -offset) + std::round(8.0f * static_cast<float>(cols[g])) / 8.0f;
     }
   }
   return v;
@@ -357,7 +360,7 @@ std::vector<float> lowpass_rows(std::size_t n, std::size_t base_dim, float offse
 TEST(KdTree, RotatedEqualsBruteForceOnCorrelatedFeatures) {
   std::uint32_t seed = 900;
   for (std::size_t base_dim : {1u, 4u, 12u, 18u}) {
-    for (float offset : {0.0f, 1000.0f}) {
+    for (float offset : {0.0f, 1000.0f, 8000.0f}) {
       const std::size_t n = 2500, dim = 3 * base_dim;
       const auto data = lowpass_rows(n + 20, base_dim, offset, seed++);
       const std::vector<float> rows(data.begin(), data.begin() + static_cast<std::ptrdiff_t>(n * dim));

@@ -125,8 +125,8 @@ def test_hypothesis_against_brute_force(sensors, n, data):
 @given(sensors=st.integers(1, 6), n=st.integers(1, 400), offset=st.sampled_from([0.0, 500.0]), data=st.data())
 def test_hypothesis_rotated_on_lowpass_features(sensors, n, offset, data):
     """The Reconstructor's feature space: readings plus two low-passes (strongly
-    correlated columns), far from the origin, on a grid (ties): the rotated tree
-    equals brute force bit for bit."""
+    correlated columns), spread far from their mean, on a grid (ties): the
+    rotated tree equals brute force bit for bit."""
     steps = data.draw(hnp.arrays(np.float32, (n + 3, 3 * sensors), elements=st.floats(-8, 8, width=32)))
     x = np.cumsum(steps, axis=0)
     blocks = [x]
@@ -136,7 +136,11 @@ def test_hypothesis_rotated_on_lowpass_features(sensors, n, offset, data):
         for t in range(1, len(x)):
             y[t] = y[t - 1] + a * (x[t] - y[t - 1])
         blocks.append(y)
-    feats = (offset + np.round(np.concatenate(blocks, axis=1) * 4.0) / 4.0).astype(np.float32)
+    # Runs of 16 rows alternate between +offset and -offset: the rows spread far
+    # from their mean, so the rotation's rounding is large against the
+    # neighbour distances (the margin in knn.cpp's Thresholds must cover it).
+    sign = np.where((np.arange(n + 3) // 16) % 2 == 0, 1.0, -1.0)[:, None]
+    feats = (offset * sign + np.round(np.concatenate(blocks, axis=1) * 4.0) / 4.0).astype(np.float32)
     rows, q = feats[:n], feats[n:]
     sensor_w = np.where(np.arange(sensors) % 2 == 1, 2.0, 1.0).astype(np.float32)  # "ankles" weigh 2
     weights = np.concatenate([sensor_w, 2 * sensor_w, 2 * sensor_w])  # one per 3-column block
