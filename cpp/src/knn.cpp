@@ -5,9 +5,13 @@
 // range of positions) and stored in blocks of kLanes rows, column-major inside
 // a block: block b holds value (row b*kLanes + j, column c) at
 // [(b*dim + c)*kLanes + j]. A leaf's distances are then computed kLanes at a
-// time (the vector kernel below: a subtract, a multiply and an add per column
-// for 4 lanes at once), summed per row in column order, so the same row gives
-// the same float in every code path (leaf scan, seeds, brute force). A node
+// time (the vector kernel of knn_search.inc: a subtract, a multiply and an add
+// per column for 4 or, with AVX2, 8 lanes at once, with an exit as soon as no
+// lane can pass), summed per row in column order, so the same row gives the
+// same float in every code path (leaf scan, seeds, brute force, SSE or AVX2).
+// Rotated trees (knn.hpp) also keep the rotated rows in the same layout: cells,
+// leaf boxes and a block's first test are in the rotated space, the distances
+// from the rows themselves. A node
 // splits the widest side of its rows' bounding box at the middle, with the
 // left child rounded to whole blocks, so leaves start at block boundaries and
 // only the very last block has padding. Every leaf keeps its rows' bounding
@@ -15,19 +19,21 @@
 //
 // Search. Depth first, nearer child first, with nanoflann's incremental
 // squared distance from the query to each cell (per-dimension offsets in
-// double); a leaf is scanned only if its bounding box is within the bound. The result set is a bounded max-heap of (distance, row) packed into
-// one 64-bit key, so comparing two hits is one integer comparison and the order
-// is total: the k smallest keys are exactly brute force's first k hits. Cells
+// double); a leaf is scanned only if its bounding box is within the bound.
+// The result set holds (distance, row) packed into one 64-bit key, so
+// comparing two hits is one integer comparison and the order is total: the k
+// smallest keys are exactly brute force's first k hits. It is a buffer cut
+// to its k smallest keys whenever it fills (KeyReservoir), not a heap. Cells
 // and rows are pruned against a bound slightly above the squared k-th
 // distance (see Thresholds) so that every row that could still enter is
 // compared exactly.
 //
 // Warm start. Seed rows (e.g. the previous frame's hits) are scored first;
 // the k-th smallest of their keys is an upper bound of the true k-th key, so
-// the search prunes with it from the start (before its own heap is full).
-// The seeds are not put in the heap: the tree search meets them again, and
+// the search prunes with it from the start (before its own result set is
+// full). The seeds are not put in the result set: the tree search meets them again, and
 // every row within the bound is admitted, so the result is the same set of k
-// keys. (Filling the heap with the seeds instead costs more than it saves: a
+// keys. (Filling the result set with the seeds instead cost more than it saved: a
 // sift per seed, and a duplicate check per admitted row.)
 #include "sparsemocap/knn.hpp"
 
@@ -35,6 +41,7 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
 #include <limits>
@@ -47,6 +54,10 @@
 #include <utility>
 
 #include "sparsemocap/errors.hpp"
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>  // movemask and horizontal sums in the kernels (knn_search.inc)
+#endif
 
 // The distance of a row must not depend on how the compiler schedules it:
 // no fused multiply-add anywhere in this file (GCC: -ffp-contract=off is
@@ -84,54 +95,56 @@ inline Key make_key(float distance, RowIndex row) {
 inline float key_distance(Key key) { return bits_float(static_cast<std::uint32_t>(key >> 32)); }
 inline RowIndex key_row(Key key) { return static_cast<RowIndex>(key & 0xffffffffu); }
 
-// ---------------------------------------------------------------- heap
+// ---------------------------------------------------------------- result set
 
-/// Bounded max-heap of keys; the root is the current k-th hit.
-class KeyHeap {
+/// The k smallest keys offered, kept loosely: keys below the bound are
+/// appended, and when the buffer holds `cap` of them it is cut to its k
+/// smallest (nth_element): O(1) amortised per offer instead of a heap's
+/// O(log k) sift (measured: docs/performance.md). bound() is the k-th
+/// smallest key offered as of the last cut (the largest key before the first
+/// k), so it is never below the true k-th key: a valid pruning bound.
+class KeyReservoir {
  public:
+  static constexpr Key kNone = std::numeric_limits<Key>::max();
+
   void reset(std::size_t k) {
     k_ = k;
+#ifndef SPARSEMOCAP_KNN_SPARE
+#define SPARSEMOCAP_KNN_SPARE 50
+#endif
+    cap_ = k + std::max<std::size_t>(k * SPARSEMOCAP_KNN_SPARE / 100, 8);  // spare room between cuts
     v_.clear();
-    v_.reserve(k);
+    v_.reserve(cap_);
+    bound_ = kNone;
   }
-  std::size_t size() const { return v_.size(); }
-  bool full() const { return v_.size() == k_; }
-  Key top() const { return v_.front(); }
+  Key bound() const { return bound_; }
 
-  void push(Key key) {  // only while not full
+  /// Offer a key below bound(); returns whether bound() dropped.
+  bool offer(Key key) {
     v_.push_back(key);
-    std::size_t i = v_.size() - 1;
-    while (i > 0) {
-      const std::size_t parent = (i - 1) / 2;
-      if (v_[parent] >= key) break;
-      v_[i] = v_[parent];
-      i = parent;
+    if (v_.size() == cap_ || (v_.size() == k_ && bound_ == kNone)) {
+      cut();
+      return true;
     }
-    v_[i] = key;
+    return false;
   }
 
-  void replace_top(Key key) {  // key < top(), heap full
-    const std::size_t n = v_.size();
-    std::size_t i = 0;
-    for (;;) {
-      std::size_t child = 2 * i + 1;
-      if (child >= n) break;
-      if (child + 1 < n && v_[child + 1] > v_[child]) ++child;
-      if (v_[child] <= key) break;
-      v_[i] = v_[child];
-      i = child;
-    }
-    v_[i] = key;
-  }
-
-  /// The keys in ascending order (destroys the heap property).
+  /// The k smallest keys offered, ascending (leaves k keys).
   const std::vector<Key>& sorted() {
+    if (v_.size() > k_) cut();
     std::sort(v_.begin(), v_.end());
     return v_;
   }
 
  private:
-  std::size_t k_ = 0;
+  void cut() {
+    std::nth_element(v_.begin(), v_.begin() + static_cast<std::ptrdiff_t>(k_ - 1), v_.end());
+    bound_ = v_[k_ - 1];
+    v_.resize(k_);
+  }
+
+  std::size_t k_ = 0, cap_ = 0;
+  Key bound_ = kNone;
   std::vector<Key> v_;
 };
 
@@ -151,107 +164,32 @@ std::string describe_value(float v) {
 
 // ---------------------------------------------------------------- kernel
 
-// The block kernel: squared distances of the kLanes rows of one block to the
-// query, summed per row over the columns in order, in float. With GCC/Clang
-// vector extensions (SSE2, NEON, ...): two 4-float registers per column;
-// elsewhere the same operations lane by lane (identical results: IEEE
-// arithmetic per lane, no FMA).
-#if defined(__GNUC__) || defined(__clang__)
-#define SPARSEMOCAP_KNN_VECTOR 1
-typedef float F4 __attribute__((vector_size(16)));
-typedef std::int32_t I4 __attribute__((vector_size(16)));
-static_assert(kLanes == 8, "the vector kernel handles blocks of two F4");
+/// The query broadcast for the block kernels: kBroadcast copies of each
+/// column (a register of 4 or 8 floats loads the column's first copies).
+constexpr std::size_t kBroadcast = 8;
 
-/// The query, each column broadcast to a register.
-using QueryRegs = std::vector<F4>;
-inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) {
-  out.resize(dim);
-  for (std::size_t c = 0; c < dim; ++c) out[c] = F4{q[c], q[c], q[c], q[c]};
-}
-
-/// Squared distance from a point to a box, both padded to whole registers
-/// (padding: box -inf..+inf, so it adds 0). A lower bound for pruning only.
-inline float box_distance(const float* q, const float* lo, const float* hi, std::size_t padded_dim) {
-  F4 acc = {0, 0, 0, 0};
-  const F4 zero = {0, 0, 0, 0};
-  for (std::size_t c = 0; c < padded_dim; c += 4) {
-    F4 qc, l, h;
-    std::memcpy(&qc, q + c, sizeof qc);
-    std::memcpy(&l, lo + c, sizeof l);
-    std::memcpy(&h, hi + c, sizeof h);
-    const F4 below = l - qc;
-    const F4 above = qc - h;
-    F4 gap = below > above ? below : above;
-    gap = gap > zero ? gap : zero;
-    acc += gap * gap;
-  }
-  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
-}
-
-/// Distances into d2[0..kLanes); returns whether any is <= limit.
-template <std::size_t D>
-inline bool block_distances(const float* block, const F4* qv, std::size_t dim, float limit, float* d2) {
-  const std::size_t n = D ? D : dim;
-  F4 a0 = {0, 0, 0, 0}, a1 = {0, 0, 0, 0};
-  for (std::size_t c = 0; c < n; ++c) {
-    F4 x0, x1;
-    std::memcpy(&x0, block + c * kLanes, sizeof x0);
-    std::memcpy(&x1, block + c * kLanes + 4, sizeof x1);
-    const F4 t0 = x0 - qv[c];
-    const F4 t1 = x1 - qv[c];
-    const F4 s0 = t0 * t0;
-    const F4 s1 = t1 * t1;
-    a0 += s0;
-    a1 += s1;
-  }
-  std::memcpy(d2, &a0, sizeof a0);
-  std::memcpy(d2 + 4, &a1, sizeof a1);
-  const F4 lim = {limit, limit, limit, limit};
-  const I4 pass = (a0 <= lim) | (a1 <= lim);
-  std::uint64_t bits[2];
-  std::memcpy(bits, &pass, sizeof bits);
-  return (bits[0] | bits[1]) != 0;
-}
-#else
-inline float box_distance(const float* q, const float* lo, const float* hi, std::size_t padded_dim) {
-  float acc = 0.0f;
-  for (std::size_t c = 0; c < padded_dim; ++c) {
-    const float gap = std::max(0.0f, std::max(lo[c] - q[c], q[c] - hi[c]));
-    acc += gap * gap;
-  }
-  return acc;
-}
-
-using QueryRegs = std::vector<float>;
-inline void broadcast_query(const float* q, std::size_t dim, QueryRegs& out) { out.assign(q, q + dim); }
-
-template <std::size_t D>
-inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2) {
-  const std::size_t n = D ? D : dim;
-  float acc[kLanes] = {};
-  for (std::size_t c = 0; c < n; ++c) {
-    for (std::size_t j = 0; j < kLanes; ++j) {
-      const float t = block[c * kLanes + j] - qv[c];
-      const float sq = t * t;
-      acc[j] += sq;
-    }
-  }
-  bool any = false;
-  for (std::size_t j = 0; j < kLanes; ++j) {
-    d2[j] = acc[j];
-    any |= acc[j] <= limit;
-  }
-  return any;
-}
+/// Columns summed between two tests of the early exit (measured:
+/// docs/performance.md; overridable for those measurements).
+#ifndef SPARSEMOCAP_KNN_STAGE
+#define SPARSEMOCAP_KNN_STAGE 8
 #endif
+constexpr std::size_t kStage = SPARSEMOCAP_KNN_STAGE;
+inline void broadcast_query(const float* q, std::size_t dim, std::vector<float>& out) {
+  out.resize(dim * kBroadcast);
+  for (std::size_t c = 0; c < dim; ++c) std::fill_n(out.begin() + static_cast<std::ptrdiff_t>(c * kBroadcast), kBroadcast, q[c]);
+}
+
 
 }  // namespace
 
 /// Scratch of one search (reused across queries to avoid allocation).
 struct SearchScratch {
-  KeyHeap heap;
+  KeyReservoir results;
   std::vector<float> query;       // scaled query, zero-padded to padded_dim
-  QueryRegs qregs;                // the scaled query, broadcast for the block kernel
+  std::vector<float> qregs;       // the scaled query, broadcast for the block kernel (kBroadcast per column)
+  std::vector<float> rquery;      // rotated trees: the rotated query, zero-padded
+  std::vector<float> rqregs;      // rotated trees: the rotated query, broadcast
+  double rotation_error = 0.0;    // rotated trees: bound of the rotation's rounding (see Thresholds)
   std::vector<double> offsets;    // per-dimension squared distance to the current cell
   std::vector<RowIndex> seed_positions;  // seed rows (tree positions)
   std::vector<Key> seed_keys;     // keys of the seed rows
@@ -269,15 +207,34 @@ struct KdTree::Impl {
   std::vector<RowIndex> position;   // original row -> tree position
   std::vector<Node> nodes;          // preorder; nodes[0] is the root
   std::vector<float> box_lo, box_hi;  // bounding box of all rows
-  std::size_t padded_dim = 0;         // dim rounded up to a multiple of 4
+  std::size_t padded_dim = 0;         // dim rounded up to a multiple of 8 (one AVX register)
   std::vector<float> leaf_box;        // per leaf: padded_dim lows, then padded_dim highs of its rows
+  // Rotation (knn.hpp): the tree's cells, boxes and the first pruning test of
+  // a block live in the search space, y = R (x - mean) rounded to float, R
+  // orthonormal (the principal axes, by decreasing variance); unrotated trees
+  // search the scaled rows themselves. Distances are always computed from
+  // `blocks`.
+  bool rotated = false;
+  std::vector<double> mean;      // [dim]
+  std::vector<double> rotation;  // [dim * dim], row p = axis p
+  double max_norm = 0.0;         // max over rows of |x - mean|
+  std::vector<float> rblocks;    // rotated rows in tree order, block layout
 
   float value(std::size_t pos, std::size_t c) const {
     return blocks[((pos / kLanes) * dim + c) * kLanes + pos % kLanes];
   }
+  const std::vector<float>& search_blocks() const { return rotated ? rblocks : blocks; }
+  float search_value(std::size_t pos, std::size_t c) const {
+    return search_blocks()[((pos / kLanes) * dim + c) * kLanes + pos % kLanes];
+  }
 
   void build(const std::vector<float>& rows);
+  void fit_rotation(const std::vector<float>& rows);
+  /// R (x - mean) rounded to float into out[0..dim); returns |x - mean|.
+  double rotate(const float* x, float* out) const;
   void prepare(const float* q, float* out, std::size_t query_row, bool batch) const;
+  /// The search-space query in s (rotated trees), from s.query.
+  void prepare_search_space(SearchScratch& s) const;
   void check_k(std::size_t k) const;
   void search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds,
               bool distinct_seeds = false) const;
@@ -354,19 +311,44 @@ struct Builder {
 /// next float up: `row` is a float at or above that square. `cell` bounds
 /// cells: a cell's computed lower bound may exceed a member row's computed
 /// squared distance by the rounding of both (relative (dim + 3) 2^-24 for the
-/// float sum, ~1e-15 for the double bound), covered by the factor.
+/// float sum, ~1e-15 for the double bound), covered by the factor `slack`.
+///
+/// Rotated trees. Cells and the first test of a block are in the search space
+/// y = R (x - mean). A row that can still enter has computed d2 <= row, so its
+/// exact (real) distance to the query is delta <= sqrt(row / (1 - gamma))
+/// (gamma bounds the relative rounding of d2). Rotation keeps exact distances;
+/// rounding the rotated coordinates to float moves each point by at most
+/// 2^-24 |x - mean| (plus double rounding, ~1e-13 relative), so the real
+/// distance between the rotated float points is at most delta + `error`, with
+/// error = 2^-22 (max row norm + query norm) + 2^-60 (4x margin; the last
+/// term covers subnormal squares). Blocks and cells farther than that in the
+/// search space (with the same rounding factors) hold no row that can enter.
 struct Thresholds {
-  float row = std::numeric_limits<float>::infinity();
-  double cell = std::numeric_limits<double>::infinity();
+  float row = std::numeric_limits<float>::infinity();     // original space, computed d2
+  float srow = std::numeric_limits<float>::infinity();    // search space, computed d2 of a block row
+  double cell = std::numeric_limits<double>::infinity();  // search space, cell lower bound
+  double slack = 1.0;   // 1 + gamma
+  double error = 0.0;   // rotated trees: the rotation's rounding bound (above)
+  bool rotated = false;
 
-  void update(Key kth, double slack) {
+  void update(Key kth) {
     const float kth_distance = key_distance(kth);
     if (!(kth_distance < std::numeric_limits<float>::infinity())) return;  // overflowed: keep +inf
     const double next = next_up(kth_distance);
     const double sq = next * next;
     const float sq_float = static_cast<float>(sq);
     row = sq_float < std::numeric_limits<float>::infinity() ? next_up(sq_float) : sq_float;
-    cell = sq * slack;
+    if (!rotated) {
+      srow = row;
+      cell = sq * slack;
+      return;
+    }
+    const double gamma = slack - 1.0;
+    const double reach = std::sqrt(static_cast<double>(row) / (1.0 - gamma)) + error;
+    const double reach_sq = reach * reach;
+    const float limit = static_cast<float>(reach_sq * slack);
+    srow = limit < std::numeric_limits<float>::infinity() ? next_up(limit) : limit;
+    cell = reach_sq * slack;
   }
 
  private:
@@ -374,162 +356,221 @@ struct Thresholds {
   static float next_up(float f) { return bits_float(float_bits(f) + 1); }
 };
 
-template <std::size_t D>
-class Searcher {
- public:
-  /// `cap`: a key known to be >= the true k-th key (a warm start), or the
-  /// largest key (none).
-  Searcher(const KdTree::Impl& tree, SearchScratch& s, Key cap)
-      : t_(tree), s_(s), q_(s.query.data()), qv_(s.qregs.data()), off_(s.offsets.data()), cap_(cap),
-        slack_(1.0 + static_cast<double>(tree.dim + 8) * std::ldexp(1.0, -22)) {
-    if (cap_ != kNoCap) th_.update(cap_, slack_);
-  }
+// The searcher and the kernels, compiled once for the baseline instruction
+// set and, on x86-64 with GCC or Clang, once more for AVX2 (chosen at run
+// time). Both do the same float operations lane by lane (no FMA), so they
+// give the same floats: only the register width differs.
+#define SPARSEMOCAP_KNN_NS base
+#define SPARSEMOCAP_KNN_WIDTH 4
+#include "knn_search.inc"
+#undef SPARSEMOCAP_KNN_NS
+#undef SPARSEMOCAP_KNN_WIDTH
 
-  void run() {
-    const std::size_t dim = t_.dim;
-    double start = 0.0;
-    for (std::size_t c = 0; c < dim; ++c) {
-      const double v = q_[c];
-      double d = 0.0;
-      if (v < t_.box_lo[c]) d = t_.box_lo[c] - v;
-      if (v > t_.box_hi[c]) d = v - t_.box_hi[c];
-      off_[c] = d * d;
-      start += off_[c];
-    }
-    visit(0, start);
-  }
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define SPARSEMOCAP_KNN_AVX2 1
+#if defined(__clang__)
+#pragma clang attribute push(__attribute__((target("avx2"))), apply_to = function)
+#else
+#pragma GCC push_options
+#pragma GCC target("avx2")
+#endif
+#define SPARSEMOCAP_KNN_NS avx2
+#define SPARSEMOCAP_KNN_WIDTH 8
+#include "knn_search.inc"
+#undef SPARSEMOCAP_KNN_NS
+#undef SPARSEMOCAP_KNN_WIDTH
+#if defined(__clang__)
+#pragma clang attribute pop
+#else
+#pragma GCC pop_options
+#endif
+#endif
 
-  static constexpr Key kNoCap = std::numeric_limits<Key>::max();
-
- private:
-  /// Offer row `pos` (tree order) with squared distance d2 (already <= th_.row).
-  void offer(float d2, std::size_t pos) {
-    const Key key = make_key(std::sqrt(d2), t_.row_of[pos]);
-    KeyHeap& heap = s_.heap;
-    if (!heap.full()) {
-      heap.push(key);
-      if (heap.full() && heap.top() < cap_) th_.update(heap.top(), slack_);
-    } else if (key < heap.top()) {
-      heap.replace_top(key);
-      if (heap.top() < cap_) th_.update(heap.top(), slack_);
-    }
-  }
-
-  void scan(const Node& leaf) {
-    const std::size_t dim = t_.dim;
-    // The leaf's bounding box is a much tighter bound than its cell on rows
-    // that lie near a low-dimensional manifold.
-    const float* lo = t_.leaf_box.data() + static_cast<std::size_t>(leaf.right) * 2 * t_.padded_dim;
-    if (static_cast<double>(box_distance(s_.query.data(), lo, lo + t_.padded_dim, t_.padded_dim)) > th_.cell) return;
-    float d2[kLanes];
-    const std::size_t first_block = leaf.begin / kLanes;
-    const std::size_t last_block = (leaf.end - 1) / kLanes;
-    for (std::size_t b = first_block; b <= last_block; ++b) {
-      if (!block_distances<D>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2)) continue;
-      const std::size_t base = b * kLanes;
-      const std::size_t j0 = std::max<std::size_t>(leaf.begin, base) - base;
-      const std::size_t j1 = std::min<std::size_t>(leaf.end, base + kLanes) - base;
-      for (std::size_t j = j0; j < j1; ++j) {
-        if (d2[j] <= th_.row) offer(d2[j], base + j);
-      }
-    }
-  }
-
-  void visit(std::uint32_t id, double mindist) {
-    const Node& node = t_.nodes[id];
-    if (node.dim < 0) {
-      scan(node);
-      return;
-    }
-    const auto c = static_cast<std::size_t>(node.dim);
-    const double v = q_[c];
-    const double to_lo = v - node.lo;  // > 0: the query is above the left child
-    const double to_hi = v - node.hi;  // < 0: the query is below the right child
-    std::uint32_t near_child, far_child;
-    double cut;
-    if (to_lo + to_hi < 0) {
-      near_child = id + 1;
-      far_child = node.right;
-      cut = to_hi * to_hi;
-    } else {
-      near_child = node.right;
-      far_child = id + 1;
-      cut = to_lo * to_lo;
-    }
-    visit(near_child, mindist);
-    const double saved = off_[c];
-    const double far_dist = mindist + cut - saved;
-    if (far_dist <= th_.cell) {
-      off_[c] = cut;
-      visit(far_child, far_dist);
-      off_[c] = saved;
-    }
-  }
-
-  const KdTree::Impl& t_;
-  SearchScratch& s_;
-  const float* q_;
-  const QueryRegs::value_type* qv_;
-  double* off_;
-  Key cap_;
-  double slack_;
-  Thresholds th_;
-};
-
-/// The k-th smallest key of the seed rows (tree positions in s.seed_keys'
-/// place: see Impl::search), scored through the same block kernel as the
-/// leaves, or kNoCap when there are fewer than k distinct seeds.
-template <std::size_t D>
-Key seed_cap(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex>& positions, std::size_t k,
-             bool distinct) {
-  const std::size_t dim = t.dim;
-  s.seed_block.assign(dim * kLanes, 0.0f);
-  s.seed_keys.clear();
-  float d2[kLanes];
-  for (std::size_t i = 0; i < positions.size(); i += kLanes) {
-    const std::size_t m = std::min(kLanes, positions.size() - i);
-    for (std::size_t j = 0; j < m; ++j) {
-      for (std::size_t c = 0; c < dim; ++c) s.seed_block[c * kLanes + j] = t.value(positions[i + j], c);
-    }
-    block_distances<D>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2);
-    for (std::size_t j = 0; j < m; ++j) s.seed_keys.push_back(make_key(std::sqrt(d2[j]), t.row_of[positions[i + j]]));
-  }
-  std::vector<Key>& keys = s.seed_keys;
-  if (!distinct) {  // a key names its row: equal keys are repeated seeds
-    std::sort(keys.begin(), keys.end());
-    keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
-  }
-  if (keys.size() < k) return Searcher<D>::kNoCap;
-  std::nth_element(keys.begin(), keys.begin() + static_cast<std::ptrdiff_t>(k - 1), keys.end());
-  return keys[k - 1];
+/// Whether the AVX2 searcher runs: the CPU has AVX2, unless the environment
+/// variable SPARSEMOCAP_KNN_ISA is "base" (to measure one against the other;
+/// read once). Both give the same results.
+bool use_avx2() {
+#ifdef SPARSEMOCAP_KNN_AVX2
+  static const bool use = [] {
+    const char* isa = std::getenv("SPARSEMOCAP_KNN_ISA");
+    if (isa != nullptr && std::string(isa) == "base") return false;
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") != 0;
+  }();
+  return use;
+#else
+  return false;
+#endif
 }
 
 template <std::size_t D>
 void search_dim(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex>& seeds, std::size_t k,
                 bool distinct) {
-  const Key cap = seeds.size() >= k ? seed_cap<D>(t, s, seeds, k, distinct) : Searcher<D>::kNoCap;
-  Searcher<D>(t, s, cap).run();
+#ifdef SPARSEMOCAP_KNN_AVX2
+  if (use_avx2()) {
+    avx2::search_dim<D>(t, s, seeds, k, distinct);
+    return;
+  }
+#endif
+  base::search_dim<D>(t, s, seeds, k, distinct);
 }
 
 }  // namespace
 
 // ---------------------------------------------------------------- Impl
 
+namespace {
+
+/// Eigenvectors of the symmetric matrix a [d * d] (destroyed), by cyclic
+/// Jacobi rotations: returns v with column j the eigenvector of eigenvalue
+/// a[j * d + j] (left on the diagonal of a).
+std::vector<double> jacobi_eigenvectors(std::vector<double>& a, std::size_t d) {
+  std::vector<double> v(d * d, 0.0);
+  for (std::size_t i = 0; i < d; ++i) v[i * d + i] = 1.0;
+  for (int sweep = 0; sweep < 100; ++sweep) {
+    double off = 0.0, diag = 0.0;
+    for (std::size_t i = 0; i < d; ++i) {
+      diag += a[i * d + i] * a[i * d + i];
+      for (std::size_t j = i + 1; j < d; ++j) off += a[i * d + j] * a[i * d + j];
+    }
+    if (off <= 1e-30 * diag || off == 0.0) break;
+    for (std::size_t p = 0; p < d; ++p) {
+      for (std::size_t q = p + 1; q < d; ++q) {
+        const double apq = a[p * d + q];
+        if (apq == 0.0) continue;
+        const double theta = (a[q * d + q] - a[p * d + p]) / (2.0 * apq);
+        const double t = (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+        const double c = 1.0 / std::sqrt(t * t + 1.0), sn = t * c;
+        for (std::size_t k = 0; k < d; ++k) {  // a <- J^T a J, columns then rows
+          const double akp = a[k * d + p], akq = a[k * d + q];
+          a[k * d + p] = c * akp - sn * akq;
+          a[k * d + q] = sn * akp + c * akq;
+        }
+        for (std::size_t k = 0; k < d; ++k) {
+          const double apk = a[p * d + k], aqk = a[q * d + k];
+          a[p * d + k] = c * apk - sn * aqk;
+          a[q * d + k] = sn * apk + c * aqk;
+        }
+        for (std::size_t k = 0; k < d; ++k) {
+          const double vkp = v[k * d + p], vkq = v[k * d + q];
+          v[k * d + p] = c * vkp - sn * vkq;
+          v[k * d + q] = sn * vkp + c * vkq;
+        }
+      }
+    }
+  }
+  return v;
+}
+
+}  // namespace
+
+// The principal axes of (a sample of) the rows. Any orthonormal R keeps the
+// search exact (Thresholds); the principal axes make it fast: cells split the
+// directions the rows actually spread in, and a block's first columns carry
+// most of its distance.
+void KdTree::Impl::fit_rotation(const std::vector<float>& rows) {
+  const std::size_t step = std::max<std::size_t>(1, n / 65536);
+  mean.assign(dim, 0.0);
+  std::size_t m = 0;
+  for (std::size_t r = 0; r < n; r += step, ++m)
+    for (std::size_t c = 0; c < dim; ++c) mean[c] += rows[r * dim + c];
+  for (double& v : mean) v /= static_cast<double>(m);
+  std::vector<double> cov(dim * dim, 0.0), x(dim);
+  for (std::size_t r = 0; r < n; r += step) {
+    for (std::size_t c = 0; c < dim; ++c) x[c] = rows[r * dim + c] - mean[c];
+    for (std::size_t i = 0; i < dim; ++i)
+      for (std::size_t j = i; j < dim; ++j) cov[i * dim + j] += x[i] * x[j];
+  }
+  for (std::size_t i = 0; i < dim; ++i)
+    for (std::size_t j = 0; j < i; ++j) cov[i * dim + j] = cov[j * dim + i];
+  const std::vector<double> v = jacobi_eigenvectors(cov, dim);
+  std::vector<std::size_t> axis(dim);
+  std::iota(axis.begin(), axis.end(), std::size_t{0});
+  std::stable_sort(axis.begin(), axis.end(),
+                   [&](std::size_t a, std::size_t b) { return cov[a * dim + a] > cov[b * dim + b]; });
+  rotation.assign(dim * dim, 0.0);
+  for (std::size_t p = 0; p < dim; ++p)
+    for (std::size_t c = 0; c < dim; ++c) rotation[p * dim + c] = v[c * dim + axis[p]];
+  // Re-orthonormalise (Gram-Schmidt, twice) so R is orthonormal to double
+  // rounding whatever the Jacobi iteration left.
+  bool degenerate = false;
+  for (int pass = 0; pass < 2 && !degenerate; ++pass) {
+    for (std::size_t p = 0; p < dim && !degenerate; ++p) {
+      double* rp = rotation.data() + p * dim;
+      for (std::size_t q = 0; q < p; ++q) {
+        const double* rq = rotation.data() + q * dim;
+        double dot = 0.0;
+        for (std::size_t c = 0; c < dim; ++c) dot += rp[c] * rq[c];
+        for (std::size_t c = 0; c < dim; ++c) rp[c] -= dot * rq[c];
+      }
+      double norm = 0.0;
+      for (std::size_t c = 0; c < dim; ++c) norm += rp[c] * rp[c];
+      norm = std::sqrt(norm);
+      degenerate = !(norm > 0.5);  // not for eigenvectors of a finite matrix; guarded all the same
+      if (!degenerate)
+        for (std::size_t c = 0; c < dim; ++c) rp[c] /= norm;
+    }
+  }
+  if (degenerate) {  // the identity is orthonormal too: still exact, only slower
+    std::fill(rotation.begin(), rotation.end(), 0.0);
+    for (std::size_t p = 0; p < dim; ++p) rotation[p * dim + p] = 1.0;
+  }
+}
+
+double KdTree::Impl::rotate(const float* x, float* out) const {
+  thread_local std::vector<double> d;
+  d.resize(dim);
+  double norm = 0.0;
+  for (std::size_t c = 0; c < dim; ++c) {
+    d[c] = static_cast<double>(x[c]) - mean[c];
+    norm += d[c] * d[c];
+  }
+  for (std::size_t p = 0; p < dim; ++p) {
+    const double* rp = rotation.data() + p * dim;
+    double y = 0.0;
+    for (std::size_t c = 0; c < dim; ++c) y += rp[c] * d[c];
+    out[p] = static_cast<float>(y);
+  }
+  return std::sqrt(norm);
+}
+
+void KdTree::Impl::prepare_search_space(SearchScratch& s) const {
+  if (!rotated) return;
+  s.rquery.assign(padded_dim, 0.0f);
+  const double norm = rotate(s.query.data(), s.rquery.data());
+  s.rotation_error = std::ldexp(max_norm + norm, -22) + std::ldexp(1.0, -60);
+  broadcast_query(s.rquery.data(), dim, s.rqregs);
+}
+
 void KdTree::Impl::build(const std::vector<float>& rows) {
+  // The search space: the rows themselves, or their rotation.
+  std::vector<float> rotated_rows;
+  if (rotated) {
+    fit_rotation(rows);
+    rotated_rows.resize(n * dim);
+    max_norm = 0.0;
+    for (std::size_t r = 0; r < n; ++r)
+      max_norm = std::max(max_norm, rotate(rows.data() + r * dim, rotated_rows.data() + r * dim));
+  }
+  const std::vector<float>& space = rotated ? rotated_rows : rows;
+
   std::vector<RowIndex> order(n);
   std::iota(order.begin(), order.end(), RowIndex{0});
   nodes.clear();
   nodes.reserve(2 * (n / std::max<std::size_t>(1, leaf_size / 2) + 1));
-  Builder{rows, dim, leaf_size, order, nodes}.make(0, n);
+  Builder{space, dim, leaf_size, order, nodes}.make(0, n);
 
   const std::size_t n_blocks = (n + kLanes - 1) / kLanes;
   blocks.assign(n_blocks * dim * kLanes, 0.0f);
+  if (rotated) rblocks.assign(n_blocks * dim * kLanes, 0.0f);
   position.resize(n);
   for (std::size_t pos = 0; pos < n; ++pos) {
     const RowIndex r = order[pos];
     position[r] = static_cast<RowIndex>(pos);
-    float* dst = blocks.data() + (pos / kLanes) * dim * kLanes + pos % kLanes;
-    for (std::size_t c = 0; c < dim; ++c) dst[c * kLanes] = rows[static_cast<std::size_t>(r) * dim + c];
+    const std::size_t at = (pos / kLanes) * dim * kLanes + pos % kLanes;
+    for (std::size_t c = 0; c < dim; ++c) blocks[at + c * kLanes] = rows[static_cast<std::size_t>(r) * dim + c];
+    if (rotated)
+      for (std::size_t c = 0; c < dim; ++c) rblocks[at + c * kLanes] = space[static_cast<std::size_t>(r) * dim + c];
   }
   row_of = std::move(order);
 
@@ -538,7 +579,7 @@ void KdTree::Impl::build(const std::vector<float>& rows) {
     if (node.dim >= 0) continue;
     node.right = static_cast<std::uint32_t>(n_leaves++);
   }
-  padded_dim = (dim + 3) / 4 * 4;
+  padded_dim = (dim + 7) / 8 * 8;
   leaf_box.assign(n_leaves * 2 * padded_dim, 0.0f);
   for (const Node& node : nodes) {
     if (node.dim >= 0) continue;
@@ -548,21 +589,21 @@ void KdTree::Impl::build(const std::vector<float>& rows) {
       lo[c] = -std::numeric_limits<float>::infinity();
       hi[c] = std::numeric_limits<float>::infinity();
     }
-    for (std::size_t c = 0; c < dim; ++c) lo[c] = hi[c] = value(node.begin, c);
+    for (std::size_t c = 0; c < dim; ++c) lo[c] = hi[c] = search_value(node.begin, c);
     for (std::size_t pos = node.begin + 1; pos < node.end; ++pos) {
       for (std::size_t c = 0; c < dim; ++c) {
-        lo[c] = std::min(lo[c], value(pos, c));
-        hi[c] = std::max(hi[c], value(pos, c));
+        lo[c] = std::min(lo[c], search_value(pos, c));
+        hi[c] = std::max(hi[c], search_value(pos, c));
       }
     }
   }
 
-  box_lo.assign(rows.begin(), rows.begin() + static_cast<std::ptrdiff_t>(dim));
+  box_lo.assign(space.begin(), space.begin() + static_cast<std::ptrdiff_t>(dim));
   box_hi = box_lo;
   for (std::size_t r = 1; r < n; ++r) {
     for (std::size_t c = 0; c < dim; ++c) {
-      box_lo[c] = std::min(box_lo[c], rows[r * dim + c]);
-      box_hi[c] = std::max(box_hi[c], rows[r * dim + c]);
+      box_lo[c] = std::min(box_lo[c], space[r * dim + c]);
+      box_hi[c] = std::max(box_hi[c], space[r * dim + c]);
     }
   }
 }
@@ -595,10 +636,10 @@ void KdTree::Impl::check_k(std::size_t k) const {
   }
 }
 
-// `s.query` holds the scaled query; leaves the sorted keys in s.heap.
+// `s.query` holds the scaled query; leaves the sorted keys in s.results.
 void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* seeds, std::size_t n_seeds,
                           bool distinct_seeds) const {
-  s.heap.reset(k);
+  s.results.reset(k);
   s.offsets.resize(dim);
   s.seed_positions.clear();
   for (std::size_t i = 0; i < n_seeds; ++i) {
@@ -610,6 +651,7 @@ void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* s
     s.seed_positions.push_back(position[static_cast<std::size_t>(r)]);
   }
   broadcast_query(s.query.data(), dim, s.qregs);
+  prepare_search_space(s);
   const auto& sp = s.seed_positions;
   switch (dim) {
     case 3: search_dim<3>(*this, s, sp, k, distinct_seeds); break;
@@ -619,6 +661,11 @@ void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* s
     case 15: search_dim<15>(*this, s, sp, k, distinct_seeds); break;
     case 18: search_dim<18>(*this, s, sp, k, distinct_seeds); break;
     case 21: search_dim<21>(*this, s, sp, k, distinct_seeds); break;
+    case 24: search_dim<24>(*this, s, sp, k, distinct_seeds); break;
+    case 27: search_dim<27>(*this, s, sp, k, distinct_seeds); break;
+    case 36: search_dim<36>(*this, s, sp, k, distinct_seeds); break;
+    case 45: search_dim<45>(*this, s, sp, k, distinct_seeds); break;
+    case 54: search_dim<54>(*this, s, sp, k, distinct_seeds); break;
     default: search_dim<0>(*this, s, sp, k, distinct_seeds); break;
   }
 }
@@ -626,7 +673,7 @@ void KdTree::Impl::search(std::size_t k, SearchScratch& s, const std::int64_t* s
 // ---------------------------------------------------------------- KdTree
 
 KdTree::KdTree(const float* data, std::size_t n, std::size_t dim, std::vector<float> weights,
-               std::size_t leaf_size)
+               std::size_t leaf_size, Rotation rotation)
     : impl_(std::make_unique<Impl>()) {
   if (n == 0) throw InvalidArgument("KdTree: the database is empty (0 rows)");
   if (dim == 0) throw InvalidArgument("KdTree: rows must have at least one column (dim = 0)");
@@ -669,6 +716,7 @@ KdTree::KdTree(const float* data, std::size_t n, std::size_t dim, std::vector<fl
   im.scale.resize(dim);
   for (std::size_t c = 0; c < dim; ++c) im.scale[c] = std::sqrt(im.weights[c]);
   im.leaf_size = leaf_size;
+  im.rotated = rotation == Rotation::kOn || (rotation == Rotation::kAuto && dim >= kAutoRotateMinDim);
 
   // The weights are folded into the rows once.
   std::vector<float> rows(n * dim);
@@ -697,6 +745,7 @@ KdTree& KdTree::operator=(KdTree&&) noexcept = default;
 std::size_t KdTree::size() const noexcept { return impl_ ? impl_->n : 0; }
 std::size_t KdTree::dim() const noexcept { return impl_ ? impl_->dim : 0; }
 std::size_t KdTree::leaf_size() const noexcept { return impl_ ? impl_->leaf_size : 0; }
+bool KdTree::rotated() const noexcept { return impl_ && impl_->rotated; }
 const std::vector<float>& KdTree::weights() const noexcept {
   static const std::vector<float> none;
   return impl_ ? impl_->weights : none;
@@ -714,7 +763,7 @@ void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out) const {
 
 void KdTree::query(const float* q, std::size_t k, std::vector<Hit>& out, const std::int64_t* seed_indices,
                    std::size_t n_seeds) const {
-  SearchScratch scratch;
+  thread_local SearchScratch scratch;  // reused: no allocation per query once warm
   query_with(q, k, out, seed_indices, n_seeds, false, scratch);
 }
 
@@ -728,7 +777,7 @@ void KdTree::query_with(const float* q, std::size_t k, std::vector<Hit>& out, co
   scratch.query.assign(im.padded_dim, 0.0f);  // padding columns: see box_distance
   im.prepare(q, scratch.query.data(), 0, false);
   im.search(k, scratch, seed_indices, n_seeds, distinct_seeds);
-  const std::vector<Key>& keys = scratch.heap.sorted();
+  const std::vector<Key>& keys = scratch.results.sorted();
   out.resize(k);
   for (std::size_t i = 0; i < k; ++i) out[i] = Hit{static_cast<std::int64_t>(key_row(keys[i])), key_distance(keys[i])};
 }
@@ -782,7 +831,7 @@ void KdTree::query_batch(const float* q, std::size_t m, std::size_t k, std::int6
           std::copy_n(scaled.begin() + static_cast<std::ptrdiff_t>(i * dim), dim, s.query.begin());
           const bool seeded = warm_start && i > begin;
           im.search(k, s, seeded ? indices + (i - 1) * k : nullptr, seeded ? k : 0, true);
-          const std::vector<Key>& keys = s.heap.sorted();
+          const std::vector<Key>& keys = s.results.sorted();
           for (std::size_t j = 0; j < k; ++j) {
             indices[i * k + j] = static_cast<std::int64_t>(key_row(keys[j]));
             distances[i * k + j] = key_distance(keys[j]);
