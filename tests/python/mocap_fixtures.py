@@ -144,3 +144,12 @@ def write_performer(
         # takes differ in tempo, so that their accelerations differ
         out.append(write_amc(p, n_frames=n_frames + 17 * k, walk_speed=0.5 * k, freq=0.8 + 0.35 * k))
     return out
+
+
+def build_two_walkers(corpus: Path, out: Path):
+    """A small database: performers aa and bb (5 % taller), two walking takes each."""
+    from sparsemocap.database import build_database
+
+    write_performer(corpus, "aa", "walk", takes=2, n_frames=200)
+    write_performer(corpus, "bb", "walk", takes=2, n_frames=160, scale=1.05)
+    return build_database([corpus], out)

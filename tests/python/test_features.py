@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mocap_fixtures import write_performer
+from mocap_fixtures import build_two_walkers
 
-from sparsemocap.database import MotionDatabase, build_database
+from sparsemocap.database import MotionDatabase
 from sparsemocap.errors import ReconstructionError
 from sparsemocap.reconstruction import Reconstructor, ReconstructorConfig
 from sparsemocap.smoothing import CausalRotationFilter
@@ -18,10 +18,7 @@ SENSORS = ("lwrist", "rwrist", "lankle", "rankle")
 
 @pytest.fixture(scope="module")
 def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
-    root = tmp_path_factory.mktemp("corpus")
-    write_performer(root, "aa", "walk", takes=2, n_frames=200)
-    write_performer(root, "bb", "walk", takes=2, n_frames=160, scale=1.05)
-    return build_database([root], tmp_path_factory.mktemp("db") / "db")
+    return build_two_walkers(tmp_path_factory.mktemp("corpus"), tmp_path_factory.mktemp("db") / "db")
 
 
 def _replay(db: MotionDatabase, clip: int) -> SensorSignals:

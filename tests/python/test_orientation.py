@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mocap_fixtures import write_performer
+from mocap_fixtures import build_two_walkers
 from scipy.spatial.transform import Rotation
 
 from sparsemocap import _core
@@ -40,10 +40,7 @@ def numpy_features(quats: np.ndarray, heading: list[int]) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def db(tmp_path_factory: pytest.TempPathFactory) -> MotionDatabase:
-    root = tmp_path_factory.mktemp("corpus")
-    write_performer(root, "aa", "walk", takes=2, n_frames=200)
-    write_performer(root, "bb", "walk", takes=2, n_frames=160, scale=1.05)
-    return build_database([root], tmp_path_factory.mktemp("db") / "db")
+    return build_two_walkers(tmp_path_factory.mktemp("corpus"), tmp_path_factory.mktemp("db") / "db")
 
 
 def _replay(db: MotionDatabase, clip: int, yaw_deg: float = 0.0) -> SensorSignals:
