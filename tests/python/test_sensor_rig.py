@@ -307,8 +307,14 @@ def test_rig_shared_receiver_routes_by_device_id(tmp_path: Path, ptys) -> None:
             stream += arduino.data_line(i, 10_000 * i, (16384, 0, 0), device_id="1")
             stream += arduino.data_line(i, 10_000 * i + 7, (0, 8192, 0), device_id="2")
         dev.write(stream)
-        time.sleep(0.3)  # the burst holds 1.5 s of device time, mapped from its first sample on
-        frame = rig.sample_at(time.monotonic())
+        # The burst holds 1.5 s of device time, mapped from its first sample
+        # on: poll inside that span (a loaded machine delays the reader).
+        deadline = time.monotonic() + 1.2
+        while True:
+            time.sleep(0.02)
+            frame = rig.sample_at(time.monotonic())
+            if set(frame.health.values()) == {"ok"} or time.monotonic() > deadline:
+                break
     assert frame.health == {"lankle": "ok", "rankle": "ok"}
     np.testing.assert_allclose(frame.values, [[9.80665, 0, 0], [0, 9.80665, 0]], atol=1e-9)
     assert frame.orientations is None
