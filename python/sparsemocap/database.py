@@ -16,6 +16,7 @@ import os
 import re
 import shutil
 import time
+import types
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass
@@ -778,6 +779,10 @@ def _core_skeleton(core: _core.Database) -> Skeleton:
     )
 
 
+#: Manifest fields a MotionDatabase keeps as attributes (the C++ reader's names too).
+_HEADER_FIELDS = ("fps", "n_frames", "gravity", "schema_version", "package_version")
+
+
 class MotionDatabase:
     """A database directory opened read-only by the C++ reader.
 
@@ -808,11 +813,11 @@ class MotionDatabase:
         if manifest is None:
             if core is None:
                 raise ValueError("MotionDatabase: give a manifest or a core Database")
-            self.fps = float(core.fps)
+            header = core  # n_frames, gravity, versions as the C++ reader checked them
             self.skeleton = _field(mpath, "skeleton", lambda: _core_skeleton(core))
             site_fields = [(s.name, s.joint, s.offset, s.mount) for s in core.sites]
         else:
-            self.fps = float(manifest["fps"])
+            header = types.SimpleNamespace(**{k: manifest.get(k) for k in _HEADER_FIELDS})
             self.skeleton = _field(mpath, "skeleton", lambda: _skeleton(manifest, mpath))
             site_fields = [
                 _field(mpath, f"sites[{i}]", lambda d=d: (d["name"], d["joint"], d["offset"], d["mount"]))
@@ -828,6 +833,11 @@ class MotionDatabase:
             for i, f in enumerate(site_fields)
         ]
         self.site_names = tuple(s.name for s in self.sites)
+        self.fps = float(header.fps)
+        self._n_frames = int(header.n_frames)
+        g = header.gravity
+        self._gravity = (float(g[0]), float(g[1]), float(g[2]))
+        self._versions = (header.schema_version, header.package_version)
 
     @property
     def manifest(self) -> dict:
@@ -904,9 +914,7 @@ class MotionDatabase:
     @property
     def n_frames(self) -> int:
         """Number of frames ``N``."""
-        if self._manifest is None and self.core is not None:
-            return int(self.core.n_frames)
-        return int(self.manifest["n_frames"])
+        return self._n_frames
 
     def __len__(self) -> int:
         return self.n_frames
@@ -924,12 +932,7 @@ class MotionDatabase:
     @property
     def gravity(self) -> tuple[float, float, float]:
         """Gravity of the database's accelerations (the manifest's), m/s², world Y-up."""
-        g = (
-            self.core.gravity
-            if self._manifest is None and self.core is not None
-            else self.manifest["gravity"]
-        )
-        return (float(g[0]), float(g[1]), float(g[2]))
+        return self._gravity
 
     @property
     def performers(self) -> list[str]:
@@ -977,12 +980,8 @@ class MotionDatabase:
             "skeleton": self.skeleton.name,
             "nodes": self.skeleton.n_nodes,
             "size_bytes": self.size_bytes(),
-            "schema_version": self.core.schema_version
-            if self.core is not None
-            else self.manifest["schema_version"],
-            "package_version": self.core.package_version
-            if self.core is not None
-            else self.manifest["package_version"],
+            "schema_version": self._versions[0],
+            "package_version": self._versions[1],
             "duration_s": self.n_frames / self.fps,
         }
 
