@@ -22,7 +22,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Callable, TypeVar
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -783,6 +783,10 @@ def _core_skeleton(core: _core.Database) -> Skeleton:
 _HEADER_FIELDS = ("fps", "n_frames", "gravity", "schema_version", "package_version")
 
 
+def _manifest_header(manifest: dict) -> types.SimpleNamespace:
+    return types.SimpleNamespace(**{k: manifest.get(k) for k in _HEADER_FIELDS})
+
+
 class MotionDatabase:
     """A database directory opened read-only by the C++ reader.
 
@@ -817,7 +821,7 @@ class MotionDatabase:
             self.skeleton = _field(mpath, "skeleton", lambda: _core_skeleton(core))
             site_fields = [(s.name, s.joint, s.offset, s.mount) for s in core.sites]
         else:
-            header = types.SimpleNamespace(**{k: manifest.get(k) for k in _HEADER_FIELDS})
+            header = _manifest_header(manifest)
             self.skeleton = _field(mpath, "skeleton", lambda: _skeleton(manifest, mpath))
             site_fields = [
                 _field(mpath, f"sites[{i}]", lambda d=d: (d["name"], d["joint"], d["offset"], d["mount"]))
@@ -833,6 +837,10 @@ class MotionDatabase:
             for i, f in enumerate(site_fields)
         ]
         self.site_names = tuple(s.name for s in self.sites)
+        self._take_header(header)
+
+    def _take_header(self, header: Any) -> None:
+        """fps, n_frames, gravity and the versions, from the C++ reader or a manifest."""
         self.fps = float(header.fps)
         self._n_frames = int(header.n_frames)
         g = header.gravity
@@ -854,6 +862,7 @@ class MotionDatabase:
     @manifest.setter
     def manifest(self, value: dict) -> None:
         self._manifest = value
+        self._take_header(_manifest_header(value))
 
     @property
     def clips(self) -> list[ClipInfo]:
