@@ -288,9 +288,9 @@ struct Reconstructor::Impl {
   kin::Quat mount_inv{};
   double dt = 0.0;
 
-  std::map<std::vector<std::size_t>, std::unique_ptr<Search>> searches;
-  // the same with orientation features (a stream with orientations)
-  std::map<std::vector<std::size_t>, std::unique_ptr<Search>> oriented_searches;
+  // per (sensor subset, with orientation features): built on first use
+  using SearchKey = std::pair<std::vector<std::size_t>, bool>;
+  std::map<SearchKey, std::unique_ptr<Search>> searches;
   std::vector<bool> heading_sensor;  // per sensor: one of the orientation features' heading
   int with_orientation = -1;         // of the stream since reset: -1 unknown, 0 no, 1 yes
   std::vector<SensorState> state;
@@ -389,20 +389,16 @@ struct Reconstructor::Impl {
       for (std::size_t i = 0; i < sensors.size(); ++i) out.push_back(i);
   }
 
-  std::map<std::vector<std::size_t>, std::unique_ptr<Search>>& searches_of(bool oriented) {
-    return oriented ? oriented_searches : searches;
-  }
   Search* current_search() const {
-    const auto& map = with_orientation == 1 ? oriented_searches : searches;
-    auto found = map.find(active);
-    return found == map.end() ? nullptr : found->second.get();
+    auto found = searches.find(SearchKey(active, with_orientation == 1));
+    return found == searches.end() ? nullptr : found->second.get();
   }
 
   Search& search(const std::vector<std::size_t>& sensors) {
     const bool oriented = with_orientation == 1;
-    auto& map = searches_of(oriented);
-    auto found = map.find(sensors);
-    if (found != map.end()) return *found->second;
+    const SearchKey key(sensors, oriented);
+    auto found = searches.find(key);
+    if (found != searches.end()) return *found->second;
     std::vector<std::string> names;
     std::vector<std::size_t> sites;
     std::vector<float> wf;
@@ -435,7 +431,7 @@ struct Reconstructor::Impl {
     }
     auto made = std::unique_ptr<Search>(new Search{std::move(sites), std::move(tree), std::move(graph), std::move(solver)});
     Search& ref = *made;
-    map.emplace(sensors, std::move(made));
+    searches.emplace(key, std::move(made));
     return ref;
   }
 
@@ -462,11 +458,10 @@ struct Reconstructor::Impl {
   }
 
   void reset() {
-    for (auto* map : {&searches, &oriented_searches})
-      for (auto& entry : *map) {
-        entry.second->graph.reset();
-        if (entry.second->solver) entry.second->solver->reset();
-      }
+    for (auto& entry : searches) {
+      entry.second->graph.reset();
+      if (entry.second->solver) entry.second->solver->reset();
+    }
     with_orientation = -1;
     state.assign(cfg.sensors.size(), SensorState{});
     for (SensorState& st : state) st.lowpass = LowpassState(cfg.feature_lowpass.size());
@@ -503,8 +498,6 @@ struct Reconstructor::Impl {
     return out;
   }
 
-  /// Hold short gaps, drop sensors missing for more than max_gap frames.
-  /// Fills `delivering` with the sensors that take part in this frame.
   /// A usable quaternion: finite and not zero.
   static bool valid_quat(const double* q) {
     for (int c = 0; c < 4; ++c)
@@ -512,6 +505,8 @@ struct Reconstructor::Impl {
     return q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12;
   }
 
+  /// Hold short gaps, drop sensors missing for more than max_gap frames.
+  /// Fills `delivering` with the sensors that take part in this frame.
   template <typename T>
   const std::vector<std::size_t>& update_gaps(const T* readings, const double* orientations) {
     drops.clear();
