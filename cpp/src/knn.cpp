@@ -54,6 +54,7 @@
 #include <utility>
 
 #include "sparsemocap/errors.hpp"
+#include "symmetric_eigen.hpp"
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>  // movemask and horizontal sums in the kernels (knn_search.inc)
@@ -419,51 +420,6 @@ void search_dim(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIn
 
 // ---------------------------------------------------------------- Impl
 
-namespace {
-
-/// Eigenvectors of the symmetric matrix a [d * d] (destroyed), by cyclic
-/// Jacobi rotations: returns v with column j the eigenvector of eigenvalue
-/// a[j * d + j] (left on the diagonal of a).
-std::vector<double> jacobi_eigenvectors(std::vector<double>& a, std::size_t d) {
-  std::vector<double> v(d * d, 0.0);
-  for (std::size_t i = 0; i < d; ++i) v[i * d + i] = 1.0;
-  for (int sweep = 0; sweep < 100; ++sweep) {
-    double off = 0.0, diag = 0.0;
-    for (std::size_t i = 0; i < d; ++i) {
-      diag += a[i * d + i] * a[i * d + i];
-      for (std::size_t j = i + 1; j < d; ++j) off += a[i * d + j] * a[i * d + j];
-    }
-    if (off <= 1e-30 * diag || off == 0.0) break;
-    for (std::size_t p = 0; p < d; ++p) {
-      for (std::size_t q = p + 1; q < d; ++q) {
-        const double apq = a[p * d + q];
-        if (apq == 0.0) continue;
-        const double theta = (a[q * d + q] - a[p * d + p]) / (2.0 * apq);
-        const double t = (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
-        const double c = 1.0 / std::sqrt(t * t + 1.0), sn = t * c;
-        for (std::size_t k = 0; k < d; ++k) {  // a <- J^T a J, columns then rows
-          const double akp = a[k * d + p], akq = a[k * d + q];
-          a[k * d + p] = c * akp - sn * akq;
-          a[k * d + q] = sn * akp + c * akq;
-        }
-        for (std::size_t k = 0; k < d; ++k) {
-          const double apk = a[p * d + k], aqk = a[q * d + k];
-          a[p * d + k] = c * apk - sn * aqk;
-          a[q * d + k] = sn * apk + c * aqk;
-        }
-        for (std::size_t k = 0; k < d; ++k) {
-          const double vkp = v[k * d + p], vkq = v[k * d + q];
-          v[k * d + p] = c * vkp - sn * vkq;
-          v[k * d + q] = sn * vkp + c * vkq;
-        }
-      }
-    }
-  }
-  return v;
-}
-
-}  // namespace
-
 // The principal axes of (a sample of) the rows. Any orthonormal R keeps the
 // search exact (Thresholds); the principal axes make it fast: cells split the
 // directions the rows actually spread in, and a block's first columns carry
@@ -483,14 +439,11 @@ void KdTree::Impl::fit_rotation(const std::vector<float>& rows) {
   }
   for (std::size_t i = 0; i < dim; ++i)
     for (std::size_t j = 0; j < i; ++j) cov[i * dim + j] = cov[j * dim + i];
-  const std::vector<double> v = jacobi_eigenvectors(cov, dim);
-  std::vector<std::size_t> axis(dim);
-  std::iota(axis.begin(), axis.end(), std::size_t{0});
-  std::stable_sort(axis.begin(), axis.end(),
-                   [&](std::size_t a, std::size_t b) { return cov[a * dim + a] > cov[b * dim + b]; });
+  std::vector<double> variances, v;  // v's columns: the axes, largest variance first
+  symmetric_eigen(cov, dim, variances, v);
   rotation.assign(dim * dim, 0.0);
   for (std::size_t p = 0; p < dim; ++p)
-    for (std::size_t c = 0; c < dim; ++c) rotation[p * dim + c] = v[c * dim + axis[p]];
+    for (std::size_t c = 0; c < dim; ++c) rotation[p * dim + c] = v[c * dim + p];
   // Re-orthonormalise (Gram-Schmidt, twice) so R is orthonormal to double
   // rounding whatever the Jacobi iteration left.
   bool degenerate = false;
