@@ -12,6 +12,10 @@ spent in the k-NN search (the Reconstructor's own counters), the p99 / median
 of the search's work units per frame (deterministic, independent of the
 machine's load), the share of searches the search budget cut, and the time
 of the first push (it builds the sensor subset's features and k-d tree).
+With ``--repeat R`` every group is streamed R times and one more column gives
+the p99 / median of each frame's fastest pass: the same computation timed R
+times, so the virtual machine's interruptions (which hit one pass, not all)
+drop out and what remains is the code's own tail.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ def run(
     w: int,
     budget: float | None = None,
     warm: bool = False,
+    repeat: int = 1,
 ) -> dict:
     rec = Reconstructor(db, sensors, k=k, window=w, mode=mode, search_budget=budget)
     core = rec._core  # the C++ step itself (the Python wrapper adds a FramePose per frame)
@@ -69,22 +74,28 @@ def run(
             rec.reset()
             for frame in take:
                 core.push(frame)
-    times, work = [], []
-    cut = 0
-    for take in takes:
-        rec.reset()
-        before = 0
-        for frame in take:
-            t0 = time.perf_counter()
-            core.push(frame)
-            times.append(time.perf_counter() - t0)
-            done = core.stats["search_work"]
-            work.append(done - before)
-            before = done
-        cut += core.stats["searches_cut"]
+    passes = []
+    for _ in range(repeat):
+        times, work = [], []
+        cut = 0
+        for take in takes:
+            rec.reset()
+            before = 0
+            for frame in take:
+                t0 = time.perf_counter()
+                core.push(frame)
+                times.append(time.perf_counter() - t0)
+                done = core.stats["search_work"]
+                work.append(done - before)
+                before = done
+            cut += core.stats["searches_cut"]
+        passes.append(times)
     st = rec._core.stats
-    w = np.array(work, float)
-    t = np.array(times) * 1e3
+    w = np.array(work, float)  # the same in every pass: the work is deterministic
+    t = np.array(passes[0]) * 1e3
+    # Each frame's cost is the same computation in every pass; its minimum over
+    # the passes drops the interruptions that a shared virtual machine adds.
+    t_min = np.min(np.array(passes), axis=0) * 1e3
     share = None
     parts = [st.get(f"{key}_seconds_per_frame") for key in ("search", "graph", "pose")]
     if all(isinstance(p, float) for p in parts) and sum(parts) > 0:
@@ -95,6 +106,7 @@ def run(
         "p99": float(np.percentile(t, 99)),
         "max": float(t.max()),
         "share": share,
+        "min_ratio": float(np.percentile(t_min, 99) / np.median(t_min)),
         "work_ratio": float(np.percentile(w, 99) / np.median(w)),
         "cut": cut / len(t),
         "first_push": first_push * 1e3,
@@ -115,6 +127,12 @@ def main() -> None:
         help="the Reconstructor's search_budget (default: its default)",
     )
     ap.add_argument("--warm", action="store_true", help="stream every group once untimed first (caches warm)")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="timed passes over each group; adds the p99/median of each frame's fastest pass",
+    )
     args = ap.parse_args()
     db = MotionDatabase.open(args.db, verify=False)
     print(
@@ -124,9 +142,9 @@ def main() -> None:
     )
     print(
         "| mode | sensors | take | frames | median ms | p99 ms | max ms | p99/median | search share "
-        "| search work p99/median | searches cut | first push ms |"
+        "| per-frame min of passes, p99/median | search work p99/median | searches cut | first push ms |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for sensors in (SENSORS4, SENSORS6):
         streams = {
             label: readings(group, sensors, db.fps, args.frames)
@@ -134,11 +152,13 @@ def main() -> None:
         }
         for mode in args.modes:
             for label, takes in streams.items():
-                r = run(db, takes, sensors, mode, args.k, args.window, args.search_budget, args.warm)
+                r = run(
+                    db, takes, sensors, mode, args.k, args.window, args.search_budget, args.warm, args.repeat
+                )
                 share = "" if r["share"] is None else f"{r['share']:.0%}"
                 print(
                     f"| {mode} | {len(sensors)} | {label} | {r['frames']} | {r['median']:.3f} | "
-                    f"{r['p99']:.3f} | {r['max']:.3f} | {r['p99'] / r['median']:.1f} | {share} | "
+                    f"{r['p99']:.3f} | {r['max']:.3f} | {r['p99'] / r['median']:.1f} | {share} | {r['min_ratio']:.2f} | "
                     f"{r['work_ratio']:.2f} | {r['cut']:.1%} | {r['first_push']:.0f} |"
                 )
 

@@ -98,8 +98,11 @@ SPARSEMOCAP_KNN_INLINE bool any_within(const VF* a, float limit) {
 /// is <= limit. With Exit, returns false as soon as no lane's partial sum is
 /// <= limit (d2 is then not written): partial sums of non-negative floats only
 /// grow, so no lane could pass later. The sums are the same floats either way.
+/// `stages` grows by the stages of kStage columns run (the last may be
+/// shorter): the kernel's share of the search's work units.
 template <std::size_t D, bool Exit>
-inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2) {
+inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2,
+                            std::size_t& stages) {
   const std::size_t n = D ? D : dim;
   VF a[kRegs];
   for (std::size_t r = 0; r < kRegs; ++r) a[r] = VF{};
@@ -110,9 +113,11 @@ inline bool block_distances(const float* block, const float* qv, std::size_t dim
     for (; c + kStage < n; c += kStage) {
 #pragma GCC unroll 16
       for (std::size_t j = 0; j < kStage; ++j) block_column(block, qv, c + j, a);
+      ++stages;
       if (!any_within(a, limit)) return false;
     }
   }
+  stages += (n - c + kStage - 1) / kStage;
 #pragma GCC unroll 16
   for (; c < n; ++c) block_column(block, qv, c, a);
   std::memcpy(d2, a, sizeof a);
@@ -129,8 +134,10 @@ inline bool box_beyond(const float* q, const float* lo, const float* hi, std::si
 }
 
 template <std::size_t D, bool Exit>
-inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2) {
+inline bool block_distances(const float* block, const float* qv, std::size_t dim, float limit, float* d2,
+                            std::size_t& stages) {
   const std::size_t n = D ? D : dim;
+  stages += (n + kStage - 1) / kStage;  // no early exit here: every stage runs
   float acc[kLanes] = {};
   for (std::size_t c = 0; c < n; ++c) {
     for (std::size_t j = 0; j < kLanes; ++j) {
@@ -180,6 +187,11 @@ class Searcher {
     visit(0, start);
     s_.work.units = work_;
     s_.work.complete = !stopped_;
+    s_.work.nodes = nodes_;
+    s_.work.offers = offers_;
+    s_.work.stages = work_ - nodes_ - offers_;
+    s_.work.leaves = leaves_;
+    s_.work.kernel_runs = kernel_runs_;
   }
 
   static constexpr Key kNoCap = std::numeric_limits<Key>::max();
@@ -188,6 +200,7 @@ class Searcher {
   /// Offer row `pos` (tree order) with squared distance d2 (already <= th_.row).
   void offer(float d2, std::size_t pos) {
     ++work_;
+    ++offers_;
     const Key key = make_key(std::sqrt(d2), t_.row_of[pos]);
     KeyReservoir& results = s_.results;
     if (key >= results.bound()) return;
@@ -199,20 +212,21 @@ class Searcher {
     // The leaf's bounding box is a much tighter bound than its cell on rows
     // that lie near a low-dimensional manifold.
     const float* lo = t_.leaf_box.data() + static_cast<std::size_t>(leaf.right) * 2 * t_.padded_dim;
+    ++leaves_;
     if (box_beyond(q_, lo, lo + t_.padded_dim, t_.padded_dim, th_.cell)) return;
     float d2[kLanes];
     const std::size_t first_block = leaf.begin / kLanes;
     const std::size_t last_block = (leaf.end - 1) / kLanes;
     const float* rblocks = t_.rblocks.data();
-    work_ += last_block - first_block + 1;
     for (std::size_t b = first_block; b <= last_block; ++b) {
       // Rotated trees: a first test in the search space, where the leading
       // columns carry most of the distance, so the early exit comes soon.
+      ++kernel_runs_;
       if (t_.rotated) {
-        if (!block_distances<D, true>(rblocks + b * dim * kLanes, sqv_, dim, th_.srow, d2)) continue;
-        ++work_;  // the block's second kernel run
+        if (!block_distances<D, true>(rblocks + b * dim * kLanes, sqv_, dim, th_.srow, d2, work_)) continue;
+        ++kernel_runs_;
       }
-      if (!block_distances<D, true>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2)) continue;
+      if (!block_distances<D, true>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2, work_)) continue;
       const std::size_t base = b * kLanes;
       const std::size_t j0 = std::max<std::size_t>(leaf.begin, base) - base;
       const std::size_t j1 = std::min<std::size_t>(leaf.end, base + kLanes) - base;
@@ -225,6 +239,7 @@ class Searcher {
   void visit(std::uint32_t id, double mindist) {
     if (stopped_) return;
     ++work_;  // a node reached (a sparse neighbourhood reaches many, most pruned)
+    ++nodes_;
     const Node& node = t_.nodes[id];
     if (node.dim < 0) {
       scan(node);
@@ -266,7 +281,8 @@ class Searcher {
   double* off_;
   Key cap_;
   std::size_t budget_;
-  std::size_t work_ = 0;
+  std::size_t work_ = 0;  // the budget's units: nodes_ + kernel stages + offers_
+  std::size_t nodes_ = 0, offers_ = 0, leaves_ = 0, kernel_runs_ = 0;  // its breakdown (SearchWork)
   bool stopped_ = false;
   Thresholds th_;
 };
@@ -286,7 +302,8 @@ Key seed_cap(const KdTree::Impl& t, SearchScratch& s, const std::vector<RowIndex
     for (std::size_t j = 0; j < m; ++j) {
       for (std::size_t c = 0; c < dim; ++c) s.seed_block[c * kLanes + j] = t.value(positions[i + j], c);
     }
-    block_distances<D, false>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2);
+    std::size_t stages = 0;  // the seeds' scoring is not the search's work
+    block_distances<D, false>(s.seed_block.data(), s.qregs.data(), dim, 0.0f, d2, stages);
     for (std::size_t j = 0; j < m; ++j) s.seed_keys.push_back(make_key(std::sqrt(d2[j]), t.row_of[positions[i + j]]));
   }
   std::vector<Key>& keys = s.seed_keys;

@@ -455,6 +455,30 @@ TEST(KdTree, MovedTreeStillWorks) {
 
 }  // namespace
 
+// SearchWork's breakdown adds up to its units, and the kernel's stages lie
+// between one and ceil(dim / 8) per kernel run (the early exit stops a run
+// after any stage; a run in full has ceil(dim / 8)).
+TEST(KdTree, SearchWorkBreakdownAddsUp) {
+  std::uint32_t seed = 1300;
+  for (const auto rotation : {KdTree::Rotation::kOff, KdTree::Rotation::kOn}) {
+    const std::size_t n = 5000, dim = 21, k = 32;
+    const auto data = random_rows(n, dim, seed++);
+    const KdTree tree(data.data(), n, dim, {}, 16, rotation);
+    const auto queries = random_rows(8, dim, seed++);
+    for (std::size_t i = 0; i < 8; ++i) {
+      const std::string where = std::string(tree.rotated() ? "rotated" : "plain") + " query " + std::to_string(i);
+      std::vector<Hit> got;
+      const sparsemocap::SearchWork w = tree.query_bounded(queries.data() + i * dim, k, got, 0);
+      EXPECT_EQ(w.units, w.nodes + w.stages + w.offers) << where;
+      EXPECT_GE(w.stages, w.kernel_runs) << where;
+      EXPECT_LE(w.stages, w.kernel_runs * ((dim + 7) / 8)) << where;
+      EXPECT_GT(w.kernel_runs, 0u) << where;
+      EXPECT_LE(w.leaves, w.nodes) << where;
+      EXPECT_GE(w.offers, k) << where;  // k rows at least were offered to fill the result set
+    }
+  }
+}
+
 // query_bounded (knn.hpp, "Budget"): no budget or one the search does not
 // reach gives query()'s hits; a small budget stops the search with k
 // distinct, correctly measured hits; a larger budget scans a superset of the

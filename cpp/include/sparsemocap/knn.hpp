@@ -37,10 +37,11 @@
 // included. KnnSession keeps the previous hits and seeds every query with them.
 //
 // Budget. query_bounded() may stop early: the search counts its work (nodes
-// reached, blocks of 8 rows put through the distance kernel — twice for a
-// block of a rotated tree that passes its first test — and rows offered to
-// the result set: a deterministic count that tracks its time) and, once that reaches the budget and k hits are held, visits no
-// further leaf. Its hits are then exactly the k nearest of the rows in the
+// reached, stages of the distance kernel run — 8 columns of a block of 8
+// rows, so a block that the early exit drops after its first stage costs 1
+// and one run in full ceil(dim / 8) — and rows offered to the result set: a
+// deterministic count that tracks its time) and, once that reaches the budget
+// and k hits are held, visits no further leaf. Its hits are then exactly the k nearest of the rows in the
 // leaves it scanned (nearest cells first, depth first), in the same order and
 // with the same distances as above, but rows of unvisited leaves may be
 // nearer: an approximate search whose cost is bounded. A budget of 0, or one
@@ -73,8 +74,18 @@ struct Hit {
 
 /// What one search did (KdTree::query_bounded).
 struct SearchWork {
-  std::size_t units = 0;  ///< nodes reached + kernel runs on blocks of 8 rows + rows offered
+  /// Nodes reached + stages of the distance kernel run (8 columns of a block
+  /// of 8 rows each; a block that the early exit drops after one stage costs
+  /// one) + rows offered. Counting stages rather than whole kernel runs
+  /// follows the time: bench/bench_work_units.py fits both against it.
+  std::size_t units = 0;
   bool complete = true;   ///< false: the budget stopped it (approximate hits)
+  // The breakdown (units = nodes + stages + offers) and what else was done:
+  std::size_t nodes = 0;        ///< tree nodes reached, leaves included
+  std::size_t stages = 0;       ///< stages of the distance kernel
+  std::size_t offers = 0;       ///< rows offered to the result set
+  std::size_t leaves = 0;       ///< leaf boxes tested
+  std::size_t kernel_runs = 0;  ///< blocks put through the kernel (twice in a rotated tree when the first test passes)
 };
 
 class KdTree {
