@@ -258,6 +258,7 @@ def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, l
                 out = variant.run_take(fold, take, rows)
             m = evaluate_take(take.truth, out["rotations"], name=take.name)
             m.performer = take.performer  # for the per-fold table
+            m.motion_class = take.motion_class  # for the per-class table
             metrics.append(m)
             oracle.append(take.oracle_cm)
             if out.get("hits") is not None:
@@ -284,6 +285,7 @@ def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, l
         "best_of_k_cm": float(np.concatenate(bestk).mean()) if bestk else None,
         "nn_cm": float(np.concatenate(nn).mean()) if nn else None,
         "per_performer": per_perf,
+        "per_class": per_class(metrics),
         "frames": s.n_frames,
         "takes": s.n_takes,
         "seconds": time.perf_counter() - t0,
@@ -292,6 +294,33 @@ def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, l
         res[key] = float(np.mean(values))
     res["extra_keys"] = sorted(extra)
     return res
+
+
+def per_class(metrics: list) -> dict[str, dict[str, float]]:
+    """Per motion class (the take's class from its file name, as the paper's
+    Fig. 4): error, jitter of the output and of the truth over the class's
+    frames, and the frame count, pooled as :func:`summarize` pools."""
+    out = {}
+    for cls in sorted({m.motion_class for m in metrics}):
+        s = summarize([m for m in metrics if m.motion_class == cls])
+        out[cls] = {
+            "rms_cm": s.rms_cm,
+            "jitter": s.jitter_reconstructed,
+            "jitter_truth": s.jitter_truth,
+            "frames": s.n_frames,
+        }
+    return out
+
+
+def jitter_misses(res: dict, factor: float = 2.0) -> list[str]:
+    """The classes (and ``all``) whose jitter is above ``factor`` times the truth's."""
+    rows = {"all": {"jitter": res["jitter"], "jitter_truth": res["jitter_truth"]}}
+    rows.update(res.get("per_class", {}))
+    return [
+        f"{name} {r['jitter']:.0f}/{factor * r['jitter_truth']:.0f}"
+        for name, r in rows.items()
+        if r["jitter"] > factor * r["jitter_truth"]
+    ]
 
 
 def _parse_value(text: str):
@@ -321,6 +350,13 @@ def _line(label: str, options: dict, res: dict) -> str:
         + (f" best-of-k {res['best_of_k_cm']:.2f} nn {res['nn_cm']:.2f}" if res["best_of_k_cm"] else "")
         + "".join(f" {k} {res[k]:.3g}" for k in res.get("extra_keys", []))
         + f" [{res['frames']} frames, {res['seconds']:.0f} s]"
+        + "\n  per class: "
+        + " ".join(
+            f"{c} {r['rms_cm']:.2f}/{r['jitter']:.0f}({r['jitter_truth']:.0f})"
+            for c, r in res.get("per_class", {}).items()
+        )
+        + "\n  jitter > 2x truth: "
+        + (", ".join(jitter_misses(res)) or "none")
     )
 
 
