@@ -223,8 +223,6 @@ void ReconstructorConfig::validate() const {
   if (smoothing_stages < 1) bad_field("smoothing_stages", "must be >= 1, got 0");
   if (!std::isfinite(smoothing_spread) || smoothing_spread < 0.0)
     bad_field("smoothing_spread", "must be finite and >= 0, got " + std::to_string(smoothing_spread));
-  if (!std::isfinite(smoothing_jerk) || smoothing_jerk < 0.0)
-    bad_field("smoothing_jerk", "must be finite and >= 0, got " + std::to_string(smoothing_jerk));
   for (double a : feature_lowpass)
     if (!(a > 0.0 && a <= 1.0))
       bad_field("feature_lowpass", "every gain must be in (0, 1], got " + std::to_string(a));
@@ -321,9 +319,6 @@ struct Reconstructor::Impl {
     bool enabled = false;
     bool has_state = false;
     std::vector<double> state;  // [stages * J * 4]
-    // smoothing_jerk: the two previous frames' unfiltered joint positions [J*3]
-    std::vector<double> prev1, prev2;
-    std::size_t n_prev = 0;
   };
 
   MotionView db;
@@ -745,8 +740,7 @@ struct Reconstructor::Impl {
       } else {
         const double* input = local.data();
         // select: the pose's positions are the blended paths' weighted mean already
-        const double alpha = smoothing_gain(n_paths, s.solver ? nullptr : &pose.joint_positions) *
-                             jerk_factor(pose.joint_positions);
+        const double alpha = smoothing_gain(n_paths, s.solver ? nullptr : &pose.joint_positions);
         for (std::size_t k = 0; k < stages; ++k) {
           geometry::exponential_step(filter.state.data() + k * n, input, J, alpha);
           input = filter.state.data() + k * n;
@@ -796,30 +790,6 @@ struct Reconstructor::Impl {
     }
     const double s2 = cfg.smoothing_spread * cfg.smoothing_spread;
     return cfg.smoothing_alpha * s2 / (s2 + d2);
-  }
-
-  /// smoothing_jerk's factor of the gain this frame, j^2 / (j^2 + e^2): e the
-  /// RMS over joints of the second difference of the unfiltered joint
-  /// positions `x` over this and the two previous frames (m per frame^2),
-  /// which a switch between candidates makes large and a smooth motion,
-  /// fast or not, keeps small. 1 when off or before two previous frames.
-  double jerk_factor(const std::vector<double>& x) {
-    if (cfg.smoothing_jerk == 0.0) return 1.0;
-    double factor = 1.0;
-    if (filter.n_prev >= 2) {
-      double e2 = 0.0;
-      for (std::size_t i = 0; i < x.size(); ++i) {
-        const double a = x[i] - 2.0 * filter.prev1[i] + filter.prev2[i];
-        e2 += a * a;
-      }
-      e2 /= static_cast<double>(n_nodes);
-      const double j2 = cfg.smoothing_jerk * cfg.smoothing_jerk;
-      factor = j2 / (j2 + e2);
-    }
-    filter.prev2.swap(filter.prev1);
-    filter.prev1.assign(x.begin(), x.end());
-    filter.n_prev = std::min<std::size_t>(filter.n_prev + 1, 2);
-    return factor;
   }
 
   /// Per joint: the sign-aligned (to the best path) weighted sum, normalised.

@@ -94,7 +94,6 @@ _CONFIG_FIELDS: dict[str, str] = {
     "orientation_window": "orientation_window",
     "search_budget": "search_budget",
     "smoothing_spread": "smoothing_spread",
-    "smoothing_jerk": "smoothing_jerk",
 }
 
 
@@ -302,10 +301,6 @@ class Reconstructor:
         smoothing_spread: spread-adaptive smoothing (m; 0 = off): each
             frame's gain is ``smoothing_alpha · s² / (s² + d²)``, ``d`` the
             blended paths' RMS joint-position spread.
-        smoothing_jerk: jerk-adaptive smoothing (m per frame²; 0 = off): the
-            gain is further multiplied by ``j² / (j² + e²)``, ``e`` the RMS
-            second difference of the unfiltered joint positions over the
-            last three frames (a switch between candidates).
         config: a :class:`ReconstructorConfig` to start from; the keyword
             arguments given (not ``None``) override its fields.
 
@@ -342,7 +337,6 @@ class Reconstructor:
         orientation_window: int | None = None,
         search_budget: float | None = None,
         smoothing_spread: float | None = None,
-        smoothing_jerk: float | None = None,
         config: ReconstructorConfig | None = None,
     ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
@@ -373,7 +367,6 @@ class Reconstructor:
             orientation_window=orientation_window,
             search_budget=search_budget,
             smoothing_spread=smoothing_spread,
-            smoothing_jerk=smoothing_jerk,
         )
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)

@@ -129,13 +129,6 @@ struct ReconstructorConfig {
   /// follows the candidates when they agree and smooths more when they
   /// disagree, where switching between them makes it shake. Finite >= 0.
   double smoothing_spread = 0.0;
-  /// Jerk-adaptive gain (0 = off): the gain (after smoothing_spread) is
-  /// further multiplied by j^2 / (j^2 + e^2), e the RMS over joints of the
-  /// second difference of the unfiltered output joint positions over the
-  /// last three frames (m per frame^2) and j this value: a jump of the
-  /// synthesised pose (a switch between candidates) is smoothed more, a
-  /// smooth motion is not. Finite >= 0.
-  double smoothing_jerk = 0.0;
   std::size_t max_gap = 5;       ///< frames a sensor may miss before it is dropped
   /// Gains in (0, 1] of the causal low-passes searched with the readings
   /// (one feature block each); empty = the readings only.
