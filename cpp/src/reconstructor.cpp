@@ -353,7 +353,7 @@ struct Reconstructor::Impl {
   std::vector<Hit> hits;
   std::vector<float> query;
   std::vector<std::size_t> delivering;  // scratch of update_gaps: reused, no per-frame allocation
-  std::vector<double> measured, weights, candidates, site_acc, local, quats, spread_mean, delta;
+  std::vector<double> measured, weights, candidates, site_acc, local, quats, spread_mean;
   std::vector<std::size_t> heading;
   std::vector<SensorDrop> drops;
   PoseKinematics fk;
@@ -741,7 +741,6 @@ struct Reconstructor::Impl {
         const double* input = local.data();
         // select: the pose's positions are the blended paths' weighted mean already
         const double alpha = smoothing_gain(n_paths, s.solver ? nullptr : &pose.joint_positions);
-        if (cfg.smoothing_predict) predict_filter(result, n_paths);
         for (std::size_t k = 0; k < stages; ++k) {
           geometry::exponential_step(filter.state.data() + k * n, input, J, alpha);
           input = filter.state.data() + k * n;
@@ -791,56 +790,6 @@ struct Reconstructor::Impl {
     }
     const double s2 = cfg.smoothing_spread * cfg.smoothing_spread;
     return cfg.smoothing_alpha * s2 / (s2 + d2);
-  }
-
-  /// smoothing_predict: move every stage of the filter by the blended
-  /// paths' own motion since their previous node, per joint delta_j =
-  /// normalise(sum_p w_p d_pj), d_pj = q_pj(newest) q_pj(previous)^-1 (the
-  /// root: its heading-frame rotation), each in the identity's hemisphere.
-  /// A path whose previous node is not an earlier frame of its clip uses
-  /// the clip's frame before its newest, or no motion at its clip's start.
-  /// The filter then lags the motion the candidates agree on less, and a
-  /// switch between candidates (no database motion) is smoothed as before.
-  void predict_filter(const FrameResult& result, std::size_t n_paths) {
-    const std::size_t J = n_nodes, S = n_db_sites;
-    delta.assign(J * 4, 0.0);
-    for (std::size_t p = 0; p < n_paths; ++p) {
-      const auto f = static_cast<std::size_t>(pose.database_frames[p]);
-      const GraphPath& path = result.paths[p];
-      std::size_t g = f;
-      if (path.length >= 2) {
-        const auto prev = result.path_nodes(p)[path.length - 2];
-        if (prev >= 0 && static_cast<std::size_t>(prev) < f && db.clip_index[prev] == db.clip_index[f])
-          g = static_cast<std::size_t>(prev);
-      }
-      if (g == f && f > 0 && db.clip_index[f - 1] == db.clip_index[f]) g = f - 1;
-      if (g == f) continue;  // the clip's first frame: no motion to predict with
-      for (std::size_t j = 0; j < J; ++j) {
-        kin::Quat now, before;
-        if (j == 0) {
-          now = geometry::load_quat(db.site_orientations + (f * S + root_site) * 4);
-          before = geometry::load_quat(db.site_orientations + (g * S + root_site) * 4);
-        } else {
-          now = geometry::load_quat(db.rotations + (f * J + j) * 4);
-          before = geometry::load_quat(db.rotations + (g * J + j) * 4);
-        }
-        const kin::Quat d = now * kin::conjugate(before);
-        const double sign = d.w < 0.0 ? -1.0 : 1.0;
-        double* out = delta.data() + 4 * j;
-        out[0] += weights[p] * sign * d.x;
-        out[1] += weights[p] * sign * d.y;
-        out[2] += weights[p] * sign * d.z;
-        out[3] += weights[p] * sign * d.w;
-      }
-    }
-    const std::size_t n = J * 4;
-    for (std::size_t j = 0; j < J; ++j) {
-      const kin::Quat d = kin::normalised(geometry::load_quat(delta.data() + 4 * j));
-      for (std::size_t k = 0; k < cfg.smoothing_stages; ++k) {
-        double* q = filter.state.data() + k * n + 4 * j;
-        geometry::store_quat(kin::normalised(d * geometry::load_quat(q)), q);
-      }
-    }
   }
 
   /// Per joint: the sign-aligned (to the best path) weighted sum, normalised.

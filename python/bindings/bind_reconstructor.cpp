@@ -111,7 +111,7 @@ std::string config_repr(const ReconstructorConfig& c) {
          ", orientation_heading=" + heading + ", orientation_window=" + std::to_string(c.orientation_window) +
          ", blend_weighting='" +
          (c.blend_weighting == BlendWeighting::kKernel ? "kernel" : "inverse") + "', blend_sigma=" +
-         fmt(c.blend_sigma) + ", smoothing_spread=" + fmt(c.smoothing_spread) + ", smoothing_predict=" + (c.smoothing_predict ? "True" : "False") +
+         fmt(c.blend_sigma) + ", smoothing_spread=" + fmt(c.smoothing_spread) +
          ", search_budget=" + fmt(c.search_budget) +
          ", max_gap=" + std::to_string(c.max_gap) + ", graph=" + graph_repr(c.graph) +
          ", solver=" + solver_repr(c.solver) + ")";
@@ -400,8 +400,6 @@ validate() raises ReconstructionError naming the first bad field.
       .def_readwrite("blend_sigma", &ReconstructorConfig::blend_sigma, "kernel width, m/s^2 of path cost")
       .def_readwrite("smoothing_spread", &ReconstructorConfig::smoothing_spread,
                      "spread-adaptive smoothing: gain alpha s^2/(s^2+d^2), d the blended paths' RMS spread (m); 0 = off")
-      .def_readwrite("smoothing_predict", &ReconstructorConfig::smoothing_predict,
-                     "move the filter by the blended paths' own database motion before each step")
       .def_readwrite("search_budget", &ReconstructorConfig::search_budget,
                      "k-NN work budget per frame, times the stream's median search work (0 = exact)");
   size_field(cls, "orientation_window", &ReconstructorConfig::orientation_window,

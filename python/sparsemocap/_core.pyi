@@ -353,7 +353,6 @@ class ReconstructorConfig:
     orientation_window: int
     search_budget: float
     smoothing_spread: float
-    smoothing_predict: bool
     graph: GraphConfig
     solver: PoseSolverConfig
     def __init__(self, **fields: object) -> None: ...

@@ -94,7 +94,6 @@ _CONFIG_FIELDS: dict[str, str] = {
     "orientation_window": "orientation_window",
     "search_budget": "search_budget",
     "smoothing_spread": "smoothing_spread",
-    "smoothing_predict": "smoothing_predict",
 }
 
 
@@ -302,9 +301,6 @@ class Reconstructor:
         smoothing_spread: spread-adaptive smoothing (m; 0 = off): each
             frame's gain is ``smoothing_alpha · s² / (s² + d²)``, ``d`` the
             blended paths' RMS joint-position spread.
-        smoothing_predict: predictive smoothing: each filter step first
-            moves the filter by the blended paths' own database motion
-            since their previous node (less lag on the motion they share).
         config: a :class:`ReconstructorConfig` to start from; the keyword
             arguments given (not ``None``) override its fields.
 
@@ -341,7 +337,6 @@ class Reconstructor:
         orientation_window: int | None = None,
         search_budget: float | None = None,
         smoothing_spread: float | None = None,
-        smoothing_predict: bool | None = None,
         config: ReconstructorConfig | None = None,
     ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
@@ -372,7 +367,6 @@ class Reconstructor:
             orientation_window=orientation_window,
             search_budget=search_budget,
             smoothing_spread=smoothing_spread,
-            smoothing_predict=smoothing_predict,
         )
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)

@@ -129,12 +129,6 @@ struct ReconstructorConfig {
   /// follows the candidates when they agree and smooths more when they
   /// disagree, where switching between them makes it shake. Finite >= 0.
   double smoothing_spread = 0.0;
-  /// Predictive smoothing: before each filter step every stage's state is
-  /// moved by the blended paths' own database motion since their previous
-  /// node (per joint, the weighted mean rotation delta), so the filter lags
-  /// the motion the candidates share less while a switch between them is
-  /// smoothed as before.
-  bool smoothing_predict = false;
   std::size_t max_gap = 5;       ///< frames a sensor may miss before it is dropped
   /// Gains in (0, 1] of the causal low-passes searched with the readings
   /// (one feature block each); empty = the readings only.
