@@ -16,7 +16,7 @@ from scipy.signal import lfilter
 
 from sparsemocap import _core
 from sparsemocap.evaluation.experiments import subset_database
-from sparsemocap.reconstruction import Reconstructor
+from sparsemocap.reconstruction import Reconstructor, make_config
 from sparsemocap.rotations import quat_multiply
 from sparsemocap.smoothing import CausalRotationFilter
 from sparsemocap.virtual_sensors import SensorSignals
@@ -424,6 +424,24 @@ class Reference:
         self.rec = (
             Reconstructor(fold.db, list(self.sensors), **self.settings) if fold.protocol == "lopo" else None
         )
+
+    def make_filter(self):
+        """The Reconstructor's output filter at its fixed gain (``smoothing_alpha``,
+        ``smoothing_stages``; for the harness's lag). With ``smoothing_spread``
+        the live gain is this or lower, so its lag is this or longer."""
+        cfg = make_config(
+            **{k: v for k, v in self.settings.items() if k in ("smoothing_alpha", "smoothing_stages")}
+        )
+        if cfg.smoothing_alpha >= 1.0:
+            return None
+        stages = [CausalRotationFilter(cfg.smoothing_alpha) for _ in range(cfg.smoothing_stages)]
+
+        def run(q):
+            for f in stages:
+                q = f(q)
+            return q
+
+        return run
 
     def run_take(self, fold, take, rows):
         db = fold.db
