@@ -740,12 +740,7 @@ struct Reconstructor::Impl {
       } else {
         const double* input = local.data();
         // select: the pose's positions are the blended paths' weighted mean already
-        double alpha = smoothing_gain(n_paths, s.solver ? nullptr : &pose.joint_positions);
-        if (cfg.smoothing_cost != 0.0) {
-          // smooth more when even the best path fits the readings badly
-          const double c2 = cfg.smoothing_cost * cfg.smoothing_cost, b = c_min_of(result, n_paths);
-          alpha *= c2 / (c2 + b * b);
-        }
+        const double alpha = smoothing_gain(n_paths, s.solver ? nullptr : &pose.joint_positions);
         for (std::size_t k = 0; k < stages; ++k) {
           geometry::exponential_step(filter.state.data() + k * n, input, J, alpha);
           input = filter.state.data() + k * n;
@@ -795,12 +790,6 @@ struct Reconstructor::Impl {
     }
     const double s2 = cfg.smoothing_spread * cfg.smoothing_spread;
     return cfg.smoothing_alpha * s2 / (s2 + d2);
-  }
-
-  static double c_min_of(const FrameResult& result, std::size_t n_paths) {
-    double c = result.paths[0].cost;
-    for (std::size_t p = 0; p < n_paths; ++p) c = std::min(c, result.paths[p].cost);
-    return c;
   }
 
   /// Per joint: the sign-aligned (to the best path) weighted sum, normalised.

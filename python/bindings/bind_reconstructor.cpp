@@ -400,7 +400,6 @@ validate() raises ReconstructionError naming the first bad field.
       .def_readwrite("blend_sigma", &ReconstructorConfig::blend_sigma, "kernel width, m/s^2 of path cost")
       .def_readwrite("smoothing_spread", &ReconstructorConfig::smoothing_spread,
                      "spread-adaptive smoothing: gain alpha s^2/(s^2+d^2), d the blended paths' RMS spread (m); 0 = off")
-      .def_readwrite("smoothing_cost", &ReconstructorConfig::smoothing_cost, "cost-adaptive gain (experiment)")
       .def_readwrite("search_budget", &ReconstructorConfig::search_budget,
                      "k-NN work budget per frame, times the stream's median search work (0 = exact)");
   size_field(cls, "orientation_window", &ReconstructorConfig::orientation_window,

@@ -94,7 +94,6 @@ _CONFIG_FIELDS: dict[str, str] = {
     "orientation_window": "orientation_window",
     "search_budget": "search_budget",
     "smoothing_spread": "smoothing_spread",
-    "smoothing_cost": "smoothing_cost",
 }
 
 
@@ -338,7 +337,6 @@ class Reconstructor:
         orientation_window: int | None = None,
         search_budget: float | None = None,
         smoothing_spread: float | None = None,
-        smoothing_cost: float | None = None,
         config: ReconstructorConfig | None = None,
     ) -> None:
         self.db = database if isinstance(database, MotionDatabase) else MotionDatabase.open(database)
@@ -369,7 +367,6 @@ class Reconstructor:
             orientation_window=orientation_window,
             search_budget=search_budget,
             smoothing_spread=smoothing_spread,
-            smoothing_cost=smoothing_cost,
         )
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)

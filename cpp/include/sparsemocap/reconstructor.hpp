@@ -129,8 +129,6 @@ struct ReconstructorConfig {
   /// follows the candidates when they agree and smooths more when they
   /// disagree, where switching between them makes it shake. Finite >= 0.
   double smoothing_spread = 0.0;
-  /// Cost-adaptive gain (0 = off; experiment): gain times c0^2 / (c0^2 + c^2), c the best path's cost (m/s^2).
-  double smoothing_cost = 0.0;
   std::size_t max_gap = 5;       ///< frames a sensor may miss before it is dropped
   /// Gains in (0, 1] of the causal low-passes searched with the readings
   /// (one feature block each); empty = the readings only.
