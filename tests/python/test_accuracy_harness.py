@@ -1,0 +1,52 @@
+"""bench/accuracy/harness.py's per-class figures (the jitter target "in every table")."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from sparsemocap.evaluation.metrics import evaluate_take, summarize
+from sparsemocap.mocap_files import load_motion
+from sparsemocap.resample import resample
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "accuracy"))
+from harness import jitter_misses, per_class
+
+
+def _metrics(hdm05_dir: Path, motion_class: str, noise_deg: float, seed: int, take: int = 0):
+    """A take of the class evaluated against itself with per-frame root rotation noise."""
+    amc = sorted((hdm05_dir / "amc" / motion_class).glob("HDM_bd_*.amc"))[take]
+    truth = resample(load_motion(amc), 30.0)
+    rot = truth.rotations.copy()
+    if noise_deg > 0:
+        rng = np.random.default_rng(seed)
+        kick = Rotation.from_rotvec(np.deg2rad(noise_deg) * rng.standard_normal((truth.n_frames, 3)))
+        rot[:, 0] = (kick * Rotation.from_quat(rot[:, 0])).as_quat()
+    m = evaluate_take(truth, rot, name=amc.stem)
+    m.motion_class = motion_class
+    return m
+
+
+def test_per_class_pools_each_class_alone_and_flags_the_shaking_one(hdm05_dir: Path) -> None:
+    calm = [_metrics(hdm05_dir, "grabHighR", 0.0, 0), _metrics(hdm05_dir, "grabHighR", 0.0, 1, take=1)]
+    shaking = [_metrics(hdm05_dir, "squat1Reps", 5.0, 2)]
+    table = per_class(calm + shaking)
+    assert sorted(table) == ["grabHighR", "squat1Reps"]
+    for cls, group in (("grabHighR", calm), ("squat1Reps", shaking)):
+        s = summarize(group)
+        assert table[cls]["rms_cm"] == pytest.approx(s.rms_cm)
+        assert table[cls]["jitter"] == pytest.approx(s.jitter_reconstructed)
+        assert table[cls]["jitter_truth"] == pytest.approx(s.jitter_truth)
+        assert table[cls]["frames"] == s.n_frames
+    # a root wobble of 5 degrees a frame shakes every point far beyond the truth's jitter
+    assert table["squat1Reps"]["jitter"] > 2 * table["squat1Reps"]["jitter_truth"]
+    assert table["grabHighR"]["jitter"] < 2 * table["grabHighR"]["jitter_truth"]
+    s = summarize(calm + shaking)
+    res = {"jitter": s.jitter_reconstructed, "jitter_truth": s.jitter_truth, "per_class": table}
+    misses = jitter_misses(res)
+    assert any(m.startswith("squat1Reps ") for m in misses)
+    assert not any(m.startswith("grabHighR ") for m in misses)
