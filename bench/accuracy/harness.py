@@ -326,10 +326,11 @@ def _line(label: str, options: dict, res: dict) -> str:
 
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
+    import metric
     import scorer
     import variants
 
-    all_variants = {**variants.VARIANTS, "learned": scorer.Learned}
+    all_variants = {**variants.VARIANTS, "learned": scorer.Learned, "metric": metric.LearnedMetric}
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="default", choices=sorted(all_variants))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="variant option")
