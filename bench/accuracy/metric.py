@@ -221,12 +221,11 @@ def cross_validate(feats, jp, tasks: dict[str, Task], group, n_groups, log=print
         if names is not None:
             log("  weights x" + " ".join(f"{n}={math.exp(t):.2f}" for n, t in zip(names, theta)))
         for other, vt in tasks.items():
-            if other == name:
-                continue
             base = evaluate(feats, jp, vt, group, n_groups, np.zeros(n_groups))
             new = evaluate(feats, jp, vt, group, n_groups, theta)
             out[(name, other)] = (base, new)
-            log(f"  trained on {name}, NN error on {other}: {base:.2f} -> {new:.2f} cm")
+            log(f"  trained on {name}, NN error on {other}: {base:.2f} -> {new:.2f} cm"
+                + (" (in-sample)" if other == name else ""))
     return out
 
 
@@ -369,7 +368,9 @@ def _cli(argv=None) -> int:
             feats, jp, tasks, group, len(names), lam=args.lam, tau=args.tau, pool=args.pool, rounds=args.rounds,
             names=names,
         )
-    diffs = [new - base for res in pairs.values() for base, new in res.values()]
+    diffs = [new - base for res in pairs.values() for (a, b), (base, new) in res.items() if a != b]
+    own = [new - base for res in pairs.values() for (a, b), (base, new) in res.items() if a == b]
+    print(f"mean change of the training task's own NN error (in-sample): {np.mean(own):+.3f} cm")
     print(f"mean change of the held-out NN error over {len(diffs)} directions: {np.mean(diffs):+.3f} cm "
           f"(range {min(diffs):+.2f} .. {max(diffs):+.2f})")
     return 0
