@@ -81,6 +81,7 @@ class Pool:
 
     sq: np.ndarray  # [Q, K, G] squared feature differences summed per group (base features)
     err: np.ndarray  # [Q, K] pose error of the candidate, cm
+    rel: np.ndarray | None = None  # [Q, K, J*3] candidate minus query joint positions (objective "blend")
 
 
 def group_sums(x: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray:
@@ -115,8 +116,9 @@ def pose_err_cm(jp: np.ndarray, q: np.ndarray, cand: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("qkd,qkd->qk", d, d) / (jp.shape[1] // 3)) * 100.0
 
 
-def build_pool(feats, jp, queries, allowed, group, n_groups, theta, k) -> Pool:
-    """The ``k`` nearest allowed rows of each query under log-weights ``theta``."""
+def build_pool(feats, jp, queries, allowed, group, n_groups, theta, k, rel: bool = False) -> Pool:
+    """The ``k`` nearest allowed rows of each query under log-weights ``theta``
+    (with ``rel``: also their joint positions relative to the query's)."""
     scale = np.exp(0.5 * theta[group])
     cand = nearest(feats, queries, allowed, k, scale)
     sq = np.empty((queries.size, k, n_groups), dtype=np.float32)
@@ -124,7 +126,8 @@ def build_pool(feats, jp, queries, allowed, group, n_groups, theta, k) -> Pool:
         q, c = queries[s : s + 256], cand[s : s + 256]
         diff = feats[c] - feats[q][:, None, :]
         sq[s : s + 256] = group_sums(diff * diff, group, n_groups)
-    return Pool(sq, pose_err_cm(jp, queries, cand).astype(np.float32))
+    r = (jp[cand] - jp[queries][:, None, :]).astype(np.float32) if rel else None
+    return Pool(sq, pose_err_cm(jp, queries, cand).astype(np.float32), r)
 
 
 def normalise(phi: np.ndarray, share: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -133,18 +136,34 @@ def normalise(phi: np.ndarray, share: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return phi - math.log(e.sum()), e / e.sum()
 
 
-def soft_loss(phi: np.ndarray, pool: Pool, share: np.ndarray, temp: float, lam: float):
-    """Expected pose error under soft neighbours + lam |θ|², and its gradient in φ."""
+def soft_loss(phi: np.ndarray, pool: Pool, share: np.ndarray, temp: float, lam: float, objective: str = "expected"):
+    """Pose error under soft neighbours + lam |θ|², and its gradient in φ.
+
+    ``expected``: the mean of the candidates' own errors under p (cm);
+    ``blend``: the error of the p-weighted mean of the candidates' joint
+    positions (cm, RMS over the joints), the blend's situation."""
     theta, pi = normalise(phi, share)
     w = np.exp(theta)
     d = pool.sq @ w  # [Q, K]
     z = -(d - d.min(axis=1, keepdims=True)) / temp
     p = np.exp(z)
     p /= p.sum(axis=1, keepdims=True)
-    lq = np.sum(p * pool.err, axis=1)
+    if objective == "expected":
+        lq = np.sum(p * pool.err, axis=1)
+        # dL/dd = -(1/T) p (E - L_q) / Q
+        gd = -(p * (pool.err - lq[:, None])) / (temp * lq.size)
+    elif objective == "blend":
+        assert pool.rel is not None
+        n_j = pool.rel.shape[2] // 3
+        m = np.einsum("qk,qkd->qd", p, pool.rel)  # blended minus true positions
+        lq = 100.0 * np.sqrt(np.einsum("qd,qd->q", m, m) / n_j) + 1e-9
+        gm = (1e4 / n_j) * m / lq[:, None]  # dL_q / dm
+        proj = np.einsum("qkd,qd->qk", pool.rel, gm) - np.einsum("qd,qd->q", m, gm)[:, None]
+        gd = -(p * proj) / (temp * lq.size)
+    else:
+        raise ValueError(f"metric objective: unknown {objective!r}")
     loss = lq.mean() + lam * float(theta @ theta)
-    # dL/dd = -(1/T) p (E - L_q) / Q ; dd/dθ_g = w_g sq_g
-    gd = -(p * (pool.err - lq[:, None])) / (temp * lq.size)
+    # dd/dθ_g = w_g sq_g
     g_theta = np.einsum("qk,qkg->g", gd, pool.sq) * w + 2.0 * lam * theta
     return loss, g_theta - pi * g_theta.sum()
 
@@ -185,21 +204,24 @@ def make_tasks(clip: np.ndarray, performer_of_clip: np.ndarray, train: str, ever
 
 
 def fit(feats, jp, tasks: list[Task], group, n_groups, *, lam=1e-3, tau=0.3, pool=128, rounds=3,
-        log=None) -> np.ndarray:
+        objective="expected", log=None) -> np.ndarray:
     """Log-weights θ per group (0 = the current metric) minimising the soft-neighbour pose error."""
     theta = np.zeros(n_groups)
     for r in range(rounds):
-        pools = [build_pool(feats, jp, t.queries, t.allowed, group, n_groups, theta, pool) for t in tasks]
+        rel = objective == "blend"
+        pools = [build_pool(feats, jp, t.queries, t.allowed, group, n_groups, theta, pool, rel) for t in tasks]
         sq = np.concatenate([p.sq for p in pools])
-        merged = Pool(sq, np.concatenate([p.err for p in pools]))
+        merged = Pool(
+            sq, np.concatenate([p.err for p in pools]), np.concatenate([p.rel for p in pools]) if rel else None
+        )
         # the base metric's pool scale: shares and temperature from θ = 0 distances
         share = sq.reshape(-1, n_groups).mean(axis=0).astype(np.float64)
         share /= share.sum()
         d0 = merged.sq @ np.ones(n_groups, dtype=np.float32)
         temp = tau * float(np.median(d0[:, min(8, d0.shape[1] - 1)] - d0[:, 0]) + 1e-9)
         phi0 = theta.copy()
-        before = soft_loss(phi0, merged, share, temp, lam)[0]
-        res = minimize(soft_loss, phi0, args=(merged, share, temp, lam), jac=True, method="L-BFGS-B",
+        before = soft_loss(phi0, merged, share, temp, lam, objective)[0]
+        res = minimize(soft_loss, phi0, args=(merged, share, temp, lam, objective), jac=True, method="L-BFGS-B",
                        options={"maxiter": 200})
         theta, _ = normalise(res.x, share)
         if log:
@@ -250,12 +272,13 @@ class LearnedMetric(Olng):
         metric_rounds=2,
         metric_every=3,
         metric_train="same",
+        metric_objective="expected",
         **options,
     ):
         super().__init__(**options)
         self.m = dict(
             groups=metric_groups, lam=metric_lam, tau=metric_tau, pool=metric_pool, rounds=metric_rounds,
-            every=metric_every, train=metric_train,
+            every=metric_every, train=metric_train, objective=metric_objective,
         )
 
     def _layout(self) -> list[tuple[str, int, int]]:
@@ -279,7 +302,7 @@ class LearnedMetric(Olng):
             tasks = make_tasks(clip, perf, train, self.m["every"], exclude)
             theta = fit(
                 self.base, jp, list(tasks.values()), group, len(names), lam=self.m["lam"], tau=self.m["tau"],
-                pool=self.m["pool"], rounds=self.m["rounds"],
+                pool=self.m["pool"], rounds=self.m["rounds"], objective=self.m["objective"],
             )
             print(
                 f"  metric ({fold.name}, without {exclude}, train {train}): "
@@ -332,6 +355,38 @@ class LearnedMetric(Olng):
         return raw, idx, dist
 
 
+def _math_check() -> None:
+    """Finite-difference check of soft_loss's gradient and of the layouts (``metric.py check``)."""
+    rng = np.random.default_rng(0)
+    q, k, g = 6, 9, 5
+    pool = Pool(rng.uniform(0, 2, size=(q, k, g)), rng.uniform(5, 30, size=(q, k)))
+    share = rng.uniform(0.1, 1, size=g)
+    share /= share.sum()
+    phi = rng.normal(scale=0.5, size=g)
+    _, grad = soft_loss(phi, pool, share, 0.7, 0.05)
+    eye = np.eye(g)
+    num = np.array(
+        [(soft_loss(phi + 1e-6 * eye[i], pool, share, 0.7, 0.05)[0]
+          - soft_loss(phi - 1e-6 * eye[i], pool, share, 0.7, 0.05)[0]) / 2e-6 for i in range(g)]
+    )
+    assert np.allclose(grad, num, rtol=1e-5, atol=1e-7), (grad, num)
+    pool.rel = rng.normal(size=(q, k, 12))
+    _, grad = soft_loss(phi, pool, share, 0.7, 0.05, "blend")
+    num = np.array(
+        [(soft_loss(phi + 1e-6 * eye[i], pool, share, 0.7, 0.05, "blend")[0]
+          - soft_loss(phi - 1e-6 * eye[i], pool, share, 0.7, 0.05, "blend")[0]) / 2e-6 for i in range(g)]
+    )
+    assert np.allclose(grad, num, rtol=1e-5, atol=1e-7), ("blend", grad, num)
+    theta, _ = normalise(phi, share)
+    assert abs(float(share @ np.exp(theta)) - 1.0) < 1e-12  # the pool's mean distance is kept
+    layout = column_layout(4, 3, True)
+    assert len(layout) == 4 * 9 + 4 * 9
+    for mode, n in (("block", 4), ("sensor_block", 16), ("axis", 44), ("diag", 72)):
+        group, names = column_groups(layout, mode)
+        assert len(names) == n and group.max() == n - 1, (mode, len(names))
+    print("gradients ok")
+
+
 def _cli(argv=None) -> int:
     import sys
     from pathlib import Path
@@ -340,8 +395,8 @@ def _cli(argv=None) -> int:
     from sparsemocap.database import MotionDatabase
 
     ap = argparse.ArgumentParser(description="in-database cross-validation of the learned metric")
-    ap.add_argument("cmd", choices=["cv"])
-    ap.add_argument("db", nargs="+", help="fold databases (e.g. $ACCURACY_CACHE/without-bd-*)")
+    ap.add_argument("cmd", choices=["cv", "check"])
+    ap.add_argument("db", nargs="*", help="fold databases (e.g. $ACCURACY_CACHE/without-bd-*)")
     ap.add_argument("--groups", default="sensor_block")
     ap.add_argument("--train", default="lopo", choices=["lopo", "clip"])
     ap.add_argument("--lam", type=float, default=1e-3)
@@ -349,8 +404,12 @@ def _cli(argv=None) -> int:
     ap.add_argument("--every", type=int, default=3)
     ap.add_argument("--pool", type=int, default=128)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--objective", default="expected", choices=["expected", "blend"])
     ap.add_argument("--ori", action="store_true", help="W4 features (orientation weight 20)")
     args = ap.parse_args(argv)
+    if args.cmd == "check":
+        _math_check()
+        return 0
     opts = dict(feat="raw+lp", lp_weight=2, lp2_alpha=0.1, lp2_weight=2, sensor_weights=[1, 1, 2, 2])
     if args.ori:
         opts.update(ori_weight=20)
@@ -366,7 +425,7 @@ def _cli(argv=None) -> int:
         print(f"{Path(path).name}: {feats.shape[0]} rows, {len(names)} groups", flush=True)
         pairs[path] = cross_validate(
             feats, jp, tasks, group, len(names), lam=args.lam, tau=args.tau, pool=args.pool, rounds=args.rounds,
-            names=names,
+            names=names, objective=args.objective,
         )
     diffs = [new - base for res in pairs.values() for (a, b), (base, new) in res.items() if a != b]
     own = [new - base for res in pairs.values() for (a, b), (base, new) in res.items() if a == b]
