@@ -136,7 +136,9 @@ def normalise(phi: np.ndarray, share: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return phi - math.log(e.sum()), e / e.sum()
 
 
-def soft_loss(phi: np.ndarray, pool: Pool, share: np.ndarray, temp: float, lam: float, objective: str = "expected"):
+def soft_loss(
+    phi: np.ndarray, pool: Pool, share: np.ndarray, temp: float, lam: float, objective: str = "expected"
+):
     """Pose error under soft neighbours + lam |θ|², and its gradient in φ.
 
     ``expected``: the mean of the candidates' own errors under p (cm);
@@ -181,8 +183,9 @@ class Task:
     allowed: object  # callable [q] -> [len(q), N] bool
 
 
-def make_tasks(clip: np.ndarray, performer_of_clip: np.ndarray, train: str, every: int,
-               exclude: str | None = None) -> dict[str, Task]:
+def make_tasks(
+    clip: np.ndarray, performer_of_clip: np.ndarray, train: str, every: int, exclude: str | None = None
+) -> dict[str, Task]:
     """Tasks per held-out performer of the database (without ``exclude``'s rows):
     ``lopo``: its rows against the other performers'; ``clip``: against every
     row but the query's own clip."""
@@ -195,24 +198,38 @@ def make_tasks(clip: np.ndarray, performer_of_clip: np.ndarray, train: str, ever
             mask = usable & (perf != held)
             tasks[held] = Task(queries, lambda q, mask=mask: np.broadcast_to(mask, (q.size, mask.size)))
         elif train == "clip":
-            tasks[held] = Task(
-                queries, lambda q: usable[None, :] & (clip[None, :] != clip[q][:, None])
-            )
+            tasks[held] = Task(queries, lambda q: usable[None, :] & (clip[None, :] != clip[q][:, None]))
         else:
             raise ValueError(f"metric train: unknown protocol {train!r}")
     return tasks
 
 
-def fit(feats, jp, tasks: list[Task], group, n_groups, *, lam=1e-3, tau=0.3, pool=128, rounds=3,
-        objective="expected", log=None) -> np.ndarray:
+def fit(
+    feats,
+    jp,
+    tasks: list[Task],
+    group,
+    n_groups,
+    *,
+    lam=1e-3,
+    tau=0.3,
+    pool=128,
+    rounds=3,
+    objective="expected",
+    log=None,
+) -> np.ndarray:
     """Log-weights θ per group (0 = the current metric) minimising the soft-neighbour pose error."""
     theta = np.zeros(n_groups)
     for r in range(rounds):
         rel = objective == "blend"
-        pools = [build_pool(feats, jp, t.queries, t.allowed, group, n_groups, theta, pool, rel) for t in tasks]
+        pools = [
+            build_pool(feats, jp, t.queries, t.allowed, group, n_groups, theta, pool, rel) for t in tasks
+        ]
         sq = np.concatenate([p.sq for p in pools])
         merged = Pool(
-            sq, np.concatenate([p.err for p in pools]), np.concatenate([p.rel for p in pools]) if rel else None
+            sq,
+            np.concatenate([p.err for p in pools]),
+            np.concatenate([p.rel for p in pools]) if rel else None,
         )
         # the base metric's pool scale: shares and temperature from θ = 0 distances
         share = sq.reshape(-1, n_groups).mean(axis=0).astype(np.float64)
@@ -221,12 +238,20 @@ def fit(feats, jp, tasks: list[Task], group, n_groups, *, lam=1e-3, tau=0.3, poo
         temp = tau * float(np.median(d0[:, min(8, d0.shape[1] - 1)] - d0[:, 0]) + 1e-9)
         phi0 = theta.copy()
         before = soft_loss(phi0, merged, share, temp, lam, objective)[0]
-        res = minimize(soft_loss, phi0, args=(merged, share, temp, lam, objective), jac=True, method="L-BFGS-B",
-                       options={"maxiter": 200})
+        res = minimize(
+            soft_loss,
+            phi0,
+            args=(merged, share, temp, lam, objective),
+            jac=True,
+            method="L-BFGS-B",
+            options={"maxiter": 200},
+        )
         theta, _ = normalise(res.x, share)
         if log:
-            log(f"    round {r}: soft loss {before:.3f} -> {res.fun:.3f} (nn {nn_err(merged):.2f} cm "
-                f"at the round's start, T {temp:.3g}, {res.nit} it)")
+            log(
+                f"    round {r}: soft loss {before:.3f} -> {res.fun:.3f} (nn {nn_err(merged):.2f} cm "
+                f"at the round's start, T {temp:.3g}, {res.nit} it)"
+            )
     return theta
 
 
@@ -246,8 +271,10 @@ def cross_validate(feats, jp, tasks: dict[str, Task], group, n_groups, log=print
             base = evaluate(feats, jp, vt, group, n_groups, np.zeros(n_groups))
             new = evaluate(feats, jp, vt, group, n_groups, theta)
             out[(name, other)] = (base, new)
-            log(f"  trained on {name}, NN error on {other}: {base:.2f} -> {new:.2f} cm"
-                + (" (in-sample)" if other == name else ""))
+            log(
+                f"  trained on {name}, NN error on {other}: {base:.2f} -> {new:.2f} cm"
+                + (" (in-sample)" if other == name else "")
+            )
     return out
 
 
@@ -277,8 +304,14 @@ class LearnedMetric(Olng):
     ):
         super().__init__(**options)
         self.m = dict(
-            groups=metric_groups, lam=metric_lam, tau=metric_tau, pool=metric_pool, rounds=metric_rounds,
-            every=metric_every, train=metric_train, objective=metric_objective,
+            groups=metric_groups,
+            lam=metric_lam,
+            tau=metric_tau,
+            pool=metric_pool,
+            rounds=metric_rounds,
+            every=metric_every,
+            train=metric_train,
+            objective=metric_objective,
         )
 
     def _layout(self) -> list[tuple[str, int, int]]:
@@ -301,8 +334,16 @@ class LearnedMetric(Olng):
             jp = np.asarray(db.joint_positions, dtype=np.float64).reshape(db.n_frames, -1)
             tasks = make_tasks(clip, perf, train, self.m["every"], exclude)
             theta = fit(
-                self.base, jp, list(tasks.values()), group, len(names), lam=self.m["lam"], tau=self.m["tau"],
-                pool=self.m["pool"], rounds=self.m["rounds"], objective=self.m["objective"],
+                self.base,
+                jp,
+                list(tasks.values()),
+                group,
+                len(names),
+                lam=self.m["lam"],
+                tau=self.m["tau"],
+                pool=self.m["pool"],
+                rounds=self.m["rounds"],
+                objective=self.m["objective"],
             )
             print(
                 f"  metric ({fold.name}, without {exclude}, train {train}): "
@@ -366,15 +407,27 @@ def _math_check() -> None:
     _, grad = soft_loss(phi, pool, share, 0.7, 0.05)
     eye = np.eye(g)
     num = np.array(
-        [(soft_loss(phi + 1e-6 * eye[i], pool, share, 0.7, 0.05)[0]
-          - soft_loss(phi - 1e-6 * eye[i], pool, share, 0.7, 0.05)[0]) / 2e-6 for i in range(g)]
+        [
+            (
+                soft_loss(phi + 1e-6 * eye[i], pool, share, 0.7, 0.05)[0]
+                - soft_loss(phi - 1e-6 * eye[i], pool, share, 0.7, 0.05)[0]
+            )
+            / 2e-6
+            for i in range(g)
+        ]
     )
     assert np.allclose(grad, num, rtol=1e-5, atol=1e-7), (grad, num)
     pool.rel = rng.normal(size=(q, k, 12))
     _, grad = soft_loss(phi, pool, share, 0.7, 0.05, "blend")
     num = np.array(
-        [(soft_loss(phi + 1e-6 * eye[i], pool, share, 0.7, 0.05, "blend")[0]
-          - soft_loss(phi - 1e-6 * eye[i], pool, share, 0.7, 0.05, "blend")[0]) / 2e-6 for i in range(g)]
+        [
+            (
+                soft_loss(phi + 1e-6 * eye[i], pool, share, 0.7, 0.05, "blend")[0]
+                - soft_loss(phi - 1e-6 * eye[i], pool, share, 0.7, 0.05, "blend")[0]
+            )
+            / 2e-6
+            for i in range(g)
+        ]
     )
     assert np.allclose(grad, num, rtol=1e-5, atol=1e-7), ("blend", grad, num)
     theta, _ = normalise(phi, share)
@@ -388,7 +441,6 @@ def _math_check() -> None:
 
 
 def _cli(argv=None) -> int:
-    import sys
     from pathlib import Path
     from types import SimpleNamespace
 
@@ -424,14 +476,25 @@ def _cli(argv=None) -> int:
         tasks = make_tasks(clip, perf, args.train, args.every)
         print(f"{Path(path).name}: {feats.shape[0]} rows, {len(names)} groups", flush=True)
         pairs[path] = cross_validate(
-            feats, jp, tasks, group, len(names), lam=args.lam, tau=args.tau, pool=args.pool, rounds=args.rounds,
-            names=names, objective=args.objective,
+            feats,
+            jp,
+            tasks,
+            group,
+            len(names),
+            lam=args.lam,
+            tau=args.tau,
+            pool=args.pool,
+            rounds=args.rounds,
+            names=names,
+            objective=args.objective,
         )
     diffs = [new - base for res in pairs.values() for (a, b), (base, new) in res.items() if a != b]
     own = [new - base for res in pairs.values() for (a, b), (base, new) in res.items() if a == b]
     print(f"mean change of the training task's own NN error (in-sample): {np.mean(own):+.3f} cm")
-    print(f"mean change of the held-out NN error over {len(diffs)} directions: {np.mean(diffs):+.3f} cm "
-          f"(range {min(diffs):+.2f} .. {max(diffs):+.2f})")
+    print(
+        f"mean change of the held-out NN error over {len(diffs)} directions: {np.mean(diffs):+.3f} cm "
+        f"(range {min(diffs):+.2f} .. {max(diffs):+.2f})"
+    )
     return 0
 
 
