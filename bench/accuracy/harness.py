@@ -330,7 +330,12 @@ def main(argv=None) -> int:
     import scorer
     import variants
 
-    all_variants = {**variants.VARIANTS, "learned": scorer.Learned, "metric": metric.LearnedMetric}
+    all_variants = {
+        **variants.VARIANTS,
+        "learned": scorer.Learned,
+        "metric": metric.LearnedMetric,
+        "metric-parts": metric.LearnedMetricParts,
+    }
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="default", choices=sorted(all_variants))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="variant option")

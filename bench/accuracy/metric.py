@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+from scorer import Learned
 from variants import Olng
 
 from sparsemocap import _core
@@ -303,6 +304,7 @@ class LearnedMetric(Olng):
         **options,
     ):
         super().__init__(**options)
+        self._query_scale: np.ndarray | None = None
         self.m = dict(
             groups=metric_groups,
             lam=metric_lam,
@@ -353,7 +355,16 @@ class LearnedMetric(Olng):
             fold.cache[key] = np.exp(0.5 * theta[group])
         return fold.cache[key]
 
+    def features(self, raw: np.ndarray, causal_fn, ori: np.ndarray | None = None) -> np.ndarray:
+        """Olng's features, times the learned scale once :meth:`_use` chose one
+        (so that every query the loop builds, e.g. the part scorer's, is scaled)."""
+        f = super().features(raw, causal_fn, ori)
+        if self._query_scale is None:
+            return f
+        return np.ascontiguousarray(f * self._query_scale, dtype=np.float32)
+
     def prepare_fold(self, fold) -> None:
+        self._query_scale = None  # the database's base features are built unscaled
         super().prepare_fold(fold)  # graph, poses; its tree is of the unscaled features
         base = self.db_features(fold)
         self.base_key = (base.ctypes.data, base.shape)
@@ -373,6 +384,7 @@ class LearnedMetric(Olng):
             self.scales[exclude] = self.learned_scale(fold, exclude)
             self.feats_of[exclude] = np.ascontiguousarray(self.base * self.scales[exclude], dtype=np.float32)
         self.feats = self.feats_of[exclude]
+        self._query_scale = self.scales[exclude]
 
     def search(self, fold, take, rows):
         exclude = None if fold.protocol == "lopo" else take.performer
@@ -385,8 +397,7 @@ class LearnedMetric(Olng):
 
                 attach_orientations(fold)
             ori = self.ori_features(fold.db, take.orientations)
-        q = self.features(raw, lambda x, fn: fn(x), ori) * self.scales[exclude]
-        q = np.ascontiguousarray(q, dtype=np.float32)
+        q = self.features(raw, lambda x, fn: fn(x), ori)  # scaled (_use)
         if rows is None:
             idx, dist = self.tree.query(q, self.o["k"])
         else:
@@ -394,6 +405,11 @@ class LearnedMetric(Olng):
             idx, dist = tree.query(q, self.o["k"])
             idx = rows[idx]
         return raw, idx, dist
+
+
+class LearnedMetricParts(LearnedMetric, Learned):
+    """The learned metric under the part-based blend of section (i)
+    (``scorer.Learned`` options, e.g. ``scorer=parts;part_blocks=ori``)."""
 
 
 def _math_check() -> None:
