@@ -29,7 +29,12 @@ Parametrisations (``groups``): ``block`` (raw, lp1, lp2, ori), ``sensor_block``
 the orientation block per sensor in its vertical and horizontal rows),
 ``diag`` (every column).
 
-    python bench/accuracy/metric.py cv --groups sensor_block --lam 1e-3   # in-database check
+Harness variants: ``metric`` (:class:`LearnedMetric`, ``variants.Olng`` on
+the scaled features) and ``metric-parts`` (:class:`LearnedMetricParts`, the
+same under ``scorer.Learned``'s part blend of section (i)).
+
+    python bench/accuracy/metric.py check                                  # gradients
+    python bench/accuracy/metric.py cv $ACCURACY_CACHE/all-* --groups diag --lam 0.01 --ori  # in-database check
 """
 
 from __future__ import annotations
