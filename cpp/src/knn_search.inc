@@ -185,11 +185,11 @@ class Searcher {
       start += off_[c];
     }
     visit(0, start);
-    s_.work.units = work_;
+    s_.work.units = work();
     s_.work.complete = !stopped_;
     s_.work.nodes = nodes_;
+    s_.work.stages = stages_;
     s_.work.offers = offers_;
-    s_.work.stages = work_ - nodes_ - offers_;
     s_.work.leaves = leaves_;
     s_.work.kernel_runs = kernel_runs_;
   }
@@ -198,8 +198,10 @@ class Searcher {
 
  private:
   /// Offer row `pos` (tree order) with squared distance d2 (already <= th_.row).
+  /// The budget's units (SearchWork::units).
+  std::size_t work() const { return nodes_ + stages_ + offers_; }
+
   void offer(float d2, std::size_t pos) {
-    ++work_;
     ++offers_;
     const Key key = make_key(std::sqrt(d2), t_.row_of[pos]);
     KeyReservoir& results = s_.results;
@@ -218,15 +220,15 @@ class Searcher {
     const std::size_t first_block = leaf.begin / kLanes;
     const std::size_t last_block = (leaf.end - 1) / kLanes;
     const float* rblocks = t_.rblocks.data();
+    kernel_runs_ += last_block - first_block + 1;
     for (std::size_t b = first_block; b <= last_block; ++b) {
       // Rotated trees: a first test in the search space, where the leading
       // columns carry most of the distance, so the early exit comes soon.
-      ++kernel_runs_;
       if (t_.rotated) {
-        if (!block_distances<D, true>(rblocks + b * dim * kLanes, sqv_, dim, th_.srow, d2, work_)) continue;
-        ++kernel_runs_;
+        if (!block_distances<D, true>(rblocks + b * dim * kLanes, sqv_, dim, th_.srow, d2, stages_)) continue;
+        ++kernel_runs_;  // the block's second run
       }
-      if (!block_distances<D, true>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2, work_)) continue;
+      if (!block_distances<D, true>(t_.blocks.data() + b * dim * kLanes, qv_, dim, th_.row, d2, stages_)) continue;
       const std::size_t base = b * kLanes;
       const std::size_t j0 = std::max<std::size_t>(leaf.begin, base) - base;
       const std::size_t j1 = std::min<std::size_t>(leaf.end, base + kLanes) - base;
@@ -238,14 +240,13 @@ class Searcher {
 
   void visit(std::uint32_t id, double mindist) {
     if (stopped_) return;
-    ++work_;  // a node reached (a sparse neighbourhood reaches many, most pruned)
-    ++nodes_;
+    ++nodes_;  // a node reached (a sparse neighbourhood reaches many, most pruned)
     const Node& node = t_.nodes[id];
     if (node.dim < 0) {
       scan(node);
       // The budget is checked per leaf, and never before k hits are held
       // (a seeded search's set fills only with rows below its cap).
-      if (work_ >= budget_ && s_.results.full()) stopped_ = true;
+      if (work() >= budget_ && s_.results.full()) stopped_ = true;
       return;
     }
     const auto c = static_cast<std::size_t>(node.dim);
@@ -281,8 +282,8 @@ class Searcher {
   double* off_;
   Key cap_;
   std::size_t budget_;
-  std::size_t work_ = 0;  // the budget's units: nodes_ + kernel stages + offers_
-  std::size_t nodes_ = 0, offers_ = 0, leaves_ = 0, kernel_runs_ = 0;  // its breakdown (SearchWork)
+  // What the search did (SearchWork); the budget counts nodes_ + stages_ + offers_.
+  std::size_t nodes_ = 0, stages_ = 0, offers_ = 0, leaves_ = 0, kernel_runs_ = 0;
   bool stopped_ = false;
   Thresholds th_;
 };
