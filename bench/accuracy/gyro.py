@@ -33,7 +33,6 @@ from pathlib import Path
 import numpy as np
 import scorer
 from scipy.spatial.transform import Rotation
-from variants import per_clip
 
 GYRO_CACHE = Path("/tmp/gyro-accuracy-cache")
 
@@ -120,36 +119,18 @@ class Gyro(scorer.Learned):
         gyro = w * (self.gyro_weight / self.o["ori_weight"])
         return gyro if self.gyro_only else np.concatenate([rot, gyro], axis=1)
 
+    def feature_key(self) -> tuple:
+        return (*super().feature_key(), "gyro", self.gyro_weight, self.gyro_alpha, self.gyro_only)
+
     def db_features(self, fold) -> np.ndarray:
-        key = (
-            "gyro",
-            self.gyro_weight,
-            self.gyro_alpha,
-            self.gyro_only,
-            self.o["ori_weight"],
-            self.o["ori_ref"],
-            self.sensors,
-            tuple(self._sensor_w()),
-            self.o["lp_weight"],
-            self.o["lp2_weight"],
-            self.o["feat"],
-        )
-        if key not in fold.cache:
-            self._take = None
-            raw = fold.db.features(list(self.sensors)).astype(np.float64)
-            ori = self.ori_features(fold.db, np.asarray(fold.db.site_orientations, dtype=np.float64))
-            fold.cache[key] = self.features(raw, lambda x, fn: per_clip(fold.db, x, fn), ori)
-        return fold.cache[key]
+        self._take = None  # the database's own yaw rates and clips
+        return super().db_features(fold)
 
     def _with_take(self, fold, take):
         if not hasattr(fold, "gyro_yaw"):
             fold.gyro_yaw = take_yaw_rates(fold)
         yaw = fold.gyro_yaw[take.name]
         self._take = (yaw, np.zeros(len(yaw), dtype=np.int64))
-
-    def search(self, fold, take, rows):
-        self._with_take(fold, take)
-        return super().search(fold, take, rows)
 
     def run_take(self, fold, take, rows) -> dict:
         self._with_take(fold, take)

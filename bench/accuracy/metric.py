@@ -392,24 +392,9 @@ class LearnedMetric(Olng):
         self._query_scale = self.scales[exclude]
 
     def search(self, fold, take, rows):
-        exclude = None if fold.protocol == "lopo" else take.performer
-        self._use(fold, exclude)
-        raw = take.readings(self.sensors).reshape(take.n_frames, -1)
-        ori = None
-        if self.o["ori_weight"] > 0:
-            if take.orientations is None:
-                from harness import attach_orientations
-
-                attach_orientations(fold)
-            ori = self.ori_features(fold.db, take.orientations)
-        q = self.features(raw, lambda x, fn: fn(x), ori)  # scaled (_use)
-        if rows is None:
-            idx, dist = self.tree.query(q, self.o["k"])
-        else:
-            tree = _core.KdTree(np.ascontiguousarray(self.feats[rows]))
-            idx, dist = tree.query(q, self.o["k"])
-            idx = rows[idx]
-        return raw, idx, dist
+        # LOTO: the metric learned without the take's performer (LOPO: the fold's own)
+        self._use(fold, None if fold.protocol == "lopo" else take.performer)
+        return super().search(fold, take, rows)  # features() scales the query (_use)
 
 
 class LearnedMetricParts(LearnedMetric, Learned):

@@ -677,11 +677,8 @@ class Learned(Olng):
         return model
 
     def run_take(self, fold, take, rows) -> dict:
-        raw, idx, dist = self.search(fold, take, rows)
-        # the loop's query features as searched (with orientation: ``search``
-        # attached the take's simulated orientations)
-        ori = self.ori_features(fold.db, take.orientations) if self.o["ori_weight"] > 0 else None
-        q = np.asarray(self.features(raw, lambda x, fn: fn(x), ori), dtype=np.float64)
+        raw, q, idx, dist = self.search(fold, take, rows)
+        q = np.asarray(q, dtype=np.float64)  # the loop's query features, as searched
         if self.scorer == "learned":
             key = (fold.protocol, fold.name, take.performer)
             if key not in self.models:

@@ -202,8 +202,9 @@ class Olng:
                 blocks.append(lp * self.o["ori_weight"] * math.sqrt(self.o["ori_lp_weight"]))
         return np.ascontiguousarray(np.concatenate(blocks, axis=1), dtype=np.float32)
 
-    def db_features(self, fold) -> np.ndarray:
-        key = (
+    def feature_key(self) -> tuple:
+        """What the database's search features depend on (their cache key)."""
+        return (
             "feat",
             self.o["feat"],
             self.o["lp_alpha"],
@@ -217,6 +218,9 @@ class Olng:
             self.o["ori_lp_alpha"],
             self.o["ori_lp_weight"],
         )
+
+    def db_features(self, fold) -> np.ndarray:
+        key = self.feature_key()
         if key not in fold.cache:
             raw = fold.db.features(list(self.sensors)).astype(np.float64)
             ori = None
@@ -299,6 +303,7 @@ class Olng:
         self.fps = db.fps
 
     def search(self, fold, take, rows):
+        """The take's k-NN hits: (raw readings, query features, indices, distances)."""
         raw = take.readings(self.sensors).reshape(take.n_frames, -1)
         ori = None
         if self.o["ori_weight"] > 0:
@@ -314,7 +319,7 @@ class Olng:
             tree = _core.KdTree(np.ascontiguousarray(self.feats[rows]))
             idx, dist = tree.query(q, self.o["k"])
             idx = rows[idx]
-        return raw, idx, dist
+        return raw, q, idx, dist
 
     def make_filter(self):
         a = self.o["alpha_out"]
@@ -338,7 +343,7 @@ class Olng:
         return w / w.sum()
 
     def run_take(self, fold, take, rows) -> dict:
-        raw, idx, dist = self.search(fold, take, rows)
+        raw, _, idx, dist = self.search(fold, take, rows)
         self.graph.reset()
         if self.solver is not None:
             self.solver.reset()
