@@ -37,6 +37,12 @@ GraphConfig default_reconstructor_graph() {
   return g;
 }
 
+SmoothingDefaults default_smoothing(std::size_t n_sensors) {
+  if (n_sensors == 1) return {0.65, 3, 0.3};
+  if (n_sensors == 2) return {0.55, 2, 0.3};
+  return {};
+}
+
 namespace {
 
 [[noreturn]] void bad_field(const std::string& field, const std::string& why) {
@@ -275,6 +281,16 @@ ReconstructorConfig ReconstructorConfig::effective() const {
   }
   if (c.weights.empty())
     for (const std::string& s : c.sensors) c.weights.push_back(default_sensor_weight(s));
+  return c;
+}
+
+ReconstructorConfig ReconstructorConfig::for_sensors(std::vector<std::string> sensors) {
+  ReconstructorConfig c;
+  const SmoothingDefaults d = default_smoothing(sensors.size());
+  c.sensors = std::move(sensors);
+  c.smoothing_alpha = d.alpha;
+  c.smoothing_stages = d.stages;
+  c.smoothing_spread = d.spread;
   return c;
 }
 

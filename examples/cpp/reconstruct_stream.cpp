@@ -284,10 +284,10 @@ double metres_per_unit(const std::string& units) {
   return v;
 }
 
-/// The Reconstructor's config: its defaults, with the options given.
+/// The Reconstructor's config: its defaults for these sensors (the output
+/// filter follows their number, as in Python), with the options given.
 sparsemocap::ReconstructorConfig make_config(const Options& opt, const std::vector<std::string>& sensors) {
-  sparsemocap::ReconstructorConfig cfg;
-  cfg.sensors = sensors;
+  sparsemocap::ReconstructorConfig cfg = sparsemocap::ReconstructorConfig::for_sensors(sensors);
   if (opt.k) cfg.k = *opt.k;
   if (opt.window) cfg.graph.window = *opt.window;
   if (opt.min_path) cfg.graph.min_path = *opt.min_path;

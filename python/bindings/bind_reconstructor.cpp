@@ -453,9 +453,21 @@ validate() raises ReconstructionError naming the first bad field.
       .def("validate", &ReconstructorConfig::validate)
       .def("effective", &ReconstructorConfig::effective,
            "The config as used: mode optimise raises graph.n_paths and blend to OPTIMISE_CANDIDATES.")
+      .def_static("for_sensors", &ReconstructorConfig::for_sensors, "sensors"_a,
+                  "The defaults for a stream of these sensors: the output filter's settings by their "
+                  "number (default_smoothing).")
       .def("__repr__", &config_repr)
       .def("__copy__", [](const ReconstructorConfig& c) { return c; })
       .def("__deepcopy__", [](const ReconstructorConfig& c, const py::dict&) { return c; }, "memo"_a);
+  m.def(
+      "default_smoothing",
+      [](std::size_t n) {
+        const SmoothingDefaults d = default_smoothing(n);
+        return py::make_tuple(d.alpha, d.stages, d.spread);
+      },
+      "n_sensors"_a,
+      "The output filter's defaults (smoothing_alpha, smoothing_stages, smoothing_spread) for a stream "
+      "of n sensors.");
   m.attr("DEFAULT_SENSORS") = py::tuple(py::cast(default_sensors()));
   m.attr("GRAVITY") = py::make_tuple(kGravity[0], kGravity[1], kGravity[2]);
 }

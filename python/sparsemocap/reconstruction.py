@@ -52,6 +52,7 @@ from .virtual_sensors import SensorSignals
 __all__ = [
     "DEFAULT_SENSORS",
     "MODES",
+    "SENSOR_COUNT_SETTINGS",
     "SensorDroppedWarning",
     "FramePose",
     "Reconstruction",
@@ -59,6 +60,7 @@ __all__ = [
     "ReconstructorConfig",
     "make_config",
     "default_settings",
+    "smoothing_defaults",
 ]
 
 ReconstructorConfig = _core.ReconstructorConfig
@@ -103,6 +105,19 @@ _CONFIG_FIELDS: dict[str, str] = {
     "search_history": "search_history",
     "smoothing_spread": "smoothing_spread",
 }
+
+
+#: settings whose default depends on the number of sensors (the output
+#: filter's: with 1-2 sensors it smooths more; C++ ``default_smoothing``)
+SENSOR_COUNT_SETTINGS: tuple[str, ...] = ("smoothing_alpha", "smoothing_stages", "smoothing_spread")
+
+
+def smoothing_defaults(n_sensors: int) -> dict[str, Any]:
+    """The output filter's defaults for a stream of ``n_sensors`` sensors:
+    ``{"smoothing_alpha": …, "smoothing_stages": …, "smoothing_spread": …}``
+    (1 sensor: 3 stages of 0.65, spread 0.3 m; 2 sensors: 2 stages of 0.55,
+    spread 0.3 m; more: 2 stages of 0.5, no spread; docs/accuracy.md)."""
+    return dict(zip(SENSOR_COUNT_SETTINGS, _core.default_smoothing(int(n_sensors)), strict=True))
 
 
 class SensorDroppedWarning(UserWarning):
@@ -172,6 +187,9 @@ def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> Rec
     ``fields`` are the keyword arguments of :class:`Reconstructor` (``k``,
     ``window``, ``max_step``, …; ``None`` leaves a field as it is).
     ``reconstruct_accelerations`` is the old name of ``accel_edges``.
+    Starting from the defaults (``config`` None), the output filter's
+    settings not given (:data:`SENSOR_COUNT_SETTINGS`) are those of the
+    number of sensors (:func:`smoothing_defaults`).
 
     Raises:
         ReconstructionError: naming the first bad field.
@@ -181,6 +199,12 @@ def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> Rec
         if fields.get("accel_edges") is None:
             fields["accel_edges"] = old
     cfg = ReconstructorConfig() if config is None else _copy(config)
+    if config is None:
+        sensors = fields.get("sensors")
+        n = len(DEFAULT_SENSORS) if sensors is None else len(list(sensors))
+        for name, value in smoothing_defaults(n).items():
+            if fields.get(name) is None:
+                fields[name] = value
     for name, value in fields.items():
         if value is None:
             continue
@@ -207,11 +231,16 @@ def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> Rec
     return cfg
 
 
-def default_settings(config: ReconstructorConfig | None = None) -> dict[str, Any]:
+def default_settings(
+    config: ReconstructorConfig | None = None, sensors: Sequence[str] | None = None
+) -> dict[str, Any]:
     """The keyword arguments of :class:`Reconstructor` with the values of
-    ``config`` (default: the defaults), e.g. ``{"k": 256, "window": 8, …}``;
+    ``config`` (default: the defaults for ``sensors``, default
+    :data:`DEFAULT_SENSORS`), e.g. ``{"k": 256, "window": 8, …}``;
     ``min_path`` 0 and empty ``weights`` read ``None``."""
-    cfg = ReconstructorConfig() if config is None else config
+    if config is not None and sensors is not None:
+        raise ReconstructionError("default_settings: give a config or sensors, not both")
+    cfg = make_config(sensors=sensors) if config is None else config
     out: dict[str, Any] = {}
     for name, path in _CONFIG_FIELDS.items():
         owner, _, attr = path.rpartition(".")
@@ -284,6 +313,9 @@ class Reconstructor:
         smoothing: ``"causal"`` (live; lag ``(1 − alpha)/alpha`` frames),
             ``"none"``; :meth:`run` also takes ``"zero-phase"`` (offline).
         smoothing_alpha: filter gain in ``(0, 1]``; 1 means no smoothing.
+            Its default, like ``smoothing_stages``' and ``smoothing_spread``'s,
+            follows the number of sensors (:func:`smoothing_defaults`: 1-2
+            sensors smooth more, where the candidates disagree most).
         max_gap: frames a sensor may miss (NaN) before it is dropped from
             the search; within the gap its last good sample is held.
         accel_edges: False gives the Tautges 2011 baseline (temporal edges
@@ -331,9 +363,10 @@ class Reconstructor:
             not time: deterministic.
         search_history: searches whose median sets the budget (default 512;
             at a stream's start the database's own rows searched as queries).
-        smoothing_spread: spread-adaptive smoothing (m; 0 = off): each
-            frame's gain is ``smoothing_alpha · s² / (s² + d²)``, ``d`` the
-            blended paths' RMS joint-position spread.
+        smoothing_spread: spread-adaptive smoothing (m; 0 = off; default
+            0.3 for 1-2 sensors, off for more): each frame's gain is
+            ``smoothing_alpha · s² / (s² + d²)``, ``d`` the blended paths'
+            RMS joint-position spread.
         config: a :class:`ReconstructorConfig` to start from; the keyword
             arguments given (not ``None``) override its fields.
 

@@ -141,6 +141,34 @@ TEST(ReconstructorConfig, DefaultsAreValidAndBadFieldsAreNamed) {
   EXPECT_EQ(c.effective().graph.n_paths, 64u);
 }
 
+TEST(ReconstructorConfig, TheOutputFilterFollowsTheNumberOfSensors) {
+  // 1-2 sensors smooth more (issue 10's jitter target); 3 or more keep the
+  // default-constructed filter
+  const SmoothingDefaults one = default_smoothing(1), two = default_smoothing(2), four = default_smoothing(4);
+  EXPECT_EQ(one.stages, 3u);
+  EXPECT_DOUBLE_EQ(one.alpha, 0.65);
+  EXPECT_DOUBLE_EQ(one.spread, 0.3);
+  EXPECT_EQ(two.stages, 2u);
+  EXPECT_DOUBLE_EQ(two.alpha, 0.55);
+  EXPECT_DOUBLE_EQ(two.spread, 0.3);
+  const ReconstructorConfig plain;
+  EXPECT_EQ(four.stages, plain.smoothing_stages);
+  EXPECT_DOUBLE_EQ(four.alpha, plain.smoothing_alpha);
+  EXPECT_DOUBLE_EQ(four.spread, plain.smoothing_spread);
+  EXPECT_DOUBLE_EQ(default_smoothing(6).alpha, plain.smoothing_alpha);
+
+  const ReconstructorConfig c = ReconstructorConfig::for_sensors({"rwrist"});
+  ASSERT_EQ(c.sensors, std::vector<std::string>{"rwrist"});
+  EXPECT_EQ(c.smoothing_stages, 3u);
+  EXPECT_DOUBLE_EQ(c.smoothing_alpha, 0.65);
+  EXPECT_DOUBLE_EQ(c.smoothing_spread, 0.3);
+  EXPECT_EQ(c.k, plain.k);  // everything else is the defaults
+  EXPECT_NO_THROW(c.validate());
+  const ReconstructorConfig d = ReconstructorConfig::for_sensors(default_sensors());
+  EXPECT_DOUBLE_EQ(d.smoothing_alpha, plain.smoothing_alpha);
+  EXPECT_DOUBLE_EQ(d.smoothing_spread, plain.smoothing_spread);
+}
+
 TEST(Reconstructor, OrientationsJoinTheSearchAndFixTheStreamMode) {
   const Synthetic d;
   ReconstructorConfig c = small_config();

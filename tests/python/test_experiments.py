@@ -17,7 +17,7 @@ from sparsemocap.errors import SparsemocapError
 from sparsemocap.evaluation import experiments as ex
 from sparsemocap.evaluation.report import write_experiments
 from sparsemocap.mocap_files import discover, load_motion
-from sparsemocap.reconstruction import default_settings
+from sparsemocap.reconstruction import SENSOR_COUNT_SETTINGS, default_settings
 from sparsemocap.sensors.noise import PRESETS
 from sparsemocap.sites import SensorSite, default_sites
 from sparsemocap.virtual_sensors import simulate
@@ -38,8 +38,11 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_settings_follow_the_reconstructor() -> None:
     defaults = default_settings()
     s = ex.reconstructor_settings()
-    for key in ("k", "window", "min_path", "max_step", "blend", "mode", "smoothing", "smoothing_alpha"):
+    for key in ("k", "window", "min_path", "max_step", "blend", "mode", "smoothing"):
         assert s[key] == defaults[key]
+    # the output filter's settings follow each Reconstructor's number of sensors
+    assert all(s[key] is None for key in SENSOR_COUNT_SETTINGS)
+    assert ex.reconstructor_settings(smoothing_alpha=0.7)["smoothing_alpha"] == 0.7
     assert s["n_paths"] >= s["blend"]
     s = ex.reconstructor_settings(k=17, window=None, smoothing="zero-phase", blend=20)
     assert s["k"] == 17 and s["window"] == defaults["window"] and s["smoothing"] == "zero-phase"

@@ -3,13 +3,22 @@ features, kernel blend weights, ankle weights, smoothing stages."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from mocap_fixtures import build_two_walkers
 
-from sparsemocap.database import MotionDatabase
+from sparsemocap.database import MotionDatabase, build_database
 from sparsemocap.errors import ReconstructionError
-from sparsemocap.reconstruction import Reconstructor, ReconstructorConfig
+from sparsemocap.evaluation.experiments import prepare_takes
+from sparsemocap.evaluation.metrics import evaluate_take
+from sparsemocap.reconstruction import (
+    SENSOR_COUNT_SETTINGS,
+    Reconstructor,
+    ReconstructorConfig,
+    smoothing_defaults,
+)
 from sparsemocap.smoothing import CausalRotationFilter
 from sparsemocap.virtual_sensors import SensorSignals
 
@@ -122,3 +131,58 @@ def test_spread_adaptive_smoothing(db: MotionDatabase) -> None:
     assert shake(tight) < shake(plain)
     with pytest.raises(ReconstructionError, match="smoothing_spread"):
         Reconstructor(db, SENSORS, smoothing_spread=-1.0)
+
+
+@pytest.mark.parametrize(
+    ("sensors", "expected"),
+    [(("rwrist",), (0.65, 3, 0.3)), (("lwrist", "rwrist"), (0.55, 2, 0.3)), (SENSORS, (0.5, 2, 0.0))],
+)
+def test_the_output_filter_follows_the_number_of_sensors(db: MotionDatabase, sensors, expected) -> None:
+    """1-2 sensors smooth more by default (the jitter target of issue 10); a
+    setting given explicitly wins, one field at a time."""
+    cfg = Reconstructor(db, list(sensors), k=16).config
+    assert (cfg.smoothing_alpha, cfg.smoothing_stages, cfg.smoothing_spread) == pytest.approx(expected)
+    assert smoothing_defaults(len(sensors)) == dict(zip(SENSOR_COUNT_SETTINGS, expected, strict=True))
+    same = ReconstructorConfig.for_sensors(list(sensors))
+    assert (same.smoothing_alpha, same.smoothing_stages, same.smoothing_spread) == pytest.approx(expected)
+    assert list(same.sensors) == list(sensors)
+    given = Reconstructor(db, list(sensors), k=16, smoothing_alpha=0.9).config
+    assert given.smoothing_alpha == 0.9
+    assert (given.smoothing_stages, given.smoothing_spread) == pytest.approx(expected[1:])
+    # a config handed in is used as it is
+    handed = ReconstructorConfig()
+    handed.sensors, handed.k = list(sensors), 16
+    assert Reconstructor(db, config=handed).config.smoothing_spread == 0.0
+
+
+@pytest.mark.slow
+def test_one_and_two_sensor_filters_lower_the_jitter_on_held_out_hdm05_takes(
+    hdm05_dir: Path, tmp_path: Path
+) -> None:
+    """Performer out on real data (database of bk and dg in three classes,
+    three takes of bd): the 1- and 2-sensor defaults shake less than the
+    filter of 4 sensors, at about the same error."""
+    classes = ("jogLeftCircle4StepsRstart", "kickLFront1Reps", "throwBasketball")
+    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
+    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    four = smoothing_defaults(4)
+    for sensors in (["rwrist"], ["lwrist", "rwrist"]):
+        takes = prepare_takes(tests, db, sensors)
+        result = {}
+        for label, filt in (("default", {}), ("four", four)):
+            rec = Reconstructor(db, sensors, **filt)
+            metrics = []
+            for take in takes:
+                rec.reset()
+                metrics.append(evaluate_take(take.truth, rec.run(take.signals).motion.rotations))
+            frames = np.array([m.n_frames for m in metrics], float)
+            result[label] = (
+                float(np.average([m.rms_cm for m in metrics], weights=frames)),
+                float(np.average([m.jitter_reconstructed for m in metrics], weights=frames)),
+            )
+        (err, jit), (err4, jit4) = result["default"], result["four"]
+        # measured: 1 sensor 20.89 cm / 132 m/s^3 against 20.67 / 184; 2 sensors
+        # 19.30 / 130 against 19.27 / 140 (the full folds: docs/accuracy.md (o))
+        assert jit < (0.8 if len(sensors) == 1 else 0.97) * jit4, (sensors, result)
+        assert err < err4 + 0.5, (sensors, result)

@@ -108,6 +108,26 @@ double default_sensor_weight(const std::string& sensor);
 /// (GraphConfig's with n_paths 64).
 GraphConfig default_reconstructor_graph();
 
+/// The output filter's settings for a stream of a number of sensors.
+struct SmoothingDefaults {
+  double alpha = 0.5;       ///< ReconstructorConfig::smoothing_alpha
+  std::size_t stages = 2;   ///< ReconstructorConfig::smoothing_stages
+  double spread = 0.0;      ///< ReconstructorConfig::smoothing_spread
+};
+
+/// The output filter's defaults by the number of sensors (issue 10: jitter
+/// at most 2x the truth's; docs/accuracy.md "Jitter in every table", HDM05
+/// full folds, leave one performer out / one take out):
+///   1 sensor:  3 stages of gain 0.65, spread 0.3 m (jitter 428 / 409 ->
+///              229 / 231 m/s^3 against 2 x 117; error 32.24 / 20.98 ->
+///              32.01 / 21.06 cm; lag 52 ms);
+///   2 sensors: 2 stages of gain 0.55, spread 0.3 m (320 / 270 -> 235 /
+///              212; 30.34 / 16.76 -> 30.32 / 16.68 cm; lag 52 ms);
+///   3 or more: 2 stages of gain 0.5, no spread (63 ms lag), already under.
+/// With fewer sensors the candidates disagree more and their switching
+/// shakes the output; the spread-adaptive gain smooths exactly then.
+SmoothingDefaults default_smoothing(std::size_t n_sensors);
+
 /// Every setting of the pipeline, with the one set of defaults.
 /// bench/sweep_parameters.py on a held-out HDM05 performer chose max_step 2,
 /// window 8; issue 10 (bench/accuracy, docs/accuracy.md; HDM05 folds, 4
@@ -230,6 +250,10 @@ struct ReconstructorConfig {
   /// The config as used: in mode optimise n_paths and blend raised to at
   /// least kOptimiseCandidates.
   ReconstructorConfig effective() const;
+  /// The defaults for a stream of these sensors: `sensors` set and the
+  /// output filter's three settings from default_smoothing(sensors.size())
+  /// (a default-constructed config has the filter of 3 or more sensors).
+  static ReconstructorConfig for_sensors(std::vector<std::string> sensors);
 };
 
 /// What the Reconstructor reads of a motion database (docs/database-format.md)

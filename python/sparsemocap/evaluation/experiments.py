@@ -52,7 +52,7 @@ from ..errors import SparsemocapError
 from ..mocap_files import MocapFile, discover, load_motion
 from ..parallel import Runner, describe
 from ..progress import ProgressCallback
-from ..reconstruction import MODES, Reconstructor, default_settings
+from ..reconstruction import MODES, SENSOR_COUNT_SETTINGS, Reconstructor, default_settings
 from ..sensors.noise import SensorErrorModel, get_preset
 from ..sensors.noise import apply as apply_noise
 from ..skeleton import Motion
@@ -174,6 +174,9 @@ def reconstructor_settings(**overrides: object) -> dict:
     velocities (a gyroscope).
     ``reconstruct_accelerations`` is not a setting: every evaluation runs
     both variants (:data:`METHODS`).
+    The output filter's settings (:data:`~sparsemocap.reconstruction.SENSOR_COUNT_SETTINGS`)
+    stay ``None`` unless given: each Reconstructor then takes the default
+    for its number of sensors (1-2 sensors smooth more).
 
     Raises:
         SparsemocapError: an unknown keyword or mode.
@@ -185,6 +188,7 @@ def reconstructor_settings(**overrides: object) -> dict:
         raise SparsemocapError(
             f"unknown reconstruction setting(s) {unknown}; known: {', '.join(_SETTING_KEYS)}"
         )
+    settings.update(dict.fromkeys(SENSOR_COUNT_SETTINGS))
     settings.update({k: v for k, v in overrides.items() if v is not None})
     if settings["mode"] not in MODES:
         raise SparsemocapError(f"mode {settings['mode']!r} is not one of {list(MODES)}")
