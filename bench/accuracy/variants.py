@@ -445,7 +445,8 @@ class Reference:
         ``smoothing_stages``; for the harness's lag). With ``smoothing_spread``
         the live gain is this or lower, so its lag is this or longer."""
         cfg = make_config(
-            **{k: v for k, v in self.settings.items() if k in ("smoothing_alpha", "smoothing_stages")}
+            sensors=list(self.sensors),
+            **{k: v for k, v in self.settings.items() if k in ("smoothing_alpha", "smoothing_stages")},
         )
         if cfg.smoothing_alpha >= 1.0:
             return None
