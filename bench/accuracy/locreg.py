@@ -48,6 +48,29 @@ Options (the harness's ``--variant learned`` options, plus):
   from its own weights' feature mean);
 * ``ori_noise`` / ``ori_noise_seed``: the test takes' orientations corrupted
   by a fused IMU's errors (see :meth:`LocReg.search`; any scorer).
+
+Session 7 (docs/accuracy.md (n)):
+
+* ``lr_lags``: how many of each path's newest nodes enter its regressors (1:
+  the newest only); node l back is compared with the query's features l
+  frames back (a path shorter than that: its oldest node and time);
+* ``lr_lagmode``: ``stack`` (the older nodes' differences as more columns) or
+  ``mean`` (the lagged blocks' differences averaged over the lags: a
+  low-pass of the difference along the path);
+* ``lr_lag_blocks``: the blocks that get lags (default: every ``lr_feats``
+  block); the others stay the newest node's;
+* ``lr_irls``: c > 0 refits ``lr_irls_n`` times on the pool reweighted by the
+  Cauchy weight 1 / (1 + (r_i / (c median r))^2) of each candidate's residual
+  r_i of the fit (a two-pass robust fit);
+* ``lr_ypcs``: k > 0 keeps only the correction's part in the k principal
+  directions of the weighted candidates' tangent poses;
+* ``lr_neff``: c > 0 multiplies the ridge by 1 + c D / n_eff, n_eff =
+  (sum w)^2 / sum w^2 the effective number of candidates, D the regressors;
+* ``lr_min_neff``: k > 0 scales the correction by min(1, n_eff / (k D))
+  (back to the blend when too few candidates carry the fit);
+* ``lr_maha``: m > 0 scales the correction by min(1, m / d), d the query's
+  Mahalanobis distance from the pool's weighted feature mean under the
+  ridged covariance (the fit extrapolates beyond m standard deviations).
 """
 
 from __future__ import annotations
@@ -121,6 +144,55 @@ def ridge_correction(
     return b, -(at @ b)
 
 
+def robust_correction(
+    x: np.ndarray,
+    y: np.ndarray,
+    w: np.ndarray,
+    lam: float,
+    x_at: np.ndarray,
+    neff_c: float = 0.0,
+    irls_c: float = 0.0,
+    irls_n: int = 1,
+    ypcs: int = 0,
+    min_neff: float = 0.0,
+    maha: float = 0.0,
+) -> tuple[np.ndarray, dict[str, float]]:
+    """:func:`ridge_correction` (all columns) with the session-7 options (see the
+    module: ``lr_neff``, ``lr_irls``, ``lr_ypcs``, ``lr_min_neff``, ``lr_maha``).
+    Returns the correction [M] and the fit's diagnostics (n_eff, the shrink
+    factor, the Mahalanobis length of the move from ``x_at`` to the query)."""
+    w = w / w.sum()
+    d = x.shape[1]
+    passes = 1 + (max(irls_n, 0) if irls_c > 0 else 0)
+    for k in range(passes):
+        xm = w @ x
+        xc = x - xm
+        yc = y - w @ y
+        xw = xc * w[:, None]
+        cov = xc.T @ xw
+        xy = xw.T @ yc
+        neff = 1.0 / float(np.sum(w * w))
+        reg = lam * max(np.trace(cov) / d, 0.0) * (1.0 + neff_c * d / neff) + 1e-12
+        a = cov + reg * np.eye(d)
+        b = np.linalg.solve(a, xy)
+        if k + 1 < passes:  # Cauchy reweighting by the residuals of this fit
+            r = np.sqrt(np.sum((yc - xc @ b) ** 2, axis=1))
+            scale = irls_c * np.sqrt(np.sum(w * r * r)) + 1e-12
+            w = w / (1.0 + (r / scale) ** 2)
+            w = w / w.sum()
+    corr = -(x_at @ b)
+    factor = 1.0
+    if min_neff > 0:
+        factor *= min(1.0, neff / (min_neff * d))
+    dist = float(np.sqrt(max(x_at @ np.linalg.solve(a, x_at), 0.0)))
+    if maha > 0 and dist > maha:
+        factor *= maha / dist
+    if ypcs > 0 and ypcs < y.shape[1]:
+        evecs = np.linalg.eigh(yc.T @ (yc * w[:, None]))[1][:, ::-1][:, :ypcs]
+        corr = evecs @ (evecs.T @ corr)
+    return factor * corr, {"neff": neff, "factor": factor, "maha": dist}
+
+
 class LocReg(Learned):
     """Learned's select loop with the kernel blend corrected by a local linear fit."""
 
@@ -140,6 +212,15 @@ class LocReg(Learned):
         ori_noise=None,
         ori_noise_seed=0,
         lr_base="kernel",
+        lr_lags=1,
+        lr_lagmode="stack",
+        lr_lag_blocks=None,
+        lr_irls=0.0,
+        lr_irls_n=1,
+        lr_ypcs=0,
+        lr_neff=0.0,
+        lr_min_neff=0.0,
+        lr_maha=0.0,
         **options,
     ):
         options.setdefault("scorer", "locreg")
@@ -172,6 +253,40 @@ class LocReg(Learned):
             raise ValueError(f"lr_base must be kernel or parts (parts with lr_parts off), got {lr_base!r}")
         self.lr_base = lr_base
         self.corr_norm: list[float] = []
+        self.lr_lags = int(lr_lags)
+        if self.lr_lags < 1:
+            raise ValueError(f"lr_lags must be >= 1, got {lr_lags!r}")
+        if lr_lagmode not in ("stack", "mean"):
+            raise ValueError(f"lr_lagmode must be stack or mean, got {lr_lagmode!r}")
+        self.lr_lagmode = lr_lagmode
+        if lr_lag_blocks is None:
+            self.lr_lag_blocks = self.lr_feats
+        else:
+            lb = lr_lag_blocks if isinstance(lr_lag_blocks, list) else str(lr_lag_blocks).split(",")
+            self.lr_lag_blocks = BLOCKS if lb == ["all"] else tuple(lb)
+        if set(self.lr_lag_blocks) - set(self.lr_feats):
+            raise ValueError(f"lr_lag_blocks {lr_lag_blocks!r} must be among lr_feats {self.lr_feats}")
+        if self.lr_lags > 1 and (lr_pool == "hits" or lr_parts != "off" or lr_base != "kernel"):
+            raise ValueError("lr_lags > 1 needs a path pool, lr_parts off and lr_base kernel")
+        self.lr_irls, self.lr_irls_n = float(lr_irls), int(lr_irls_n)
+        self.lr_ypcs = int(lr_ypcs)
+        self.lr_neff, self.lr_min_neff, self.lr_maha = float(lr_neff), float(lr_min_neff), float(lr_maha)
+        robust = (
+            self.lr_irls > 0
+            or self.lr_ypcs > 0
+            or self.lr_neff > 0
+            or self.lr_min_neff > 0
+            or self.lr_maha > 0
+        )
+        if robust and (lr_parts != "off" or lr_base != "kernel" or lr_out != "corr" or self.lr_pcs):
+            raise ValueError(
+                "lr_irls / lr_ypcs / lr_neff / lr_min_neff / lr_maha need lr_parts off, "
+                "lr_base kernel, lr_out corr and lr_pcs 0"
+            )
+        if robust and lr_pool == "hits":
+            raise ValueError("the robust options need a path pool (lr_pool blend or an int)")
+        self.robust = robust
+        self.stats: dict[str, list[float]] = {}
 
     # -- columns ---------------------------------------------------------------------
     def block_columns(self, n_cols: int) -> dict[str, np.ndarray]:
@@ -206,6 +321,10 @@ class LocReg(Learned):
         if cols.size == 0:
             raise ValueError(f"none of the blocks {self.lr_feats} is in the features ({sorted(blocks)})")
         self.lr_cols = np.sort(cols)
+        lag = [blocks[b] for b in self.lr_lag_blocks if b in blocks]
+        self.lag_cols = np.sort(np.concatenate(lag)) if lag else np.zeros(0, dtype=np.int64)
+        # positions of the lagged columns within lr_cols
+        self.lag_pos = np.flatnonzero(np.isin(self.lr_cols, self.lag_cols))
         # sensor of each column (blocks of 3 per sensor; orientation 9 per sensor)
         s = len(self.sensors)
         sensor_of = np.empty(n_cols, dtype=np.int64)
@@ -262,6 +381,62 @@ class LocReg(Learned):
             self.delta_state = delta
         self.corr_norm.append(float(np.sqrt(np.mean(np.sum(delta**2, axis=1)))))
         return quat_mul(pose, quat_exp(delta))
+
+    def design(self, paths, q: np.ndarray, t: int) -> np.ndarray:
+        """Each path's regressors [P, D]: the newest node's ``lr_cols`` relative to
+        the query; with ``lr_lags`` > 1 the lagged blocks of the older nodes
+        (node l back against the query l frames back) stacked or averaged."""
+        newest = np.array([p.nodes[-1] for p in paths], dtype=np.int64)
+        x = self.feats[newest][:, self.lr_cols].astype(np.float64) - q[t][self.lr_cols]
+        if self.lr_lags == 1 or self.lag_cols.size == 0:
+            return x
+        lens = np.array([p.length for p in paths], dtype=np.int64)
+        lagged = []
+        for lag in range(1, self.lr_lags):
+            back = np.minimum(lag, lens - 1)
+            rows = np.array([p.nodes[-1 - b] for p, b in zip(paths, back)], dtype=np.int64)
+            lagged.append(
+                self.feats[rows][:, self.lag_cols].astype(np.float64) - q[t - back][:, self.lag_cols]
+            )
+        if self.lr_lagmode == "stack":
+            return np.concatenate([x, *lagged], axis=1)
+        x = x.copy()
+        x[:, self.lag_pos] = (x[:, self.lag_pos] + sum(lagged)) / self.lr_lags
+        return x
+
+    def correct_paths(self, pose, q, t, paths, w, pool_paths, wp) -> np.ndarray:
+        """:meth:`correct` over graph paths (``lr_lags``, the robust options)."""
+        n = max(len(paths), len(pool_paths))
+        both = paths if len(paths) >= len(pool_paths) else pool_paths
+        x = self.design(both[:n], q, t)
+        x_at = (w / w.sum()) @ x[: len(paths)]
+        pool = np.array([p.nodes[-1] for p in pool_paths], dtype=np.int64)
+        y = quat_log(quat_mul(quat_conj(pose)[None], self.rot[pool])).reshape(len(pool), -1)
+        corr, st = robust_correction(
+            x[: len(pool_paths)], y, wp, self.lr_lam, x_at, self.lr_neff, self.lr_irls, self.lr_irls_n,
+            self.lr_ypcs, self.lr_min_neff, self.lr_maha,
+        )  # fmt: skip
+        for key, value in st.items():
+            self.stats.setdefault(key, []).append(value)
+        delta = self.lr_shrink * corr.reshape(-1, 3)
+        if self.lr_max > 0:
+            ang = np.linalg.norm(delta, axis=1, keepdims=True)
+            delta = delta * np.minimum(1.0, self.lr_max / np.maximum(ang, 1e-12))
+        if self.lr_smooth < 1.0:
+            if self.delta_state is not None:
+                delta = self.delta_state + self.lr_smooth * (delta - self.delta_state)
+            self.delta_state = delta
+        self.corr_norm.append(float(np.sqrt(np.mean(np.sum(delta**2, axis=1)))))
+        return quat_mul(pose, quat_exp(delta))
+
+    def pool_paths(self, all_paths, paths, w):
+        """The path pool and its weights (``lr_pool`` blend or an int)."""
+        pp = all_paths[: self.lr_pool] if isinstance(self.lr_pool, int) else paths
+        if self.lr_pool == "blend" and self.lr_sigma == float(self.o["sigma"]):
+            return pp, w
+        c = np.array([p.cost for p in pp])
+        wp = np.exp(-((c - c.min()) ** 2) / self.lr_sigma**2)
+        return pp, wp / wp.sum()
 
     def pool_of(self, all_paths, frames, w, idx_t, dist_t):
         """The regression's candidates and weights (see the module's lr_pool)."""
@@ -337,7 +512,10 @@ class LocReg(Learned):
             else:
                 pose = _blend_quaternions(self.rot[frames], w)
             self.blend_rot[t] = pose
-            if len(frames) > 1:
+            if len(frames) > 1 and (self.lr_lags > 1 or self.robust):
+                pp, wp = self.pool_paths(all_paths, paths, w)
+                pose = self.correct_paths(pose, q, t, paths, w, pp, wp)
+            elif len(frames) > 1:
                 pool, wp = self.pool_of(all_paths, frames, w, idx[t], dist[t])
                 pose = self.correct(pose, q[t], frames, w, pool, wp, part_w)
             self.corr_rot[t] = pose
@@ -346,8 +524,11 @@ class LocReg(Learned):
 
     def run_take(self, fold, take, rows) -> dict:
         self.corr_norm = []
+        self.stats = {}
         res = super().run_take(fold, take, rows)
         if self.scorer == "locreg":
+            for key, values in self.stats.items():  # the robust fit's diagnostics, mean over frames
+                res.setdefault("extra", {})[f"lr_{key}"] = float(np.mean(values))
             from sparsemocap.evaluation.metrics import evaluate_take
 
             res.setdefault("extra", {}).update(
