@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "accuracy"))
-from locreg import LocReg, quat_exp, quat_log, quat_mul, ridge_correction
+from locreg import LocReg, quat_exp, quat_log, quat_mul, ridge_correction, robust_correction
 
 
 def test_quaternion_log_and_exp_against_scipy():
@@ -64,6 +64,46 @@ def test_ridge_recovers_a_known_linear_map():
     np.testing.assert_allclose(ridge_correction(x, y, w, lam=1e-9, x_at=at)[1], -at @ b_true, atol=1e-6)
 
 
+def test_robust_correction_options():
+    """Session 7's fit: with its options off it is ridge_correction; the
+    sample-size ridge and the fallbacks shrink the correction; the Cauchy
+    refit ignores a gross outlier that pulls the plain fit; all output
+    principal directions keep the correction, one keeps its projection."""
+    rng = np.random.default_rng(5)
+    p, d, m = 80, 5, 7
+    b_true = rng.normal(size=(d, m))
+    x = rng.normal(0.4, 1.0, size=(p, d))
+    y = 0.3 + x @ b_true + rng.normal(0, 0.01, size=(p, m))
+    w = rng.random(p) + 0.5
+    w /= w.sum()
+    at = w @ x
+    ref = ridge_correction(x, y, w, lam=0.01, x_at=at)[1]
+    corr, st = robust_correction(x, y, w, 0.01, at)
+    np.testing.assert_allclose(corr, ref, atol=1e-12)
+    assert st["factor"] == 1.0 and abs(st["neff"] - 1.0 / np.sum(w * w)) < 1e-9 and st["maha"] > 0
+    # the ridge grows with D / n_eff: a smaller correction
+    c_neff = robust_correction(x, y, w, 0.01, at, neff_c=2000.0)[0]
+    assert np.linalg.norm(c_neff) < 0.9 * np.linalg.norm(ref)
+    # too few effective candidates for the dimension: scaled back towards the blend
+    c_min, st = robust_correction(x, y, w, 0.01, at, min_neff=4 * p / d)
+    assert st["factor"] < 0.3 and np.allclose(c_min, st["factor"] * ref)
+    c_maha, st = robust_correction(x, y, w, 0.01, at, maha=0.5 * st["maha"])
+    assert abs(st["factor"] - 0.5) < 1e-12 and np.allclose(c_maha, 0.5 * ref)
+    # a gross outlier with a large weight
+    y_out = y.copy()
+    y_out[0] += 40.0
+    w_out = w.copy()
+    w_out[0] = 0.2
+    w_out /= w_out.sum()
+    plain = robust_correction(x, y_out, w_out, 1e-6, at)[0]
+    irls = robust_correction(x, y_out, w_out, 1e-6, at, irls_c=1.0, irls_n=3)[0]
+    truth = -at @ b_true
+    assert np.linalg.norm(irls - truth) < 0.2 * np.linalg.norm(plain - truth)
+    np.testing.assert_allclose(robust_correction(x, y, w, 0.01, at, ypcs=m)[0], ref, atol=1e-12)
+    one = robust_correction(x, y, w, 0.01, at, ypcs=1)[0]
+    assert np.linalg.norm(one) < np.linalg.norm(ref) + 1e-12
+
+
 @pytest.mark.slow
 def test_strong_ridge_is_the_kernel_blend_on_a_real_fold_take(hdm05_db_without_bd: Path, hdm05_dir: Path):
     """On the LOPO fold without bd and one of bd's takes: with lr_lam -> infinity the
@@ -85,6 +125,13 @@ def test_strong_ridge_is_the_kernel_blend_on_a_real_fold_take(hdm05_db_without_b
         "inf": dict(lr_lam=1e12),
         "lam3": dict(lr_lam=3.0),
         "limbs": dict(lr_lam=3.0, lr_parts="limbs", lr_pcs=4),
+        # session 7: the general path with its options neutral, the older path nodes, the robust fit
+        "neutral": dict(lr_lam=3.0, lr_neff=1e-15),
+        "lags": dict(lr_lam=3.0, lr_lags=4, lr_lagmode="stack"),
+        "lagmean": dict(lr_lam=3.0, lr_lags=8, lr_lagmode="mean", lr_lag_blocks="raw"),
+        "robust": dict(
+            lr_lam=3.0, n_paths=128, lr_pool=128, lr_sigma=12, lr_irls=1.0, lr_neff=1.0, lr_maha=3.0
+        ),
     }.items():
         v = LocReg(**opts)
         v.prepare_fold(fold)
@@ -101,3 +148,7 @@ def test_strong_ridge_is_the_kernel_blend_on_a_real_fold_take(hdm05_db_without_b
     assert 0.5 < corr_deg < 30.0, corr_deg
     assert np.all(np.isfinite(outs["limbs"]))
     assert not np.allclose(outs["limbs"], outs["kernel"], atol=1e-3)
+    np.testing.assert_allclose(outs["neutral"], outs["lam3"], rtol=0, atol=1e-9)
+    for name in ("lags", "lagmean", "robust"):
+        assert np.all(np.isfinite(outs[name])), name
+        assert not np.allclose(outs[name], outs["lam3"], atol=1e-3), name
