@@ -12,6 +12,14 @@
 // the correction is -sum_i u_i (z . x_c,i) y_c,i with z = (C + r I)^-1 x_at:
 // one D x D solve for a vector, never the D x M matrix B. The ridge r is
 // lambda times the mean variance trace(C) / D (lambda dimensionless).
+//
+// The fit is linear: far outside the candidates' spread it extrapolates.
+// The length of the move from x_at to the query in the candidates' ridged
+// covariance, d = sqrt(x_at^T (C + r I)^-1 x_at) = sqrt(x_at . z), comes
+// for free; with `max_distance` > 0 the correction is scaled by
+// min(1, max_distance / d) (docs/accuracy.md (n): on a small database a
+// query about ten standard deviations outside every candidate made a take
+// 3.8 cm worse).
 #pragma once
 
 #include <cmath>
@@ -58,14 +66,16 @@ struct LocalRegressionScratch {
 /// weighted ridge fit y ~ a + B x over p candidates: x [p, d], y [p, m]
 /// row-major, weights u [p] (any positive scale), ridge `lambda` > 0
 /// (relative to the mean variance). Writes zeros when the fit is degenerate
-/// (fewer than two candidates, no spread).
-inline void local_linear_correction(const double* x, const double* y, const double* u, std::size_t p,
-                                    std::size_t d, std::size_t m, const double* x_at, double lambda,
-                                    LocalRegressionScratch& s, double* out) {
+/// (fewer than two candidates, no spread). `max_distance` > 0 scales the
+/// correction by min(1, max_distance / d), d the Mahalanobis length of the
+/// move (above); 0 = no limit. Returns d (0 when degenerate).
+inline double local_linear_correction(const double* x, const double* y, const double* u, std::size_t p,
+                                      std::size_t d, std::size_t m, const double* x_at, double lambda,
+                                      LocalRegressionScratch& s, double* out, double max_distance = 0.0) {
   for (std::size_t k = 0; k < m; ++k) out[k] = 0.0;
   double total = 0.0;
   for (std::size_t i = 0; i < p; ++i) total += u[i];
-  if (p < 2 || !(total > 0.0)) return;
+  if (p < 2 || !(total > 0.0)) return 0.0;
   s.mean_x.assign(d, 0.0);
   s.mean_y.assign(m, 0.0);
   for (std::size_t i = 0; i < p; ++i) {
@@ -87,18 +97,23 @@ inline void local_linear_correction(const double* x, const double* y, const doub
     trace += s.cov[a * d + a];
     for (std::size_t b = 0; b < a; ++b) s.cov[b * d + a] = s.cov[a * d + b];
   }
-  if (!(trace > 0.0)) return;
+  if (!(trace > 0.0)) return 0.0;
   const double ridge = lambda * trace / static_cast<double>(d) + 1e-12;
   for (std::size_t a = 0; a < d; ++a) s.cov[a * d + a] += ridge;
   s.z.assign(x_at, x_at + d);
-  if (!cholesky_solve(s.cov, s.z, d)) return;
+  if (!cholesky_solve(s.cov, s.z, d)) return 0.0;
+  double dist2 = 0.0;
+  for (std::size_t c = 0; c < d; ++c) dist2 += x_at[c] * s.z[c];
+  const double dist = std::sqrt(dist2 > 0.0 ? dist2 : 0.0);
+  const double factor = max_distance > 0.0 && dist > max_distance ? max_distance / dist : 1.0;
   for (std::size_t i = 0; i < p; ++i) {
     const double* xi = x + i * d;
     double proj = 0.0;
     for (std::size_t c = 0; c < d; ++c) proj += s.z[c] * (xi[c] - s.mean_x[c]);
-    const double w = u[i] / total * proj;
+    const double w = factor * u[i] / total * proj;
     for (std::size_t k = 0; k < m; ++k) out[k] -= w * (y[i * m + k] - s.mean_y[k]);
   }
+  return dist;
 }
 
 }  // namespace sparsemocap

@@ -255,6 +255,9 @@ void ReconstructorConfig::validate() const {
               "must be finite and >= 0 (0 = off), got " + std::to_string(orientation_local_regression));
   if (local_regression_paths < 2)
     bad_field("local_regression_paths", "must be >= 2, got " + std::to_string(local_regression_paths));
+  if (!std::isfinite(local_regression_max_distance) || local_regression_max_distance < 0.0)
+    bad_field("local_regression_max_distance",
+              "must be finite and >= 0 (0 = no limit), got " + std::to_string(local_regression_max_distance));
   if (!std::isfinite(local_regression_sigma) || local_regression_sigma < 0.0)
     bad_field("local_regression_sigma",
               "must be finite and >= 0 (0 = blend_sigma), got " + std::to_string(local_regression_sigma));
@@ -957,7 +960,7 @@ struct Reconstructor::Impl {
     }
     lr_delta.resize(M);
     local_linear_correction(lr_x.data(), lr_y.data(), lr_u.data(), P, D, M, lr_at.data(),
-                            s.ridge, lr_scratch, lr_delta.data());
+                            s.ridge, lr_scratch, lr_delta.data(), cfg.local_regression_max_distance);
     for (std::size_t j = 0; j < J; ++j) {
       const double* d = lr_delta.data() + 3 * j;
       const kin::Quat q = geometry::load_quat(local.data() + 4 * j) * kin::exp_map({d[0], d[1], d[2]});

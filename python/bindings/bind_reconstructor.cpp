@@ -117,7 +117,9 @@ std::string config_repr(const ReconstructorConfig& c) {
          ", orientation_local_regression=" + fmt(c.orientation_local_regression) +
          ", local_regression_sigma=" + fmt(c.local_regression_sigma) +
          ", local_regression_paths=" + std::to_string(c.local_regression_paths) +
-         ", local_regression_orientation_block=" + (c.local_regression_orientation_block ? "True" : "False") + ", smoothing_spread=" + fmt(c.smoothing_spread) +
+         ", local_regression_orientation_block=" + (c.local_regression_orientation_block ? "True" : "False") +
+         ", local_regression_max_distance=" + fmt(c.local_regression_max_distance) +
+         ", smoothing_spread=" + fmt(c.smoothing_spread) +
          ", search_budget=" + fmt(c.search_budget) + ", search_history=" + std::to_string(c.search_history) +
          ", max_gap=" + std::to_string(c.max_gap) + ", graph=" + graph_repr(c.graph) +
          ", solver=" + solver_repr(c.solver) + ")";
@@ -434,6 +436,9 @@ validate() raises ReconstructionError naming the first bad field.
                      "the same for a stream with orientations")
       .def_readwrite("local_regression_orientation_block", &ReconstructorConfig::local_regression_orientation_block,
                      "with orientations, fit on their feature block only")
+      .def_readwrite("local_regression_max_distance", &ReconstructorConfig::local_regression_max_distance,
+                     "the correction scaled by min(1, this / d), d its move in standard deviations of the "
+                     "candidates' features; 0 = no limit")
       .def_readwrite("local_regression_sigma", &ReconstructorConfig::local_regression_sigma,
                      "kernel width of the correction's fit over the paths' costs (0 = blend_sigma)")
       .def_readwrite("smoothing_spread", &ReconstructorConfig::smoothing_spread,

@@ -94,6 +94,7 @@ _CONFIG_FIELDS: dict[str, str] = {
     "local_regression_sigma": "local_regression_sigma",
     "local_regression_paths": "local_regression_paths",
     "local_regression_orientation_block": "local_regression_orientation_block",
+    "local_regression_max_distance": "local_regression_max_distance",
     "orientation_weight": "orientation_weight",
     "orientation_heading": "orientation_heading",
     "orientation_window": "orientation_window",
@@ -302,14 +303,18 @@ class Reconstructor:
             the blend (docs/accuracy.md (l)); for streams without
             orientations, default off.
         orientation_local_regression: the same for a stream with
-            orientations (default 10: −0.7 / −0.2 cm on the HDM05 folds).
+            orientations (default 3, with the next four settings' defaults:
+            docs/accuracy.md (n)).
         local_regression_sigma: kernel width (m/s² of path cost) of that
-            fit's weights (default 6; 0 = ``blend_sigma``).
+            fit's weights (default 12; 0 = ``blend_sigma``).
         local_regression_paths: the best paths the fit runs over (default
-            64; the blend keeps its own ``blend``).
+            128; the blend keeps its own ``blend``).
         local_regression_orientation_block: with orientations, fit on the
-            orientation features only (better on the HDM05 folds with ridge
-            3, 128 paths, sigma 12; worse on small databases; off).
+            orientation features only (default on).
+        local_regression_max_distance: the correction scaled by min(1,
+            this / d), d the length of its move in standard deviations of
+            the candidates' features (the fit extrapolates beyond; default
+            3; 0 = no limit; docs/accuracy.md (n)).
         orientation_weight: scale of the orientation features (m/s² of
             search distance per rotation-matrix entry), used when the
             stream has orientations (:meth:`push` / :meth:`run`).
@@ -370,6 +375,7 @@ class Reconstructor:
         local_regression_sigma: float | None = None,
         local_regression_paths: int | None = None,
         local_regression_orientation_block: bool | None = None,
+        local_regression_max_distance: float | None = None,
         orientation_weight: float | None = None,
         orientation_heading: Sequence[str] | None = None,
         orientation_window: int | None = None,
@@ -408,6 +414,7 @@ class Reconstructor:
             local_regression_sigma=local_regression_sigma,
             local_regression_paths=local_regression_paths,
             local_regression_orientation_block=local_regression_orientation_block,
+            local_regression_max_distance=local_regression_max_distance,
             orientation_weight=orientation_weight,
             orientation_heading=orientation_heading,
             orientation_window=orientation_window,

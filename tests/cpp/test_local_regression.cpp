@@ -65,6 +65,40 @@ TEST(LocalRegression, RecoversTheMapsCorrectionAndVanishesWithAHugeRidge) {
   }
 }
 
+TEST(LocalRegression, MaxDistanceScalesAnExtrapolatingCorrection) {
+  LinearCase c;
+  LocalRegressionScratch s;
+  std::vector<double> free(c.m), far(c.m), near(c.m), out(c.m);
+  const double d = local_linear_correction(c.x.data(), c.y.data(), c.u.data(), c.p, c.d, c.m, c.at.data(), 1.0, s,
+                                           free.data());
+  // d is the Mahalanobis length sqrt(at^T (C + r I)^-1 at), here against a direct computation
+  double total = 0.0, mean[3] = {0, 0, 0}, cov[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+  for (std::size_t i = 0; i < c.p; ++i) total += c.u[i];
+  for (std::size_t i = 0; i < c.p; ++i)
+    for (std::size_t a = 0; a < 3; ++a) mean[a] += c.u[i] / total * c.x[i * 3 + a];
+  for (std::size_t i = 0; i < c.p; ++i)
+    for (std::size_t a = 0; a < 3; ++a)
+      for (std::size_t b = 0; b < 3; ++b)
+        cov[a * 3 + b] += c.u[i] / total * (c.x[i * 3 + a] - mean[a]) * (c.x[i * 3 + b] - mean[b]);
+  const double ridge = (cov[0] + cov[4] + cov[8]) / 3.0 + 1e-12;
+  std::vector<double> a(cov, cov + 9), z = c.at;
+  for (std::size_t k = 0; k < 3; ++k) a[k * 4] += ridge;
+  ASSERT_TRUE(cholesky_solve(a, z, 3));
+  EXPECT_NEAR(d, std::sqrt(c.at[0] * z[0] + c.at[1] * z[1] + c.at[2] * z[2]), 1e-12);
+  ASSERT_GT(d, 0.1);
+  // a limit above d changes nothing; below it scales the whole correction by limit / d
+  local_linear_correction(c.x.data(), c.y.data(), c.u.data(), c.p, c.d, c.m, c.at.data(), 1.0, s, far.data(), 2.0 * d);
+  local_linear_correction(c.x.data(), c.y.data(), c.u.data(), c.p, c.d, c.m, c.at.data(), 1.0, s, near.data(), 0.25 * d);
+  for (std::size_t k = 0; k < c.m; ++k) {
+    EXPECT_EQ(far[k], free[k]);
+    EXPECT_NEAR(near[k], 0.25 * free[k], 1e-12);
+  }
+  // degenerate: no correction, distance 0
+  EXPECT_EQ(local_linear_correction(c.x.data(), c.y.data(), c.u.data(), 1, c.d, c.m, c.at.data(), 1.0, s,
+                                    out.data(), 1.0),
+            0.0);
+}
+
 TEST(LocalRegression, DegenerateFitsGiveNoCorrection) {
   LinearCase c;
   LocalRegressionScratch s;

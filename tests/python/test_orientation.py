@@ -299,7 +299,10 @@ def test_local_regression_turns_the_blend_and_keeps_positions_consistent(db: Mot
     sig = _replay(db, 2, yaw_deg=40.0)
     noisy = SensorSignals(sig.times, sig.values + 0.3, SENSORS, db.fps, orientations=sig.orientations)
     kw = dict(k=64, smoothing="none")
-    assert Reconstructor(db, SENSORS, k=16).config.orientation_local_regression == 10.0
+    cfg = Reconstructor(db, SENSORS, k=16).config
+    assert cfg.orientation_local_regression == 3.0 and cfg.local_regression_orientation_block
+    assert cfg.local_regression_paths == 128 and cfg.local_regression_sigma == 12.0
+    assert cfg.local_regression_max_distance == 3.0
     corrected = Reconstructor(db, SENSORS, **kw).run(noisy)
     plain = Reconstructor(db, SENSORS, orientation_local_regression=0.0, **kw).run(noisy)
     huge = Reconstructor(db, SENSORS, orientation_local_regression=1e12, **kw).run(noisy)
@@ -331,6 +334,43 @@ def test_local_regression_turns_the_blend_and_keeps_positions_consistent(db: Mot
         Reconstructor(db, SENSORS, orientation_local_regression=-1.0)
     with pytest.raises(ReconstructionError, match="local_regression_sigma"):
         Reconstructor(db, SENSORS, local_regression_sigma=float("nan"))
+    with pytest.raises(ReconstructionError, match="local_regression_max_distance"):
+        Reconstructor(db, SENSORS, local_regression_max_distance=-1.0)
+
+
+@pytest.mark.slow
+def test_local_regression_is_robust_on_a_small_database(hdm05_dir: Path, tmp_path: Path) -> None:
+    """The default correction with orientations (the orientation block,
+    ridge 3, 128 paths, sigma 12, its extrapolation limited to 3 standard
+    deviations) on the 3,000-frame, four-class database of the test above:
+    better than no correction, also on the squat take, whose query lies
+    about ten standard deviations outside its candidates' orientations;
+    without the limit the same fit makes that take 3.8 cm worse
+    (docs/accuracy.md (n); measured: off 14.27 cm mean, squat 13.17;
+    default 13.60, squat 12.38; no limit 14.77, squat 16.92)."""
+    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
+    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
+    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    takes = prepare_takes(tests, db, SENSORS, orientation=True)
+    errors = {}
+    for label, settings in (
+        ("off", dict(orientation_local_regression=0.0)),
+        ("default", {}),
+        ("unlimited", dict(local_regression_max_distance=0.0)),
+    ):
+        rec = Reconstructor(db, SENSORS, **settings)
+        rms = []
+        for take in takes:
+            rec.reset()
+            out = rec.run(take.signals, orientation=True)
+            rms.append(evaluate_take(take.truth, out.motion.rotations).rms_cm)
+        errors[label] = np.array(rms)
+    squat = classes.index("squat1Reps")
+    assert errors["unlimited"][squat] > errors["off"][squat] + 2.0, errors
+    assert errors["default"][squat] < errors["off"][squat], errors
+    assert errors["default"].mean() < errors["off"].mean() - 0.4, errors
+    assert errors["default"].mean() < errors["unlimited"].mean() - 0.8, errors
 
 
 @pytest.mark.slow

@@ -201,27 +201,39 @@ struct ReconstructorConfig {
   /// relative to the mean variance of those features (finite >= 0; larger is
   /// a smaller correction). Joint positions then come from forward
   /// kinematics of the corrected rotations. This one is for streams without
-  /// orientations: off by default (HDM05 screen folds: 30 gains 0.24 / 0.11
-  /// cm, 10 gains 0.33 / 0.13 but jitters above twice the truth).
+  /// orientations: off by default (HDM05 screen folds, with the session-6
+  /// sigma 6 and 64 paths and no distance limit: 30 gains 0.24 / 0.11 cm,
+  /// 10 gains 0.33 / 0.13 but jitters above twice the truth; the shared
+  /// settings below changed in session 7, docs/accuracy.md (n)).
   double local_regression = 0.0;
-  /// The same for a stream with orientations: HDM05 folds, 4 sensors, 64
-  /// paths, sigma 6: 16.92 / 9.87 -> 16.24 / 9.64 cm (leave one performer /
-  /// take out), jitter 206 / 139 -> 191 / 134 m/s^3 (docs/accuracy.md (l)).
-  double orientation_local_regression = 10.0;
+  /// The same for a stream with orientations (default 3, with the fit on
+  /// the orientation block over 128 paths, sigma 12 and the extrapolation
+  /// limited to 3 standard deviations; since session 7). HDM05 folds, 4
+  /// sensors: 16.92 / 9.87 cm without the correction (leave one performer /
+  /// take out), 16.24 / 9.64 with the session-6 default (ridge 10, all
+  /// blocks, 64 paths, sigma 6), the default now in docs/accuracy.md (n).
+  double orientation_local_regression = 3.0;
   /// Kernel width of the fit's weights over the paths' costs (m/s^2 of path
   /// cost; 0 = blend_sigma); finite >= 0. Wider than the blend's 3: the fit
-  /// needs the spread of more candidates.
-  double local_regression_sigma = 6.0;
+  /// needs the spread of more candidates (12 since session 7; 6 before).
+  double local_regression_sigma = 12.0;
   /// Paths whose newest rows the fit runs over (the best ones; the graph
   /// reports at least this many when the correction is on; the blend keeps
-  /// its `blend`); >= 2.
-  std::size_t local_regression_paths = 64;
+  /// its `blend`); >= 2 (128 since session 7; 64 before).
+  std::size_t local_regression_paths = 128;
   /// With orientations, fit on their block of the features only (not the
-  /// readings and low-passes). On the HDM05 folds with ridge 3, 128 paths and
-  /// sigma 12 it is better (16.04 / 9.44 cm) but on small databases worse
-  /// than no correction (a 3,000-frame database of four classes: 14.27 ->
-  /// 14.77 cm, one take +3.8), so it is not the default.
-  bool local_regression_orientation_block = false;
+  /// readings and low-passes): a sensor's rotation is close to linear in its
+  /// chain's local rotations over the candidates' spread. On by default since
+  /// session 7, with local_regression_max_distance: without that limit, on a
+  /// small database (3,000 frames, four classes) it was worse than no
+  /// correction (14.27 -> 14.77 cm, one take +3.8).
+  bool local_regression_orientation_block = true;
+  /// Limit of the correction's extrapolation: the correction is scaled by
+  /// min(1, this / d), d the length, in standard deviations of the
+  /// candidates' (ridged) feature covariance, of the fit's move from the
+  /// blend's mean feature to the query (local_regression.hpp); 0 = no
+  /// limit; finite >= 0 (default 3; docs/accuracy.md (n)).
+  double local_regression_max_distance = 3.0;
   GraphConfig graph = default_reconstructor_graph();  ///< the neighbourhood graph
   PoseSolverConfig solver{};     ///< mode optimise only
 
