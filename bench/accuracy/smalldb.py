@@ -68,6 +68,12 @@ def main(argv=None) -> int:
     ap.add_argument("--run", action="append", default=[], metavar="LABEL:K=V;K=V")
     ap.add_argument("--dir", default="/tmp/accuracy-smalldb")
     ap.add_argument("--out", default=str(HERE / "results-smalldb.jsonl"))
+    ap.add_argument(
+        "--diagnose",
+        action="store_true",
+        help="locreg only, robust options on (e.g. lr_neff=1e-15): per take the percentiles of the fit's "
+        "extrapolation d (SDs), the correction's angle and n_eff, and the before-filter error change",
+    )
     args = ap.parse_args(argv)
     directory = Path(args.dir)
     directory.mkdir(parents=True, exist_ok=True)
@@ -99,9 +105,23 @@ def main(argv=None) -> int:
         per_take = {}
         run_take = variant.run_take
 
-        def recorded(fold_, take, rows, run_take=run_take, per_take=per_take):
+        def recorded(fold_, take, rows, run_take=run_take, per_take=per_take, v=variant):
             out = run_take(fold_, take, rows)
             per_take[take.name] = float(evaluate_take(take.truth, out["rotations"]).rms_cm)
+            if args.diagnose and getattr(v, "stats", None):
+                d = np.array(v.stats["maha"])
+                ang = np.degrees(np.array(v.corr_norm))
+                gain = (
+                    evaluate_take(take.truth, v.corr_rot).per_frame_rms_cm
+                    - evaluate_take(take.truth, v.blend_rot).per_frame_rms_cm
+                ).mean()
+                print(
+                    f"  {take.name}: d median / 90 % / 99 % {np.percentile(d, [50, 90, 99]).round(1)}, "
+                    f"angle median / 90 % {np.percentile(ang, [50, 90]).round(1)} deg, "
+                    f"n_eff median {np.median(v.stats['neff']):.0f}, "
+                    f"before the filter corrected - blend {gain:+.2f} cm",
+                    flush=True,
+                )
             return out
 
         variant.run_take = recorded

@@ -350,7 +350,7 @@ def test_local_regression_is_robust_on_a_small_database(hdm05_dir: Path, tmp_pat
     default 13.60, squat 12.38; no limit 14.77, squat 16.92)."""
     classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
     files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
-    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=1)
     tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
     takes = prepare_takes(tests, db, SENSORS, orientation=True)
     errors = {}
