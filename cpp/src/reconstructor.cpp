@@ -255,6 +255,11 @@ void ReconstructorConfig::validate() const {
               "must be finite and >= 0 (0 = off), got " + std::to_string(orientation_local_regression));
   if (local_regression_paths < 2)
     bad_field("local_regression_paths", "must be >= 2, got " + std::to_string(local_regression_paths));
+  if (local_regression_lags < 1)
+    bad_field("local_regression_lags", "must be >= 1, got " + std::to_string(local_regression_lags));
+  if (!(local_regression_smoothing > 0.0 && local_regression_smoothing <= 1.0))
+    bad_field("local_regression_smoothing",
+              "must be in (0, 1] (1 = none), got " + std::to_string(local_regression_smoothing));
   if (!std::isfinite(local_regression_max_distance) || local_regression_max_distance < 0.0)
     bad_field("local_regression_max_distance",
               "must be finite and >= 0 (0 = no limit), got " + std::to_string(local_regression_max_distance));
@@ -389,6 +394,13 @@ struct Reconstructor::Impl {
   std::vector<std::size_t> delivering;  // scratch of update_gaps: reused, no per-frame allocation
   std::vector<double> measured, weights, candidates, site_acc, local, quats, spread_mean;
   std::vector<double> lr_x, lr_y, lr_u, lr_at, lr_delta;  // local_regression
+  // local_regression_lags: the fitted query columns of the last lags - 1
+  // frames (a ring, newest at lr_hist_next - 1); local_regression_smoothing:
+  // the low-passed correction
+  std::vector<float> lr_hist;
+  std::size_t lr_hist_n = 0, lr_hist_next = 0;
+  std::vector<double> lr_state;
+  bool lr_has_state = false;
   LocalRegressionScratch lr_scratch;
   std::vector<std::size_t> heading;
   std::vector<SensorDrop> drops;
@@ -541,9 +553,11 @@ struct Reconstructor::Impl {
       // local_regression_orientation_block: the fit on the orientations only
       // (a sensor's rotation is close to linear in its chain's local
       // rotations over the candidates' spread, its specific force is not).
+      // local_regression_readings_block: without orientations, the newest readings only
       const bool block = oriented && cfg.local_regression_orientation_block;
+      const bool readings = !oriented && cfg.local_regression_readings_block;
       const std::size_t first = block ? D * (1 + G) : 0;
-      const std::size_t count = block ? kOrientationFeatures * names.size() : width;
+      const std::size_t count = block ? kOrientationFeatures * names.size() : readings ? D : width;
       made->ridge = ridge;
       for (std::size_t c = first; c < first + count; ++c)
         made->column_scale.push_back(std::sqrt(static_cast<double>(tree_w[c / 3])));
@@ -619,6 +633,8 @@ struct Reconstructor::Impl {
       entry.second->forget_work();  // a stream's budget depends on that stream only
     }
     with_orientation = with_angular = -1;
+    lr_hist_n = lr_hist_next = 0;
+    lr_has_state = false;
     state.assign(cfg.sensors.size(), SensorState{});
     for (SensorState& st : state) {
       st.lowpass = LowpassState(cfg.feature_lowpass.size());
@@ -645,6 +661,8 @@ struct Reconstructor::Impl {
     s.graph.reset();
     if (s.solver) s.solver->reset();
     active = next;
+    lr_hist_n = lr_hist_next = 0;  // the fit's columns and paths start again with the graph
+    lr_has_state = false;
   }
 
   ReconstructorStats stats() const {
@@ -772,6 +790,7 @@ struct Reconstructor::Impl {
     const FrameResult& result = s.graph.push(hits.data(), hits.size(), query.data());
     const auto t2 = Clock::now();
     synthesise(result, s);
+    if (s.skeleton && cfg.local_regression_lags > 1) remember_query(s);
     const auto t3 = Clock::now();
     ++frames;
     t_search += seconds(t0, t1);
@@ -921,6 +940,18 @@ struct Reconstructor::Impl {
     }
   }
 
+  /// local_regression_lags: keep this frame's fitted query columns (the last
+  /// lags - 1 frames' are kept).
+  void remember_query(const Search& s) {
+    const std::size_t D = s.column_scale.size(), H = cfg.local_regression_lags - 1;
+    lr_hist.resize(H * D);
+    std::copy(query.begin() + static_cast<std::ptrdiff_t>(s.fit_first),
+              query.begin() + static_cast<std::ptrdiff_t>(s.fit_first + D),
+              lr_hist.begin() + static_cast<std::ptrdiff_t>(lr_hist_next * D));
+    lr_hist_next = (lr_hist_next + 1) % H;
+    lr_hist_n = std::min(lr_hist_n + 1, H);
+  }
+
   /// local_regression: turn the blend (`local`) by the local linear fit's
   /// correction (local_regression.hpp) over the blended paths' newest rows;
   /// positions by forward kinematics.
@@ -935,13 +966,30 @@ struct Reconstructor::Impl {
     lr_u.resize(P);
     lr_at.assign(D, 0.0);
     const float* query_cols = query.data() + s.fit_first;
+    const std::size_t L = cfg.local_regression_lags, H = L - 1;
     for (std::size_t p = 0; p < P; ++p) {
       const double z = (result.paths[p].cost - c_min) / sigma;
       lr_u[p] = std::exp(-z * z);
-      const auto f = static_cast<std::size_t>(result.path_nodes(p)[result.paths[p].length - 1]);
+      const std::size_t len = result.paths[p].length;
+      const auto* nodes = result.path_nodes(p);
+      const auto f = static_cast<std::size_t>(nodes[len - 1]);
       const float* row = s.rows.data() + f * D;
+      for (std::size_t c = 0; c < D; ++c)
+        lr_x[p * D + c] = static_cast<double>(row[c]) - static_cast<double>(query_cols[c]);
+      if (L > 1) {
+        // local_regression_lags: node l back against the query l frames back
+        // (a path shorter than that: its oldest node and time), averaged
+        for (std::size_t l = 1; l < L; ++l) {
+          const std::size_t back = std::min({l, len - 1, lr_hist_n});
+          const float* old = s.rows.data() + static_cast<std::size_t>(nodes[len - 1 - back]) * D;
+          const float* q = back == 0 ? query_cols : lr_hist.data() + ((lr_hist_next + H - back) % H) * D;
+          for (std::size_t c = 0; c < D; ++c)
+            lr_x[p * D + c] += static_cast<double>(old[c]) - static_cast<double>(q[c]);
+        }
+        for (std::size_t c = 0; c < D; ++c) lr_x[p * D + c] /= static_cast<double>(L);
+      }
       for (std::size_t c = 0; c < D; ++c) {
-        const double x = (static_cast<double>(row[c]) - static_cast<double>(query_cols[c])) * s.column_scale[c];
+        const double x = lr_x[p * D + c] * s.column_scale[c];
         lr_x[p * D + c] = x;
         if (p < n_paths) lr_at[c] += weights[p] * x;  // the blend's own mean feature
       }
@@ -961,6 +1009,13 @@ struct Reconstructor::Impl {
     lr_delta.resize(M);
     local_linear_correction(lr_x.data(), lr_y.data(), lr_u.data(), P, D, M, lr_at.data(),
                             s.ridge, lr_scratch, lr_delta.data(), cfg.local_regression_max_distance);
+    if (cfg.local_regression_smoothing < 1.0) {  // a causal low-pass of the correction
+      if (lr_has_state)
+        for (std::size_t k = 0; k < M; ++k)
+          lr_delta[k] = lr_state[k] + cfg.local_regression_smoothing * (lr_delta[k] - lr_state[k]);
+      lr_state = lr_delta;
+      lr_has_state = true;
+    }
     for (std::size_t j = 0; j < J; ++j) {
       const double* d = lr_delta.data() + 3 * j;
       const kin::Quat q = geometry::load_quat(local.data() + 4 * j) * kin::exp_map({d[0], d[1], d[2]});

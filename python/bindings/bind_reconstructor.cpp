@@ -119,6 +119,9 @@ std::string config_repr(const ReconstructorConfig& c) {
          ", local_regression_paths=" + std::to_string(c.local_regression_paths) +
          ", local_regression_orientation_block=" + (c.local_regression_orientation_block ? "True" : "False") +
          ", local_regression_max_distance=" + fmt(c.local_regression_max_distance) +
+         ", local_regression_readings_block=" + (c.local_regression_readings_block ? "True" : "False") +
+         ", local_regression_lags=" + std::to_string(c.local_regression_lags) +
+         ", local_regression_smoothing=" + fmt(c.local_regression_smoothing) +
          ", smoothing_spread=" + fmt(c.smoothing_spread) +
          ", search_budget=" + fmt(c.search_budget) + ", search_history=" + std::to_string(c.search_history) +
          ", max_gap=" + std::to_string(c.max_gap) + ", graph=" + graph_repr(c.graph) +
@@ -439,6 +442,10 @@ validate() raises ReconstructionError naming the first bad field.
       .def_readwrite("local_regression_max_distance", &ReconstructorConfig::local_regression_max_distance,
                      "the correction scaled by min(1, this / d), d its move in standard deviations of the "
                      "candidates' features; 0 = no limit")
+      .def_readwrite("local_regression_readings_block", &ReconstructorConfig::local_regression_readings_block,
+                     "without orientations, fit on the newest readings' block only")
+      .def_readwrite("local_regression_smoothing", &ReconstructorConfig::local_regression_smoothing,
+                     "gain of a causal low-pass of the correction (1 = none)")
       .def_readwrite("local_regression_sigma", &ReconstructorConfig::local_regression_sigma,
                      "kernel width of the correction's fit over the paths' costs (0 = blend_sigma)")
       .def_readwrite("smoothing_spread", &ReconstructorConfig::smoothing_spread,
@@ -447,6 +454,8 @@ validate() raises ReconstructionError naming the first bad field.
                      "k-NN work budget per frame, times the stream's median search work (0 = exact)");
   size_field(cls, "local_regression_paths", &ReconstructorConfig::local_regression_paths,
              "paths the local linear correction's fit runs over (>= 2)");
+  size_field(cls, "local_regression_lags", &ReconstructorConfig::local_regression_lags,
+             "each path's fitted features averaged over its newest this many nodes (>= 1)");
   size_field(cls, "search_history", &ReconstructorConfig::search_history,
              "searches whose median work sets the search budget (>= 1)");
   size_field(cls, "orientation_window", &ReconstructorConfig::orientation_window,

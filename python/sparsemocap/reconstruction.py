@@ -95,6 +95,9 @@ _CONFIG_FIELDS: dict[str, str] = {
     "local_regression_paths": "local_regression_paths",
     "local_regression_orientation_block": "local_regression_orientation_block",
     "local_regression_max_distance": "local_regression_max_distance",
+    "local_regression_readings_block": "local_regression_readings_block",
+    "local_regression_lags": "local_regression_lags",
+    "local_regression_smoothing": "local_regression_smoothing",
     "orientation_weight": "orientation_weight",
     "orientation_heading": "orientation_heading",
     "orientation_window": "orientation_window",
@@ -315,6 +318,17 @@ class Reconstructor:
             this / d), d the length of its move in standard deviations of
             the candidates' features (the fit extrapolates beyond; default
             3; 0 = no limit; docs/accuracy.md (n)).
+        local_regression_readings_block: without orientations, fit on the
+            newest readings only (not their low-passes; default off).
+        local_regression_lags: each path's fitted features averaged over
+            its newest this many nodes, against the query's at the same
+            lags (default 1: the newest only).
+        local_regression_smoothing: gain of a causal low-pass of the
+            correction over the frames (default 1: none). The best
+            correction without orientations (docs/accuracy.md (n)):
+            ``local_regression=3, local_regression_readings_block=True,
+            local_regression_lags=4, local_regression_max_distance=2,
+            local_regression_smoothing=0.5``.
         orientation_weight: scale of the orientation features (m/s² of
             search distance per rotation-matrix entry), used when the
             stream has orientations (:meth:`push` / :meth:`run`).
@@ -376,6 +390,9 @@ class Reconstructor:
         local_regression_paths: int | None = None,
         local_regression_orientation_block: bool | None = None,
         local_regression_max_distance: float | None = None,
+        local_regression_readings_block: bool | None = None,
+        local_regression_lags: int | None = None,
+        local_regression_smoothing: float | None = None,
         orientation_weight: float | None = None,
         orientation_heading: Sequence[str] | None = None,
         orientation_window: int | None = None,
@@ -415,6 +432,9 @@ class Reconstructor:
             local_regression_paths=local_regression_paths,
             local_regression_orientation_block=local_regression_orientation_block,
             local_regression_max_distance=local_regression_max_distance,
+            local_regression_readings_block=local_regression_readings_block,
+            local_regression_lags=local_regression_lags,
+            local_regression_smoothing=local_regression_smoothing,
             orientation_weight=orientation_weight,
             orientation_heading=orientation_heading,
             orientation_window=orientation_window,

@@ -379,8 +379,10 @@ def test_local_regression_lowers_the_error_of_held_out_takes(
 ) -> None:
     """The local linear correction (on by default with orientations) on six
     bd takes of six classes against the database of bk and dg: the mean
-    error drops (measured 14.93 -> 14.02 cm, every take better; on the
-    3,000-frame database of the test above 14.27 -> 13.74)."""
+    error drops (measured with the session-7 default 14.93 -> 13.74 cm,
+    five of six takes better, kick +0.4; the session-6 default 14.02, every
+    take better; on the 3,000-frame database of the test above 14.27 ->
+    13.60, session 6 13.74)."""
     db = MotionDatabase.open(hdm05_db_without_bd)
     classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR", "throwBasketball",
                "depositFloorR")  # fmt: skip

@@ -234,6 +234,17 @@ struct ReconstructorConfig {
   /// blend's mean feature to the query (local_regression.hpp); 0 = no
   /// limit; finite >= 0 (default 3; docs/accuracy.md (n)).
   double local_regression_max_distance = 3.0;
+  /// Streams without orientations: fit on the newest readings' block only
+  /// (not the low-passes; off by default). With the next two, the best
+  /// correction without orientations of docs/accuracy.md (n).
+  bool local_regression_readings_block = false;
+  /// Each path's fitted features averaged over its newest this many nodes,
+  /// node l back against the query l frames back (a low-pass of the
+  /// feature difference along the path); 1 = the newest node only; >= 1.
+  std::size_t local_regression_lags = 1;
+  /// Gain of a causal exponential low-pass of the correction (its tangent
+  /// vectors) over the frames; 1 = none; in (0, 1].
+  double local_regression_smoothing = 1.0;
   GraphConfig graph = default_reconstructor_graph();  ///< the neighbourhood graph
   PoseSolverConfig solver{};     ///< mode optimise only
 
