@@ -226,6 +226,71 @@ TEST(Reconstructor, RefusesWhatTheDataCannotServe) {
   EXPECT_THROW(Reconstructor(d.view, c), ReconstructionError);
 }
 
+TEST(Reconstructor, LocalRegressionLagsSmoothingAndReadingsBlock) {
+  // docs/accuracy.md (n): the correction without orientations over the
+  // readings only, each path's features averaged over its newest nodes, the
+  // correction low-passed; each changes the output, the first frame (no
+  // history, no state yet) equals the plain correction's, reset() forgets
+  const Synthetic d;
+  ReconstructorConfig base = small_config();
+  base.k = 16;
+  base.blend = base.graph.n_paths = 8;
+  base.local_regression = 1.0;
+  base.local_regression_paths = 8;
+  base.local_regression_max_distance = 0.0;
+  auto run = [&](const ReconstructorConfig& c, Reconstructor* keep = nullptr) {
+    Reconstructor own(d.view, c);
+    Reconstructor& rec = keep ? *keep : own;
+    std::vector<std::vector<double>> out;
+    for (std::size_t t = 0; t < 24; ++t) {
+      std::vector<double> r = d.reading(45 + t, {1, 2});
+      for (std::size_t i = 0; i < r.size(); ++i) r[i] += 0.8 * std::sin(1.7 * static_cast<double>(t) + static_cast<double>(i));
+      out.push_back(rec.push(r.data()).rotations);
+    }
+    return out;
+  };
+  auto max_diff = [](const std::vector<std::vector<double>>& a, const std::vector<std::vector<double>>& b,
+                     std::size_t from, std::size_t to) {
+    double m = 0.0;
+    for (std::size_t t = from; t < to; ++t)
+      for (std::size_t i = 0; i < a[t].size(); ++i) m = std::max(m, std::fabs(a[t][i] - b[t][i]));
+    return m;
+  };
+  ReconstructorConfig off = base;
+  off.local_regression = 0.0;
+  const auto plain = run(base), none = run(off);
+  ASSERT_GT(max_diff(plain, none, 0, 24), 1e-6);  // the correction acts here
+  ReconstructorConfig lags = base, smooth = base, readings = base;
+  lags.local_regression_lags = 4;
+  smooth.local_regression_smoothing = 0.5;
+  readings.local_regression_readings_block = true;
+  const auto with_lags = run(lags), smoothed = run(smooth), on_readings = run(readings);
+  EXPECT_LT(max_diff(with_lags, plain, 0, 1), 1e-12);
+  EXPECT_GT(max_diff(with_lags, plain, 1, 24), 1e-6);
+  EXPECT_LT(max_diff(smoothed, plain, 0, 1), 1e-12);
+  EXPECT_GT(max_diff(smoothed, plain, 1, 24), 1e-6);
+  EXPECT_GT(max_diff(on_readings, plain, 0, 24), 1e-6);
+  ReconstructorConfig all = lags;
+  all.local_regression_smoothing = 0.5;
+  all.local_regression_readings_block = true;
+  Reconstructor rec(d.view, all);
+  const auto first = run(all, &rec);
+  rec.reset();
+  const auto again = run(all, &rec);
+  EXPECT_EQ(max_diff(first, again, 0, 24), 0.0);
+  ReconstructorConfig bad = base;
+  bad.local_regression_lags = 0;
+  EXPECT_NE(message_of(bad).find("ReconstructorConfig.local_regression_lags"), std::string::npos);
+  for (double gain : {0.0, 1.5, std::nan("")}) {
+    bad = base;
+    bad.local_regression_smoothing = gain;
+    EXPECT_NE(message_of(bad).find("ReconstructorConfig.local_regression_smoothing"), std::string::npos) << gain;
+  }
+  bad = base;
+  bad.local_regression_max_distance = -1.0;
+  EXPECT_NE(message_of(bad).find("ReconstructorConfig.local_regression_max_distance"), std::string::npos);
+}
+
 TEST(Reconstructor, ReplayingAClipFollowsIt) {
   const Synthetic d;
   Reconstructor rec(d.view, small_config());

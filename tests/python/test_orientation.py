@@ -373,6 +373,51 @@ def test_local_regression_is_robust_on_a_small_database(hdm05_dir: Path, tmp_pat
     assert errors["default"].mean() < errors["unlimited"].mean() - 0.8, errors
 
 
+BEST_WITHOUT_ORIENTATION = dict(
+    local_regression=3.0,
+    local_regression_readings_block=True,
+    local_regression_lags=4,
+    local_regression_max_distance=2.0,
+    local_regression_smoothing=0.5,
+)
+
+
+@pytest.mark.slow
+def test_local_regression_without_orientations_on_a_small_database(hdm05_dir: Path, tmp_path: Path) -> None:
+    """The opt-in correction without orientations of docs/accuracy.md (n)
+    (the newest readings' block, each path's differences averaged over its
+    last 4 nodes, extrapolation limit 2, the correction low-passed 0.5) on
+    the 3,000-frame database: the mean error of the four bd takes drops
+    (measured 15.17 -> 14.63 cm); pushing frame by frame gives run()'s
+    output (the lag history and the low-pass state are the stream's), and
+    lags 1 without the low-pass is another output."""
+    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
+    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=1)
+    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    takes = prepare_takes(tests, db, SENSORS)
+    errors = {}
+    for label, settings in (("off", {}), ("on", BEST_WITHOUT_ORIENTATION)):
+        rec = Reconstructor(db, SENSORS, **settings)
+        rms = []
+        for take in takes:
+            rec.reset()
+            out = rec.run(take.signals)
+            rms.append(evaluate_take(take.truth, out.motion.rotations).rms_cm)
+        errors[label] = np.array(rms)
+    assert errors["on"].mean() < errors["off"].mean() - 0.3, errors
+    assert (errors["on"] < errors["off"]).sum() >= 3, errors
+    rec = Reconstructor(db, SENSORS, **BEST_WITHOUT_ORIENTATION)
+    sig = takes[2].signals
+    whole = rec.run(sig).motion.rotations
+    rec.reset()
+    pushed = np.stack([np.asarray(rec.push(sig.values[t]).rotations) for t in range(sig.values.shape[0])])
+    np.testing.assert_allclose(pushed.reshape(whole.shape), whole, atol=1e-6)
+    single = dict(BEST_WITHOUT_ORIENTATION, local_regression_lags=1, local_regression_smoothing=1.0)
+    other = Reconstructor(db, SENSORS, **single).run(sig).motion.rotations
+    assert np.abs(np.sum(other * whole, axis=-1)).min() < 1 - 1e-6
+
+
 @pytest.mark.slow
 def test_local_regression_lowers_the_error_of_held_out_takes(
     hdm05_dir: Path, hdm05_db_without_bd: Path
