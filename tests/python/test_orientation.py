@@ -299,7 +299,10 @@ def test_local_regression_turns_the_blend_and_keeps_positions_consistent(db: Mot
     sig = _replay(db, 2, yaw_deg=40.0)
     noisy = SensorSignals(sig.times, sig.values + 0.3, SENSORS, db.fps, orientations=sig.orientations)
     kw = dict(k=64, smoothing="none")
-    assert Reconstructor(db, SENSORS, k=16).config.orientation_local_regression == 10.0
+    cfg = Reconstructor(db, SENSORS, k=16).config
+    assert cfg.orientation_local_regression == 3.0 and cfg.local_regression_orientation_block
+    assert cfg.local_regression_paths == 128 and cfg.local_regression_sigma == 12.0
+    assert cfg.local_regression_max_distance == 3.0
     corrected = Reconstructor(db, SENSORS, **kw).run(noisy)
     plain = Reconstructor(db, SENSORS, orientation_local_regression=0.0, **kw).run(noisy)
     huge = Reconstructor(db, SENSORS, orientation_local_regression=1e12, **kw).run(noisy)
@@ -331,6 +334,88 @@ def test_local_regression_turns_the_blend_and_keeps_positions_consistent(db: Mot
         Reconstructor(db, SENSORS, orientation_local_regression=-1.0)
     with pytest.raises(ReconstructionError, match="local_regression_sigma"):
         Reconstructor(db, SENSORS, local_regression_sigma=float("nan"))
+    with pytest.raises(ReconstructionError, match="local_regression_max_distance"):
+        Reconstructor(db, SENSORS, local_regression_max_distance=-1.0)
+
+
+@pytest.mark.slow
+def test_local_regression_is_robust_on_a_small_database(hdm05_dir: Path, tmp_path: Path) -> None:
+    """The default correction with orientations (the orientation block,
+    ridge 3, 128 paths, sigma 12, its extrapolation limited to 3 standard
+    deviations) on the 3,000-frame, four-class database of the test above:
+    better than no correction, also on the squat take, whose query lies
+    about ten standard deviations outside its candidates' orientations;
+    without the limit the same fit makes that take 3.8 cm worse
+    (docs/accuracy.md (n); measured: off 14.27 cm mean, squat 13.17;
+    default 13.60, squat 12.38; no limit 14.77, squat 16.92)."""
+    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
+    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=1)
+    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    takes = prepare_takes(tests, db, SENSORS, orientation=True)
+    errors = {}
+    for label, settings in (
+        ("off", dict(orientation_local_regression=0.0)),
+        ("default", {}),
+        ("unlimited", dict(local_regression_max_distance=0.0)),
+    ):
+        rec = Reconstructor(db, SENSORS, **settings)
+        rms = []
+        for take in takes:
+            rec.reset()
+            out = rec.run(take.signals, orientation=True)
+            rms.append(evaluate_take(take.truth, out.motion.rotations).rms_cm)
+        errors[label] = np.array(rms)
+    squat = classes.index("squat1Reps")
+    assert errors["unlimited"][squat] > errors["off"][squat] + 2.0, errors
+    assert errors["default"][squat] < errors["off"][squat], errors
+    assert errors["default"].mean() < errors["off"].mean() - 0.4, errors
+    assert errors["default"].mean() < errors["unlimited"].mean() - 0.8, errors
+
+
+BEST_WITHOUT_ORIENTATION = dict(
+    local_regression=3.0,
+    local_regression_readings_block=True,
+    local_regression_lags=4,
+    local_regression_max_distance=2.0,
+    local_regression_smoothing=0.5,
+)
+
+
+@pytest.mark.slow
+def test_local_regression_without_orientations_on_a_small_database(hdm05_dir: Path, tmp_path: Path) -> None:
+    """The opt-in correction without orientations of docs/accuracy.md (n)
+    (the newest readings' block, each path's differences averaged over its
+    last 4 nodes, extrapolation limit 2, the correction low-passed 0.5) on
+    the 3,000-frame database: the mean error of the four bd takes drops
+    (measured 15.17 -> 14.63 cm); pushing frame by frame gives run()'s
+    output (the lag history and the low-pass state are the stream's), and
+    lags 1 without the low-pass is another output."""
+    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
+    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=1)
+    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    takes = prepare_takes(tests, db, SENSORS)
+    errors = {}
+    for label, settings in (("off", {}), ("on", BEST_WITHOUT_ORIENTATION)):
+        rec = Reconstructor(db, SENSORS, **settings)
+        rms = []
+        for take in takes:
+            rec.reset()
+            out = rec.run(take.signals)
+            rms.append(evaluate_take(take.truth, out.motion.rotations).rms_cm)
+        errors[label] = np.array(rms)
+    assert errors["on"].mean() < errors["off"].mean() - 0.3, errors
+    assert (errors["on"] < errors["off"]).sum() >= 3, errors
+    rec = Reconstructor(db, SENSORS, **BEST_WITHOUT_ORIENTATION)
+    sig = takes[2].signals
+    whole = rec.run(sig).motion.rotations
+    rec.reset()
+    pushed = np.stack([np.asarray(rec.push(sig.values[t]).rotations) for t in range(sig.values.shape[0])])
+    np.testing.assert_allclose(pushed.reshape(whole.shape), whole, atol=1e-6)
+    single = dict(BEST_WITHOUT_ORIENTATION, local_regression_lags=1, local_regression_smoothing=1.0)
+    other = Reconstructor(db, SENSORS, **single).run(sig).motion.rotations
+    assert np.abs(np.sum(other * whole, axis=-1)).min() < 1 - 1e-6
 
 
 @pytest.mark.slow
@@ -339,8 +424,10 @@ def test_local_regression_lowers_the_error_of_held_out_takes(
 ) -> None:
     """The local linear correction (on by default with orientations) on six
     bd takes of six classes against the database of bk and dg: the mean
-    error drops (measured 14.93 -> 14.02 cm, every take better; on the
-    3,000-frame database of the test above 14.27 -> 13.74)."""
+    error drops (measured with the session-7 default 14.93 -> 13.74 cm,
+    five of six takes better, kick +0.4; the session-6 default 14.02, every
+    take better; on the 3,000-frame database of the test above 14.27 ->
+    13.60, session 6 13.74)."""
     db = MotionDatabase.open(hdm05_db_without_bd)
     classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR", "throwBasketball",
                "depositFloorR")  # fmt: skip
