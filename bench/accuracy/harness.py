@@ -290,8 +290,8 @@ def score(variant, protocol: str, which: str, folds: list[Fold] | None = None, l
         "takes": s.n_takes,
         "seconds": time.perf_counter() - t0,
     }
-    for key, values in extra.items():
-        res[key] = float(np.mean(values))
+    for key, values in extra.items():  # per-take scalars, or per-frame arrays pooled over frames
+        res[key] = float(np.mean(np.concatenate([np.atleast_1d(v) for v in values])))
     res["extra_keys"] = sorted(extra)
     return res
 
@@ -362,6 +362,7 @@ def _line(label: str, options: dict, res: dict) -> str:
 
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
+    import augment
     import gyro
     import locreg
     import metric
@@ -401,9 +402,24 @@ def main(argv=None) -> int:
         runs.append((label, options))
     for protocol in args.protocol:
         folds = load_folds(protocol)
+        augmented = {}  # (speeds, mirror) -> the folds with copies (bench/accuracy/augment.py)
         for label, options in runs:
-            variant = all_variants[args.variant](**options)
-            res = score(variant, protocol, args.subset, folds)
+            opts = {k: v for k, v in options.items() if k not in augment.HARNESS_OPTIONS}
+            speeds = augment.parse_speeds(options.get("augment"))
+            mirror = bool(options.get("mirror", 0))
+            key = (speeds, mirror)
+            if key not in augmented:
+                augmented.clear()  # one augmented set of folds in memory at a time
+                augmented[key] = [augment.augment_fold(f, speeds, mirror) for f in folds]
+            variant = all_variants[args.variant](**opts)
+            if options.get("hits"):
+                variant = augment.WithHits(
+                    variant,
+                    bool(opts.get("orientation")),
+                    int(opts.get("k", 512)),
+                    aug_oracle=bool(augment.copies_of(speeds, mirror)),
+                )
+            res = score(variant, protocol, args.subset, augmented[key])
             res.update(variant=args.variant, options=options, label=label)
             print(_line(label, options, res), flush=True)
             with open(args.out, "a") as fh:
