@@ -10,7 +10,8 @@ Harness options (taken off before the variant sees its options):
 
 * ``augment`` — the speeds of the time-warped copies (``0.8,1.25``; one
   value or a list); ``mirror`` — 1: a mirrored copy of the real clips and of
-  every warped copy as well (mirror x {1, speeds}).
+  every warped copy as well (mirror x {1, speeds}); ``mirror_fix`` — 0: the
+  plain reflection M R M of the joint rotations (a control; see below).
 * ``hits`` — 1: also run the research variant's search (``variants.Olng``
   with the Reconstructor's search features, F2 and with ``orientation=1``
   W4's orientation block) on the same database and rows, so that the
@@ -52,7 +53,7 @@ from harness import Fold, Take  # noqa: E402
 
 from augment_db import CHUNK, convert, mirror_permutation, warp_samples  # noqa: E402
 
-HARNESS_OPTIONS = ("augment", "mirror", "hits")
+HARNESS_OPTIONS = ("augment", "mirror", "mirror_fix", "hits")
 
 
 def parse_speeds(value) -> tuple[float, ...]:
@@ -224,11 +225,11 @@ class AugmentedFold(Fold):
         return np.flatnonzero(~np.isin(np.asarray(self.db.clip_index), own_here))
 
 
-def augment_fold(fold: Fold, speeds=(), mirror: bool = False) -> Fold:
+def augment_fold(fold: Fold, speeds=(), mirror: bool = False, fix_mirror: bool = True) -> Fold:
     """The fold itself when there is nothing to add, else an :class:`AugmentedFold`."""
     if not copies_of(speeds, mirror):
         return fold
-    db, source_clip = augment_database(fold.db, speeds, mirror)
+    db, source_clip = augment_database(fold.db, speeds, mirror, fix_mirror)
     return AugmentedFold(fold, db, source_clip)
 
 

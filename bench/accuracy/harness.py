@@ -407,10 +407,11 @@ def main(argv=None) -> int:
             opts = {k: v for k, v in options.items() if k not in augment.HARNESS_OPTIONS}
             speeds = augment.parse_speeds(options.get("augment"))
             mirror = bool(options.get("mirror", 0))
-            key = (speeds, mirror)
+            fix = bool(options.get("mirror_fix", 1))
+            key = (speeds, mirror, fix)
             if key not in augmented:
                 augmented.clear()  # one augmented set of folds in memory at a time
-                augmented[key] = [augment.augment_fold(f, speeds, mirror) for f in folds]
+                augmented[key] = [augment.augment_fold(f, speeds, mirror, fix) for f in folds]
             variant = all_variants[args.variant](**opts)
             if options.get("hits"):
                 variant = augment.WithHits(
