@@ -256,12 +256,43 @@ def compute_take_shard(
         clip = _load_and_compute(entry, fps, step, units)
     except (SparsemocapError, OSError, ValueError) as exc:
         return TakeFailure(str(entry.path), f"{type(exc).__name__}: {exc}")
-    path = Path(staging) / f"take-{index:07d}.bin"
+    return _stage_shard(clip, Path(staging) / f"take-{index:07d}.bin")
+
+
+def _stage_shard(clip: ClipArrays, path: Path) -> ClipShard:
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     shard = write_shard(clip, tmp)
     os.replace(tmp, path)  # a retried task (worker lost after writing) overwrites the same name
     shard.path = str(path)
     return shard
+
+
+def compute_take_shards(
+    index: int,
+    entry: MocapFile,
+    fps: float,
+    step: int | None,
+    units: str | float,
+    staging: str,
+    speeds: tuple[float, ...],
+    mirror: bool,
+) -> list[ClipShard] | TakeFailure:
+    """Worker task of an augmented build: take ``index``'s shard, then one shard per
+    copy (:func:`sparsemocap.augmentation.augment_clip`, in its order),
+    ``staging/take-INDEX.bin``, ``take-INDEX.cK.bin``.  A file that cannot be
+    read gives a :class:`TakeFailure`; a skeleton that cannot be mirrored raises
+    :class:`DatabaseError` (the whole build stops: no wrong poses are written)."""
+    from .augmentation import augment_clip
+
+    try:
+        clip = _load_and_compute(entry, fps, step, units)
+    except (SparsemocapError, OSError, ValueError) as exc:
+        return TakeFailure(str(entry.path), f"{type(exc).__name__}: {exc}")
+    copies = augment_clip(clip, speeds, mirror, GRAVITY)
+    out = [_stage_shard(clip, Path(staging) / f"take-{index:07d}.bin")]
+    for k, c in enumerate(copies):
+        out.append(_stage_shard(c, Path(staging) / f"take-{index:07d}.c{k}.bin"))
+    return out
 
 
 # --------------------------------------------------------------------------- output checks
@@ -386,6 +417,7 @@ def write_database(
     overwrite: bool = False,
     inputs: Sequence[str | Path] = (),
     grace: float | None = None,
+    augmentation: dict | None = None,
 ) -> Path:
     """Write clips (from :func:`clip_arrays`, or shards) as a database directory, atomically.
 
@@ -397,7 +429,9 @@ def write_database(
     one rename, so a reader sees the old database or the new one, never a
     mix; the old generation's files are removed ``grace`` seconds later
     (:data:`OLD_GENERATION_GRACE`).  All clips must share the node names and
-    parents of the first clip's skeleton.
+    parents of the first clip's skeleton.  ``augmentation`` (an augmented
+    build's record, docs/database-format.md) is written to the manifest as
+    ``augmentation``; without it the manifest has no such field.
 
     Raises:
         DatabaseError: no clips, mismatched skeletons, or an output refused by
@@ -409,16 +443,21 @@ def write_database(
     existing = check_output(out_dir, overwrite, inputs)
     reference = _check_clips(clips)
     if existing is None:
-        _write_new(out_dir, clips, fps, sensor_step, reference)
+        _write_new(out_dir, clips, fps, sensor_step, reference, augmentation)
     else:
-        _rebuild_in_place(existing, clips, fps, sensor_step, reference, grace)
+        _rebuild_in_place(existing, clips, fps, sensor_step, reference, grace, augmentation)
     return out_dir
 
 
 def _manifest(
-    clips: Sequence[ClipArrays | ClipShard], fps: float, sensor_step: int | None, skeleton: Skeleton, table
+    clips: Sequence[ClipArrays | ClipShard],
+    fps: float,
+    sensor_step: int | None,
+    skeleton: Skeleton,
+    table,
+    augmentation: dict | None = None,
 ) -> dict:
-    return {
+    manifest = {
         "format": FORMAT_NAME,
         "schema_version": SCHEMA_VERSION,
         "package_version": __version__,
@@ -432,17 +471,26 @@ def _manifest(
         "clips": [asdict(c) for c in _clip_table(clips)],
         "arrays": table,
     }
+    if augmentation is not None:
+        manifest["augmentation"] = augmentation
+    return manifest
 
 
 def _write_new(
-    out_dir: Path, clips: Sequence, fps: float, sensor_step: int | None, skeleton: Skeleton
+    out_dir: Path,
+    clips: Sequence,
+    fps: float,
+    sensor_step: int | None,
+    skeleton: Skeleton,
+    augmentation: dict | None = None,
 ) -> None:
     sweep_temporaries(out_dir, also=(".old-",))
     tmp = make_temporary_dir(out_dir)
     try:
         table = _write_arrays(tmp, clips, sum(c.info.length for c in clips), skeleton)
         atomic_write_text(
-            tmp / "manifest.json", json.dumps(_manifest(clips, fps, sensor_step, skeleton, table), indent=1)
+            tmp / "manifest.json",
+            json.dumps(_manifest(clips, fps, sensor_step, skeleton, table, augmentation), indent=1),
         )
         _fsync_dir(tmp)
         try:
@@ -490,6 +538,7 @@ def _rebuild_in_place(
     sensor_step: int | None,
     skeleton: Skeleton,
     grace: float | None,
+    augmentation: dict | None = None,
 ) -> None:
     with _locked(directory):
         old = _referenced(directory)
@@ -497,7 +546,7 @@ def _rebuild_in_place(
         gen = _new_generation()
         try:
             table = _write_arrays(directory, clips, sum(c.info.length for c in clips), skeleton, gen)
-            manifest = _manifest(clips, fps, sensor_step, skeleton, table)
+            manifest = _manifest(clips, fps, sensor_step, skeleton, table, augmentation)
             _fsync_dir(directory)
             atomic_write_text(directory / "manifest.json", json.dumps(manifest, indent=1))  # the swap
             _fsync_dir(directory)
@@ -605,6 +654,8 @@ def build_database(
     skip_errors: bool = False,
     report: dict | None = None,
     runner: Runner | None = None,
+    augment_speeds: Iterable[float] = (),
+    mirror: bool = False,
 ) -> MotionDatabase:
     """Build a database from mocap files and folders and open it.
 
@@ -639,11 +690,32 @@ def build_database(
             one made from ``jobs``, ``scheduler`` and ``dask_local``.
         report: a dict that receives ``failed`` (list of ``{file, error}``)
             and ``seconds`` (wall time of ``discover``, ``takes``, ``merge``).
+        augment_speeds: opt-in database augmentation
+            (:mod:`sparsemocap.augmentation`): for each speed (finite, > 0,
+            not 1.0, no duplicates; e.g. ``(0.8, 1.25)``) a time-warped copy
+            of every take's clip.
+        mirror: opt-in: a left-right mirrored copy of every take's clip and of
+            each time-warped copy.  The copies keep their take's performer,
+            class and ``source`` (so leave-one-take-out drops them with it),
+            are named ``NAME~x0.8`` / ``NAME~mirror`` / ``NAME~mirror~x0.8``
+            and follow all the real clips (rows ``0 … real_frames − 1`` are
+            the database a build without the options writes); the manifest
+            records them under ``augmentation``. docs/accuracy.md (m): mirror
+            with 0.8 and 1.25 at ``k = 2048`` gains 1.1 cm for a performer not
+            in the database, 0.2 cm for a new take of a known one; the
+            database is 6× larger and the search slower.  Without either
+            option the build is the plain one, byte for byte.
 
     Raises:
         DatabaseError: an output refused before any work, no takes, or
-            takes that failed (unless ``skip_errors``).
+            takes that failed (unless ``skip_errors``); invalid speeds
+            (before any work); a skeleton that cannot be mirrored
+            (:func:`sparsemocap.augmentation.mirror_tables`; nothing written).
     """
+    from .augmentation import check_speeds, copies_of, copy_name
+
+    speeds = check_speeds(augment_speeds)
+    mirror = bool(mirror)
     check_output(out_dir, overwrite, inputs)
     report = {} if report is None else report
     clock = time.perf_counter()
@@ -665,7 +737,9 @@ def build_database(
         with ExitStack() as stack:
             if runner is None:
                 runner = stack.enter_context(Runner(jobs=jobs, scheduler=scheduler, dask_local=dask_local))
-            clips, failed = _compute_clips(entries, fps, step, units, runner, progress, staging)
+            clips, failed = _compute_clips(
+                entries, fps, step, units, runner, progress, staging, speeds, mirror
+            )
         seconds["takes"] = time.perf_counter() - clock
         report["failed"] = [asdict(f) for f in failed]
         if failed and not skip_errors:
@@ -677,7 +751,26 @@ def build_database(
         if not clips:
             raise DatabaseError("no take could be read; nothing written")
         clock = time.perf_counter()
-        write_database(out_dir, clips, fps, sensor_step=step, overwrite=overwrite, inputs=inputs)
+        augmentation = None
+        copies = copies_of(speeds, mirror)
+        if copies:
+            real = len(clips) // (1 + len(copies))
+            augmentation = {
+                "speeds": list(speeds),
+                "mirror": mirror,
+                "copies": [copy_name("", m, s)[1:] for m, s in copies],
+                "real_clips": real,
+                "real_frames": sum(c.info.length for c in clips[:real]),
+            }
+        write_database(
+            out_dir,
+            clips,
+            fps,
+            sensor_step=step,
+            overwrite=overwrite,
+            inputs=inputs,
+            augmentation=augmentation,
+        )
         seconds["merge"] = time.perf_counter() - clock
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -692,16 +785,30 @@ def _compute_clips(
     runner: Runner,
     progress: ProgressCallback | None,
     staging: Path,
+    speeds: tuple[float, ...] = (),
+    mirror: bool = False,
 ) -> tuple[list[ClipShard], list[TakeFailure]]:
-    """Every take's shard (in input order) and the takes that failed."""
-    tasks = [(i, e, fps, step, units, str(staging)) for i, e in enumerate(entries)]
+    """Every take's shard (in input order) and the takes that failed; with
+    augmentation the real clips' shards, then each copy's (copy by copy, each in
+    input order)."""
+    augmented = bool(speeds) or mirror
+    if augmented:
+        tasks = [(i, e, fps, step, units, str(staging), speeds, mirror) for i, e in enumerate(entries)]
+        task = compute_take_shards
+    else:
+        tasks = [(i, e, fps, step, units, str(staging)) for i, e in enumerate(entries)]
+        task = compute_take_shard  # type: ignore[assignment]
     results: list = [None] * len(tasks)
-    for done, (i, result) in enumerate(runner.map(compute_take_shard, tasks), 1):
+    for done, (i, result) in enumerate(runner.map(task, tasks), 1):
         results[i] = result
         if progress:
             progress(done, len(tasks), entries[i].path.name)
-    clips = [r for r in results if isinstance(r, ClipShard)]
     failed = [r for r in results if isinstance(r, TakeFailure)]
+    if not augmented:
+        return [r for r in results if isinstance(r, ClipShard)], failed
+    takes = [r for r in results if isinstance(r, list)]
+    n_copies = len(takes[0]) if takes else 0
+    clips = [t[k] for k in range(n_copies) for t in takes]
     return clips, failed
 
 

@@ -61,6 +61,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="local worker processes reading and simulating the takes (default: 1); the arrays are "
         "identical whatever the number",
     )
+    p.add_argument(
+        "--augment-speeds",
+        type=_speeds,
+        default=(),
+        metavar="S1,S2",
+        help="opt-in database augmentation: add a time-warped copy of every take at each of these "
+        "speeds (e.g. 0.8,1.25; 0.8 = slower); finite, > 0, not 1, no duplicates",
+    )
+    p.add_argument(
+        "--mirror",
+        action="store_true",
+        help="opt-in database augmentation: add a left-right mirrored copy of every take (and of "
+        "each time-warped copy). Copies keep their take's source, so leave-one-take-out drops them. "
+        "With --augment-speeds 0.8,1.25 and k=2048: -1.1 cm for a performer not in the database "
+        "(docs/accuracy.md (m)); the database is 6x larger and the search slower",
+    )
     add_dask_arguments(p)
     p.add_argument(
         "--skip-errors",
@@ -76,6 +92,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)
+
+
+def _speeds(text: str) -> tuple[float, ...]:
+    """``0.8,1.25`` -> (0.8, 1.25) (range checks are build_database's)."""
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected comma-separated numbers, e.g. 0.8,1.25"
+        ) from None
 
 
 def add_dask_arguments(p: argparse.ArgumentParser) -> None:
@@ -121,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
             dask_local=args.dask_local,
             skip_errors=args.skip_errors,
             report=report,
+            augment_speeds=args.augment_speeds,
+            mirror=args.mirror,
         )
     finally:
         close()
