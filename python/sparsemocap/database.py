@@ -792,12 +792,14 @@ def _compute_clips(
     augmentation the real clips' shards, then each copy's (copy by copy, each in
     input order)."""
     augmented = bool(speeds) or mirror
+    tasks: list[tuple]
+    task: Callable[..., object]
     if augmented:
         tasks = [(i, e, fps, step, units, str(staging), speeds, mirror) for i, e in enumerate(entries)]
         task = compute_take_shards
     else:
         tasks = [(i, e, fps, step, units, str(staging)) for i, e in enumerate(entries)]
-        task = compute_take_shard  # type: ignore[assignment]
+        task = compute_take_shard
     results: list = [None] * len(tasks)
     for done, (i, result) in enumerate(runner.map(task, tasks), 1):
         results[i] = result

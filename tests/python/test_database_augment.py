@@ -258,3 +258,30 @@ def test_cli(files: list[Path], tmp_path: Path, capsys) -> None:
         main(["build-db", str(tmp_path / "y"), str(files[0]), "--augment-speeds", "fast"])
     assert "comma-separated numbers" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_workers_give_the_same_database(dbs, files: list[Path], tmp_path: Path) -> None:
+    """Two worker processes write the same augmented database as one."""
+    two = build_database(files, tmp_path / "two", augment_speeds=SPEEDS, mirror=True, jobs=2)
+    aug = dbs["aug"]
+    assert _without_created(two.manifest) == _without_created(aug.manifest)
+
+
+def test_bvh_mirror(bandai1_dir: Path, tmp_path: Path) -> None:
+    """A BVH skeleton (Bandai, names ``…_L`` / ``…_R``) is mirrored: positions
+    reflected and swapped, FK of the copy's rotations on the skeleton meets them."""
+    bvh = sorted(bandai1_dir.rglob("*.bvh"))[:1]
+    if not bvh:
+        pytest.skip("no Bandai BVH")
+    db = build_database(bvh, tmp_path / "bvh", mirror=True)
+    real, mir = db.clips
+    assert mir.name == real.name + "~mirror" and mir.length == real.length
+    perm = mirror_permutation(db.skeleton.names)
+    rr, mr = slice(0, real.length), slice(mir.start, mir.start + mir.length)
+    jp = np.asarray(db.joint_positions[mr], np.float64)
+    np.testing.assert_allclose(jp, np.asarray(db.joint_positions[rr])[:, perm] * [-1, 1, 1], atol=1e-5)
+    fk = forward_kinematics(db.skeleton, np.asarray(db.rotations[mr], np.float64)).positions
+    assert _rigid_residual_cm(fk, jp) < 0.01  # symmetric bone lengths: exact
+    # the plain reflection M R M is far off: the rest frames are turned (the chest's lateral axis is local z)
+    plain = np.asarray(db.rotations[rr], np.float64)[:, perm] * [1, -1, -1, 1]
+    assert _rigid_residual_cm(forward_kinematics(db.skeleton, plain).positions, jp) > 10.0
