@@ -34,8 +34,8 @@ import variants
 from sparsemocap.evaluation.metrics import heading_frame_positions
 
 # the cached takes were pickled by harness.py run as __main__
-setattr(sys.modules["__main__"], "Take", harness.Take)
-setattr(sys.modules["__main__"], "Fold", harness.Fold)
+sys.modules["__main__"].Take = harness.Take
+sys.modules["__main__"].Fold = harness.Fold
 
 
 def main(argv: list[str]) -> int:
