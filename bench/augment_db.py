@@ -13,8 +13,11 @@ from mocap:
   negated (the specific force in the sensor frame, f = R^T (a - g), becomes
   (M R M)^T (M a - g) = M f since M g = g). Left and right sites and joints
   swap places (names ``l…``/``r…`` and ``…_L``/``…_R``). Exact for the
-  sensor arrays; for the joint rotations it assumes mirror-symmetric rest
-  frames (true of the Bandai skeleton up to its rest offsets).
+  sensor arrays, which are all the search reads; the joint rotations get
+  the plain reflection, which is *not* a mirror on the Bandai skeleton
+  (its rest frames are turned: 39 cm off) nor on HDM05's. That does not
+  matter for timing; ``sparsemocap build-db --mirror``
+  (:mod:`sparsemocap.augmentation`) turns them right.
 * **Time warp** by a speed s (0.8 = slower, longer clips; 1.25 = faster):
   clip frame t' samples source time s t' (frames at the database rate),
   linearly interpolated (quaternions: normalised lerp in one hemisphere).
@@ -22,6 +25,9 @@ from mocap:
 * In every copy the specific force is then computed from the copy's own free
   acceleration and sensor orientation, f = R^T (p'' - g), the relation the
   real arrays satisfy (mirrored: M f, as it should).
+
+The copies of a row are :func:`sparsemocap.augmentation.copy_rows` (the
+build option's own code); this module only lays them out past the real rows.
 
 Rows of the result: the real database first (so its first 412,024 rows are
 the real frames), then the copies in the order (mirror, speed) =
@@ -31,103 +37,29 @@ the real frames), then the copies in the order (mirror, speed) =
 
 from __future__ import annotations
 
-import re
 from dataclasses import asdict
 
 import numpy as np
 
+from sparsemocap import augmentation
+from sparsemocap.augmentation import MirrorTables, mirror_permutation
 from sparsemocap.database import MotionDatabase
 
-GRAVITY = np.array([0.0, -9.81, 0.0])
+__all__ = ["COPIES", "CHUNK", "warp_samples", "augmented", "first_rows"]
+
 COPIES = [(False, 1.0), (False, 0.8), (False, 1.25), (True, 1.0), (True, 0.8), (True, 1.25)]
-SITE_ARRAYS = ("free_accelerations", "site_positions", "site_orientations")  # accelerations: recomputed
-JOINT_ARRAYS = ("rotations", "joint_positions")
-HEADING_VECTORS = ("free_accelerations", "site_positions", "joint_positions", "root_velocity")
-QUATERNIONS = ("site_orientations", "rotations")
 CHUNK = 65_536  # rows converted at a time (bounds the temporaries)
 
 
-def mirror_permutation(names: tuple[str, ...] | list[str]) -> np.ndarray:
-    """Index of each name's mirror image: ``lwrist`` <-> ``rwrist``, ``Hand_L`` <-> ``Hand_R``;
-    names without a side map to themselves."""
-
-    def swap(n: str) -> str:
-        if re.fullmatch(r"[lr][a-z].*", n):
-            return ("r" if n[0] == "l" else "l") + n[1:]
-        return re.sub(r"_([LR])(?=(_|$))", lambda m: "_" + ("R" if m.group(1) == "L" else "L"), n)
-
-    index = {n: i for i, n in enumerate(names)}
-    return np.array([index.get(swap(n), i) for i, n in enumerate(names)])
-
-
-def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """q* v q for unit quaternions q [..., 4] (x y z w) and vectors v [..., 3]."""
-    u, w = -q[..., :3], q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def nlerp(a: np.ndarray, b: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Normalised lerp of quaternions [..., 4], b taken in a's hemisphere; f broadcast on [..., 1]."""
-    b = np.where(np.sum(a * b, axis=-1, keepdims=True) < 0, -b, b)
-    q = (1.0 - f) * a + f * b
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
 def warp_samples(starts: np.ndarray, lengths: np.ndarray, speed: float) -> tuple[np.ndarray, ...]:
-    """Per output row of a copy at ``speed``: source rows i0, i1, weight of i1, and the
-    clip lengths of the copy (clip frame t' samples source frame s t')."""
-    out_len = np.floor((lengths - 1) / speed + 1e-9).astype(np.int64) + 1
-    clip = np.repeat(np.arange(len(lengths)), out_len)
-    first = np.repeat(np.cumsum(out_len) - out_len, out_len)
-    u = (np.arange(int(out_len.sum())) - first) * speed  # source time inside the clip
-    i0 = np.floor(u + 1e-9).astype(np.int64)
-    frac = np.clip(u - i0, 0.0, 1.0)
-    last = lengths[clip] - 1
-    i0 = np.minimum(i0, last)
-    i1 = np.minimum(i0 + 1, last)
-    return starts[clip] + i0, starts[clip] + i1, frac, out_len
-
-
-def convert(
-    src: dict[str, np.ndarray],
-    i0: np.ndarray,
-    i1: np.ndarray,
-    frac: np.ndarray,
-    speed: float,
-    mirror: bool,
-    site_perm: np.ndarray,
-    joint_perm: np.ndarray,
-) -> dict[str, np.ndarray]:
-    """The per-frame arrays (not clip_index / frame_index) of rows sampled at (i0, i1, frac)."""
-    out = {}
-    for name in ("site_positions", "joint_positions", "root_velocity", "root_height", "root_yaw_rate"):
-        a, b = np.asarray(src[name][i0], np.float64), np.asarray(src[name][i1], np.float64)
-        f = frac.reshape((-1,) + (1,) * (a.ndim - 1))
-        out[name] = (1.0 - f) * a + f * b
-    for name in QUATERNIONS:
-        a, b = np.asarray(src[name][i0], np.float64), np.asarray(src[name][i1], np.float64)
-        out[name] = nlerp(a, b, frac.reshape((-1,) + (1,) * (a.ndim - 1)))
-    a, b = (
-        np.asarray(src["free_accelerations"][i0], np.float64),
-        np.asarray(src["free_accelerations"][i1], np.float64),
-    )
-    out["free_accelerations"] = (speed * speed) * ((1.0 - frac[:, None, None]) * a + frac[:, None, None] * b)
-    out["root_velocity"] *= speed
-    out["root_yaw_rate"] *= speed
-    if mirror:
-        for name in HEADING_VECTORS:
-            out[name][..., 0] *= -1.0
-        for name in QUATERNIONS:
-            out[name][..., 1:3] *= -1.0
-        out["root_yaw_rate"] *= -1.0
-        for name in SITE_ARRAYS:
-            out[name] = out[name][:, site_perm]
-        for name in JOINT_ARRAYS:
-            out[name] = out[name][:, joint_perm]
-    # The specific force of the copy's own motion and orientation, f = R^T (p'' - g).
-    out["accelerations"] = rotate_inverse(out["site_orientations"], out["free_accelerations"] - GRAVITY)
-    return out
+    """Per output row of the copies of every clip at ``speed``, one clip after
+    another: source rows i0, i1, weight of i1, and the copies' clip lengths
+    (:func:`sparsemocap.augmentation.warp_samples` per clip)."""
+    per_clip = [augmentation.warp_samples(int(n), speed) for n in lengths]
+    i0 = np.concatenate([start + p[0] for start, p in zip(starts, per_clip, strict=True)])
+    i1 = np.concatenate([start + p[1] for start, p in zip(starts, per_clip, strict=True)])
+    frac = np.concatenate([p[2] for p in per_clip])
+    return i0, i1, frac, np.array([len(p[0]) for p in per_clip], dtype=np.int64)
 
 
 def augmented(db: MotionDatabase, n_frames: int) -> MotionDatabase:
@@ -135,8 +67,11 @@ def augmented(db: MotionDatabase, n_frames: int) -> MotionDatabase:
     names = list(db.manifest["arrays"])
     src = {name: db.array(name) for name in names}
     out = {name: np.empty((n_frames,) + src[name].shape[1:], src[name].dtype) for name in names}
-    site_perm = mirror_permutation(db.site_names)
-    joint_perm = mirror_permutation(db.skeleton.names)
+    plain_mirror = MirrorTables(
+        mirror_permutation(db.skeleton.names), mirror_permutation(db.site_names), None
+    )
+    parents = np.asarray(db.skeleton.parents)
+    gravity = np.asarray(db.gravity, dtype=np.float64)
     starts = np.array([c.start for c in db.clips], np.int64)
     lengths = np.array([c.length for c in db.clips], np.int64)
     clips: list[dict] = []
@@ -151,7 +86,10 @@ def augmented(db: MotionDatabase, n_frames: int) -> MotionDatabase:
             if not mirror and speed == 1.0:  # the real frames, unchanged
                 part = {name: src[name][lo:hi] for name in names if name not in ("clip_index", "frame_index")}
             else:
-                part = convert(src, i0[lo:hi], i1[lo:hi], frac[lo:hi], speed, mirror, site_perm, joint_perm)
+                tables = plain_mirror if mirror else None
+                part = augmentation.copy_rows(
+                    src, i0[lo:hi], i1[lo:hi], frac[lo:hi], speed, tables, parents, gravity
+                )
             for name, a in part.items():
                 out[name][row + lo : row + hi] = a
         tag = f"{'mirror' if mirror else 'orig'}-x{speed:g}"

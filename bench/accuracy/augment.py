@@ -19,7 +19,8 @@ Harness options (taken off before the variant sees its options):
   expose its k-NN hits; with a database to search the augmented oracle is
   reported as ``oracle_aug_cm`` (the real rows' floor stays ``oracle_cm``).
 
-The copies are made by ``bench/augment_db.py`` (warp: linear / normalised-lerp
+The copies are made by :func:`sparsemocap.augmentation.copy_rows`, the code
+of ``build-db --augment-speeds --mirror`` (warp: linear / normalised-lerp
 resampling, velocities times s, free acceleration times s^2, specific force
 recomputed from the copy's own free acceleration and orientation; mirror: the
 reflection x -> -x of the heading frame, left and right swapped).  For the
@@ -27,10 +28,11 @@ joint rotations of an ASF skeleton the plain reflection M R M is not a
 mirror: the HDM05 rest skeleton is not left-right symmetric (e.g. the head's
 bone leans 2.4 cm to the left, the humeri differ by 4.4 cm), and FK of the
 reflected rotations misses the reflected joint positions by 2.6 cm on average
-(6.8 cm at most).  :func:`mirror_rotations` turns each node by the rest-frame
-rotation C_j that carries its own bone onto the reflection of its mirror
-node's bone, R'_j = C_parent^-1 (M R_m(j) M) C_j, which makes every bone of the
-copy point along the reflected bone (the bone lengths stay the skeleton's).
+(6.8 cm at most).  Each node is turned by the rest-frame rotation C_j that
+carries its own bone onto the reflection of its mirror node's bone,
+R'_j = C_parent^-1 (M R_m(j) M) C_j (:func:`sparsemocap.augmentation.rest_alignments`,
+from each clip's own ASF here), which makes every bone of the copy point
+along the reflected bone (the bone lengths stay the skeleton's).
 
 LOTO honesty: a copy is excluded from the search wherever its source clip is
 (:class:`AugmentedFold`, the clip-index map ``source_clip``).
@@ -44,88 +46,35 @@ from pathlib import Path
 
 import numpy as np
 
+from sparsemocap.augmentation import (
+    MirrorTables,
+    check_speeds,
+    copies_of,
+    copy_rows,
+    mirror_permutation,
+    rest_alignments,
+)
 from sparsemocap.database import MotionDatabase
-from sparsemocap.rotations import quat_multiply
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # bench/: augment_db
 from harness import Fold, Take  # noqa: E402
 
-from augment_db import CHUNK, convert, mirror_permutation, warp_samples  # noqa: E402
+from augment_db import CHUNK, warp_samples  # noqa: E402
 
 HARNESS_OPTIONS = ("augment", "mirror", "mirror_fix", "hits")
 
 
 def parse_speeds(value) -> tuple[float, ...]:
-    """``augment`` option -> speeds: a number, a list, or a comma-separated string; 0 / '' none."""
+    """``augment`` option -> speeds: a number, a list, or a comma-separated string; 0 / '' none
+    (checked as the build checks them, :func:`sparsemocap.augmentation.check_speeds`)."""
     if value is None or value == "" or value == 0:
         return ()
     if isinstance(value, (int, float)):
-        return (float(value),)
+        return check_speeds([value])
     if isinstance(value, str):
-        return tuple(float(x) for x in value.split(",") if x.strip())
-    return tuple(float(x) for x in value)
-
-
-def copies_of(speeds, mirror: bool) -> list[tuple[bool, float]]:
-    """The (mirror, speed) copies: each speed, then (with ``mirror``) the mirror of the
-    real clips and of every warped copy."""
-    speeds = [float(s) for s in speeds if float(s) != 1.0]
-    out = [(False, s) for s in speeds]
-    if mirror:
-        out += [(True, 1.0)] + [(True, s) for s in speeds]
-    return out
-
-
-def _quat_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation (x-first quaternion) that turns direction a onto direction b."""
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-    c = np.cross(a, b)
-    d = float(a @ b)
-    if d < -1.0 + 1e-12:  # opposite: half a turn about any axis normal to a
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return np.append(axis / np.linalg.norm(axis), 0.0)
-    q = np.append(c, 1.0 + d)
-    return q / np.linalg.norm(q)
-
-
-def bone_alignments(skeleton, perm: np.ndarray) -> np.ndarray:
-    """Per node j the rest-frame rotation C_j [J, 4] that turns its bones (its
-    children's offsets) onto the reflections of its mirror node's bones,
-    C_j o_c || M o_m(c) (identity for nodes without a bone).  All children of an
-    ASF node share one offset (the bone's end); for several distinct ones the
-    best rotation in the least-squares sense (Kabsch) is taken."""
-    m = np.array([-1.0, 1.0, 1.0])
-    offsets = np.asarray(skeleton.offsets, dtype=np.float64)
-    parents = np.asarray(skeleton.parents)
-    out = np.tile([0.0, 0.0, 0.0, 1.0], (len(parents), 1))
-    for j in range(len(parents)):
-        kids = [c for c in np.flatnonzero(parents == j) if np.linalg.norm(offsets[c]) > 1e-9]
-        if not kids:
-            continue
-        src = offsets[kids]
-        dst = offsets[perm[kids]] * m
-        same = np.allclose(src / np.linalg.norm(src, axis=1, keepdims=True), src[0] / np.linalg.norm(src[0]))
-        if same:
-            out[j] = _quat_between(src[0], dst[0])
-            continue
-        from scipy.spatial.transform import Rotation
-
-        out[j] = Rotation.align_vectors(dst, src)[0].as_quat()
-    return out
-
-
-def mirror_rotations(reflected: np.ndarray, parents: np.ndarray, align: np.ndarray) -> np.ndarray:
-    """Rotations [N, J, 4] reflected as ``M R_m(j) M`` (already on node j) -> the
-    mirror on a skeleton that is not symmetric: ``C_parent^-1 (M R_m(j) M) C_j``;
-    ``align`` the C_j [J, 4] of :func:`bone_alignments` or per row [N, J, 4]."""
-    align = np.broadcast_to(align, reflected.shape)
-    out = quat_multiply(reflected, align)
-    inv = align * np.array([-1.0, -1.0, -1.0, 1.0])
-    for j, p in enumerate(parents):
-        if p >= 0:
-            out[:, j] = quat_multiply(inv[:, p], out[:, j])
-    return out
+        return check_speeds(x for x in value.split(",") if x.strip())
+    return check_speeds(value)
 
 
 def clip_skeletons(db: MotionDatabase) -> list:
@@ -170,12 +119,13 @@ def augment_database(
     out = {name: np.empty((n_total,) + src[name].shape[1:], src[name].dtype) for name in names}
     for name in names:
         out[name][: len(db)] = src[name]
-    site_perm = mirror_permutation(db.site_names)
     joint_perm = mirror_permutation(db.skeleton.names)
     parents = np.asarray(db.skeleton.parents)
+    gravity = np.asarray(db.gravity, dtype=np.float64)
+    row_align = None
     if mirror and fix_mirror:  # each row's rest alignment from its own clip's skeleton
         skeletons = clip_skeletons(db)
-        tables = {id(sk): bone_alignments(sk, joint_perm) for sk in skeletons}
+        tables = {id(sk): rest_alignments(sk, joint_perm) for sk in skeletons}
         row_align = np.stack([tables[id(sk)] for sk in skeletons])[np.asarray(db.clip_index)]
     clips = [asdict(c) for c in db.clips]
     source_clip = list(range(len(db.clips)))
@@ -183,10 +133,11 @@ def augment_database(
     for (mir, speed), (i0, i1, frac, out_len) in zip(copies, plans, strict=True):
         for lo in range(0, len(i0), CHUNK):
             hi = min(lo + CHUNK, len(i0))
-            part = convert(src, i0[lo:hi], i1[lo:hi], frac[lo:hi], speed, mir, site_perm, joint_perm)
-            if mir and fix_mirror:
-                align = row_align[i0[lo:hi]]
-                part["rotations"] = mirror_rotations(part["rotations"], parents, align)
+            tables = None
+            if mir:
+                align = None if row_align is None else row_align[i0[lo:hi]]
+                tables = MirrorTables(joint_perm, mirror_permutation(db.site_names), align)
+            part = copy_rows(src, i0[lo:hi], i1[lo:hi], frac[lo:hi], speed, tables, parents, gravity)
             for name, a in part.items():
                 out[name][row + lo : row + hi] = a
         tag = f"{'mirror' if mir else 'orig'}-x{speed:g}"

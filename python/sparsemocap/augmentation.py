@@ -37,6 +37,7 @@ import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -45,11 +46,16 @@ from .rotations import quat_multiply
 from .skeleton import Skeleton
 
 __all__ = [
+    "MirrorTables",
     "check_speeds",
     "copies_of",
     "copy_name",
     "mirror_permutation",
+    "rest_alignments",
     "mirror_tables",
+    "mirror_rotations",
+    "warp_samples",
+    "copy_rows",
     "augment_clip",
 ]
 
@@ -60,6 +66,17 @@ JOINT_ARRAYS = ("rotations", "joint_positions")
 _MIRROR = np.array([-1.0, 1.0, 1.0])
 #: largest angle (degrees) between a turned bone and the reflected one before a skeleton is refused
 MIRROR_TOLERANCE_DEG = 5.0
+
+
+class MirrorTables(NamedTuple):
+    """What mirroring needs: the joint and site permutations (each index's
+    mirror image) and the rest alignments C_j, ``[J, 4]`` or one per row
+    ``[N, J, 4]``; ``align`` None keeps the plain reflection M R M of the
+    joint rotations (right only for a symmetric rest skeleton)."""
+
+    perm: np.ndarray
+    site_perm: np.ndarray
+    align: np.ndarray | None
 
 
 def check_speeds(speeds: Iterable[float] | None) -> tuple[float, ...]:
@@ -141,7 +158,46 @@ def _rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return _rotate(q * np.array([-1.0, -1.0, -1.0, 1.0]), v)
 
 
-def mirror_tables(skeleton: Skeleton, site_names: Sequence[str], site_joints: Sequence[str]):
+def rest_alignments(skeleton: Skeleton, perm: np.ndarray, label: str | None = None) -> np.ndarray:
+    """Per node j the rest-frame rotation C_j ``[J, 4]`` that turns its bones
+    (its children's offsets) onto the reflections of its mirror node's bones,
+    C_j o_c ∥ M o_m(c) (identity for a node without a bone); for several
+    distinct bones the least-squares rotation (Kabsch).
+
+    Raises:
+        DatabaseError: a node whose bones cannot be turned onto the reflected
+            ones by one rotation (within :data:`MIRROR_TOLERANCE_DEG`).
+    """
+    label = label or f"mirror augmentation: skeleton {skeleton.name or '(unnamed)'!r}"
+    names = list(skeleton.names)
+    parents = np.asarray(skeleton.parents)
+    offsets = np.asarray(skeleton.offsets, dtype=np.float64)
+    align = np.tile([0.0, 0.0, 0.0, 1.0], (len(names), 1))
+    for j in range(len(names)):
+        kids = [c for c in np.flatnonzero(parents == j) if np.linalg.norm(offsets[c]) > 1e-9]
+        if not kids:
+            continue
+        src = offsets[kids]
+        dst = offsets[perm[kids]] * _MIRROR
+        unit = src / np.linalg.norm(src, axis=1, keepdims=True)
+        if np.allclose(unit, unit[0]):
+            align[j] = _quat_between(src[0], dst[0])
+            continue
+        from scipy.spatial.transform import Rotation
+
+        align[j] = Rotation.align_vectors(dst, src)[0].as_quat()
+        turned = _rotate(align[j], src)
+        cos = np.sum(turned * dst, axis=1) / (np.linalg.norm(turned, axis=1) * np.linalg.norm(dst, axis=1))
+        worst = float(np.degrees(np.arccos(np.clip(cos.min(), -1.0, 1.0))))
+        if worst > MIRROR_TOLERANCE_DEG:
+            raise DatabaseError(
+                f"{label}: the bones of joint {names[j]!r} cannot be turned onto their mirror images "
+                f"by one rotation (off by {worst:.1f} degrees); it cannot be mirrored"
+            )
+    return align
+
+
+def mirror_tables(skeleton: Skeleton, site_names: Sequence[str], site_joints: Sequence[str]) -> MirrorTables:
     """The joint and site permutations and per node the rest alignment C_j [J, 4]
     for mirroring clips recorded on ``skeleton`` (see the module docstring).
 
@@ -174,29 +230,7 @@ def mirror_tables(skeleton: Skeleton, site_names: Sequence[str], site_joints: Se
                 f"{label}: joint {n!r} and its mirror {names[perm[j]]!r} have parents that are not "
                 "each other's mirror"
             )
-    offsets = np.asarray(skeleton.offsets, dtype=np.float64)
-    align = np.tile([0.0, 0.0, 0.0, 1.0], (len(names), 1))
-    for j in range(len(names)):
-        kids = [c for c in np.flatnonzero(parents == j) if np.linalg.norm(offsets[c]) > 1e-9]
-        if not kids:
-            continue
-        src = offsets[kids]
-        dst = offsets[perm[kids]] * _MIRROR
-        unit = src / np.linalg.norm(src, axis=1, keepdims=True)
-        if np.allclose(unit, unit[0]):
-            align[j] = _quat_between(src[0], dst[0])
-            continue
-        from scipy.spatial.transform import Rotation
-
-        align[j] = Rotation.align_vectors(dst, src)[0].as_quat()
-        turned = _rotate(align[j], src)
-        cos = np.sum(turned * dst, axis=1) / (np.linalg.norm(turned, axis=1) * np.linalg.norm(dst, axis=1))
-        worst = float(np.degrees(np.arccos(np.clip(cos.min(), -1.0, 1.0))))
-        if worst > MIRROR_TOLERANCE_DEG:
-            raise DatabaseError(
-                f"{label}: the bones of joint {names[j]!r} cannot be turned onto their mirror images "
-                f"by one rotation (off by {worst:.1f} degrees); it cannot be mirrored"
-            )
+    align = rest_alignments(skeleton, perm, label)
     site_perm = mirror_permutation(site_names)
     for s, n in enumerate(site_names):
         m = site_perm[s]
@@ -206,11 +240,12 @@ def mirror_tables(skeleton: Skeleton, site_names: Sequence[str], site_joints: Se
                     f"{label}: sensor site {n!r} is on joint {site_joints[s]!r} but its mirror site "
                     f"{site_names[m]!r} is on {site_joints[m]!r}, not its mirror joint"
                 )
-    return perm, site_perm, align
+    return MirrorTables(perm, site_perm, align)
 
 
-def _warp_samples(length: int, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per frame of a copy at ``speed``: source frames i0, i1 and the weight of i1."""
+def warp_samples(length: int, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame of a clip's copy at ``speed``: source frames i0, i1 and the
+    weight of i1 (copy frame t' samples source frame s·t')."""
     n_out = int(np.floor((length - 1) / speed + 1e-9)) + 1
     u = np.arange(n_out) * speed
     i0 = np.floor(u + 1e-9).astype(np.int64)
@@ -226,25 +261,34 @@ def _nlerp(a: np.ndarray, b: np.ndarray, f: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def _mirror_rotations(reflected: np.ndarray, parents: np.ndarray, align: np.ndarray) -> np.ndarray:
-    out = quat_multiply(reflected, np.broadcast_to(align, reflected.shape))
+def mirror_rotations(reflected: np.ndarray, parents: np.ndarray, align: np.ndarray) -> np.ndarray:
+    """Rotations ``[N, J, 4]`` already reflected (``M R_m(j) M`` on node j) →
+    the mirror on a rest skeleton that is not symmetric, ``C_parent⁻¹ (M R_m(j) M) C_j``;
+    ``align`` the C_j ``[J, 4]`` (:func:`rest_alignments`) or one per row ``[N, J, 4]``."""
+    align = np.broadcast_to(align, reflected.shape)
+    out = quat_multiply(reflected, align)
     inv = align * np.array([-1.0, -1.0, -1.0, 1.0])
     for j, p in enumerate(parents):
         if p >= 0:
-            out[:, j] = quat_multiply(np.broadcast_to(inv[p], out[:, j].shape), out[:, j])
+            out[:, j] = quat_multiply(inv[:, p], out[:, j])
     return out
 
 
-def _copy_arrays(
+def copy_rows(
     src: dict[str, np.ndarray],
+    i0: np.ndarray,
+    i1: np.ndarray,
+    frac: np.ndarray,
     speed: float,
-    mirror: bool,
-    tables,
+    mirror: MirrorTables | None,
     parents: np.ndarray,
     gravity: np.ndarray,
 ) -> dict[str, np.ndarray]:
-    n = len(src["root_height"])
-    i0, i1, frac = _warp_samples(n, speed)
+    """The per-frame arrays of a copy (not ``clip_index`` / ``frame_index``) at
+    rows sampled between source rows ``i0`` and ``i1`` with weight ``frac``
+    (:func:`warp_samples`): resampled, velocities × s, free accelerations ×
+    s², mirrored when ``mirror`` is given, and the specific force recomputed,
+    f = Rᵀ(p̈ − g) with the copy's own orientations."""
     out: dict[str, np.ndarray] = {}
     for name in ("site_positions", "joint_positions", "root_velocity", "root_height", "root_yaw_rate"):
         a, b = np.asarray(src[name][i0], np.float64), np.asarray(src[name][i1], np.float64)
@@ -258,20 +302,19 @@ def _copy_arrays(
     out["free_accelerations"] = (speed * speed) * ((1.0 - frac[:, None, None]) * a + frac[:, None, None] * b)
     out["root_velocity"] *= speed
     out["root_yaw_rate"] *= speed
-    if mirror:
-        perm, site_perm, align = tables
+    if mirror is not None:
         for name in HEADING_VECTORS:
             out[name][..., 0] *= -1.0
         for name in QUATERNIONS:
             out[name][..., 1:3] *= -1.0
         out["root_yaw_rate"] *= -1.0
         for name in SITE_ARRAYS:
-            out[name] = out[name][:, site_perm]
+            out[name] = out[name][:, mirror.site_perm]
         for name in JOINT_ARRAYS:
-            out[name] = out[name][:, perm]
-        out["rotations"] = _mirror_rotations(out["rotations"], parents, align)
+            out[name] = out[name][:, mirror.perm]
+        if mirror.align is not None:
+            out["rotations"] = mirror_rotations(out["rotations"], parents, mirror.align)
     out["accelerations"] = _rotate_inverse(out["site_orientations"], out["free_accelerations"] - gravity)
-    out["frame_index"] = np.arange(len(i0))
     return out
 
 
@@ -295,7 +338,9 @@ def augment_clip(clip, speeds: Sequence[float], mirror: bool, gravity: Sequence[
     g = np.asarray(gravity, dtype=np.float64)
     out = []
     for mir, speed in copies:
-        arrays = _copy_arrays(clip.arrays, speed, mir, tables, parents, g)
+        i0, i1, frac = warp_samples(len(clip.arrays["root_height"]), speed)
+        arrays = copy_rows(clip.arrays, i0, i1, frac, speed, tables if mir else None, parents, g)
+        arrays["frame_index"] = np.arange(len(i0))
         arrays = {k: np.ascontiguousarray(v, dtype=ARRAY_SPECS[k][0]) for k, v in arrays.items()}
         info = replace(
             clip.info, name=copy_name(clip.info.name, mir, speed), length=len(arrays["frame_index"])

@@ -12,16 +12,10 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "accuracy"))
 import harness
-from augment import (
-    AugmentedFold,
-    augment_database,
-    bone_alignments,
-    clip_skeletons,
-    copies_of,
-    parse_speeds,
-)
+from augment import AugmentedFold, augment_database, clip_skeletons, parse_speeds
 
-from augment_db import mirror_permutation
+from sparsemocap.augmentation import copies_of, mirror_permutation
+from sparsemocap.augmentation import rest_alignments as bone_alignments
 from sparsemocap.database import MotionDatabase, build_database
 from sparsemocap.evaluation.metrics import heading_frame_positions
 from sparsemocap.forward_kinematics import forward_kinematics

@@ -12,7 +12,8 @@ from mocap_fixtures import write_performer
 from sparsemocap.database import MotionDatabase, build_database
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-from augment_db import COPIES, augmented, first_rows, mirror_permutation
+from augment_db import COPIES, augmented, first_rows
+from sparsemocap.augmentation import mirror_permutation
 
 
 @pytest.fixture(scope="module")
