@@ -127,6 +127,24 @@ def _prepare(db: MotionDatabase, files) -> list[Take]:
     return out
 
 
+def prepare_fold_takes(fold: Fold, files) -> list[Take]:
+    """The fold's test takes from ``files``, each with its per-frame oracle over
+    the rows it may use and its heading-frame evaluated points."""
+    takes = _prepare(fold.db, files)
+    for take in takes:
+        poses = fold.poses_for(take)
+        rows = fold.rows_for(take)
+        mask = None
+        if rows is not None:
+            mask = np.zeros(fold.db.n_frames, dtype=bool)
+            mask[rows] = True
+        _, take.oracle_cm = poses.query(take.truth, mask)
+        take.truth_vectors = heading_frame_positions(
+            take.truth.skeleton, take.truth.rotations, poses.nodes
+        ).reshape(take.n_frames, -1)
+    return takes
+
+
 def load_folds(protocol: str, cache: str = CACHE) -> list[Fold]:
     """The folds of a protocol with prepared takes and per-frame oracle (cached as pickles)."""
     runner = ExperimentRunner([DATA], "lopo" if protocol == "lopo" else "loto", cache=cache, jobs=1)
@@ -144,18 +162,7 @@ def load_folds(protocol: str, cache: str = CACHE) -> list[Fold]:
             with open(pkl, "rb") as fh:
                 fold.takes = pickle.load(fh)
         else:
-            fold.takes = _prepare(db, files)
-            for take in fold.takes:
-                poses = fold.poses_for(take)
-                rows = fold.rows_for(take)
-                mask = None
-                if rows is not None:
-                    mask = np.zeros(db.n_frames, dtype=bool)
-                    mask[rows] = True
-                _, take.oracle_cm = poses.query(take.truth, mask)
-                take.truth_vectors = heading_frame_positions(
-                    take.truth.skeleton, take.truth.rotations, poses.nodes
-                ).reshape(take.n_frames, -1)
+            fold.takes = prepare_fold_takes(fold, files)
             with open(pkl, "wb") as fh:
                 pickle.dump(fold.takes, fh)
         folds.append(fold)
@@ -360,16 +367,16 @@ def _line(label: str, options: dict, res: dict) -> str:
     )
 
 
-def main(argv=None) -> int:
+def variant_registry() -> dict:
+    """Every variant of the harness by its ``--variant`` name."""
     sys.path.insert(0, str(HERE))
-    import augment
     import gyro
     import locreg
     import metric
     import scorer
     import variants
 
-    all_variants = {
+    return {
         **variants.VARIANTS,
         "learned": scorer.Learned,
         "metric": metric.LearnedMetric,
@@ -378,6 +385,13 @@ def main(argv=None) -> int:
         "locreg": locreg.LocReg,
         "locreg-metric": locreg._metric_variant(),
     }
+
+
+def main(argv=None) -> int:
+    sys.path.insert(0, str(HERE))
+    import augment
+
+    all_variants = variant_registry()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="default", choices=sorted(all_variants))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="variant option")

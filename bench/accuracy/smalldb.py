@@ -35,7 +35,6 @@ def small_fold(directory: Path, hdm05: Path):
     import harness
 
     from sparsemocap.database import MotionDatabase, build_database
-    from sparsemocap.evaluation.metrics import heading_frame_positions
 
     files = [p for c in CLASSES for p in sorted((hdm05 / "amc" / c).glob("HDM_*.amc"))]
     tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in CLASSES]
@@ -49,13 +48,7 @@ def small_fold(directory: Path, hdm05: Path):
         with open(pkl, "rb") as fh:
             fold.takes = pickle.load(fh)
     else:
-        fold.takes = harness._prepare(db, tests)
-        for take in fold.takes:
-            poses = fold.poses_for(take)
-            _, take.oracle_cm = poses.query(take.truth, None)
-            take.truth_vectors = heading_frame_positions(
-                take.truth.skeleton, take.truth.rotations, poses.nodes
-            ).reshape(take.n_frames, -1)
+        fold.takes = harness.prepare_fold_takes(fold, tests)
         with open(pkl, "wb") as fh:
             pickle.dump(fold.takes, fh)
     return fold
@@ -80,20 +73,11 @@ def main(argv=None) -> int:
     # the takes' simulated orientations are cached beside the database, not in the fold cache
     os.environ["ACCURACY_CACHE"] = str(directory)
     sys.path.insert(0, str(HERE))
-    import gyro
     import harness
-    import locreg
-    import scorer
-    import variants
 
     from sparsemocap.evaluation.metrics import evaluate_take
 
-    all_variants = {
-        **variants.VARIANTS,
-        "learned": scorer.Learned,
-        "gyro": gyro.Gyro,
-        "locreg": locreg.LocReg,
-    }
+    all_variants = harness.variant_registry()
     hdm05 = Path(os.environ.get("SPARSEMOCAP_HDM05", Path(os.environ["SPARSEMOCAP_DATA"]) / "hdm05"))
     fold = small_fold(directory, hdm05)
     common = dict(harness._parse_item(item) for item in args.set)
