@@ -51,3 +51,20 @@ def hdm05_db_without_bd(hdm05_dir: Path, tmp_path_factory: pytest.TempPathFactor
     path = tmp_path_factory.mktemp("hdm05-db") / "without-bd"
     build_database([hdm05_dir], path, exclude_performers=["bd"], jobs=2)
     return path
+
+
+@pytest.fixture(scope="session")
+def hdm05_small4(hdm05_dir: Path, tmp_path_factory: pytest.TempPathFactory):
+    """The small performer-out case, built once per run: a database of bk's and
+    dg's takes of four classes (about 3,000 frames) and, per class, bd's first
+    take as a test file.  Returns ``(database, test files)`` in class order."""
+    from mocap_fixtures import SMALL4_CLASSES
+
+    from sparsemocap.database import build_database
+
+    files = [p for c in SMALL4_CLASSES for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
+    db = build_database(
+        [p for p in files if "_bd_" not in p.name], tmp_path_factory.mktemp("hdm05-small4") / "db", jobs=2
+    )
+    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in SMALL4_CLASSES]
+    return db, tests

@@ -46,6 +46,10 @@ BONES = [
     ("rthumb", "rhand", (-1, 0, 1), 0.5, "rx rz"),
 ]
 
+#: the four classes of the small held-out HDM05 database (conftest's
+#: ``hdm05_small4``; docs/accuracy.md (l), (n))
+SMALL4_CLASSES = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
+
 
 def write_asf(path: Path, scale: float = 1.0) -> Path:
     """Write the skeleton; ``scale`` multiplies every bone length."""

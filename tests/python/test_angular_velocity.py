@@ -186,15 +186,12 @@ def test_with_orientations_too(db: MotionDatabase) -> None:
 
 
 @pytest.mark.slow
-def test_angular_velocity_lowers_the_error_on_held_out_hdm05_takes(hdm05_dir: Path, tmp_path: Path) -> None:
+def test_angular_velocity_lowers_the_error_on_held_out_hdm05_takes(hdm05_small4) -> None:
     """Performer out on real data (database of bk and dg in four classes,
     four takes of bd, their virtual gyroscopes simulated from the source
     rate): searching with the angular velocities lowers the error; with
     orientations too, it stays about orientation's."""
-    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
-    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
-    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
-    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    db, tests = hdm05_small4
     takes = prepare_takes(tests, db, SENSORS, orientation=True, angular_velocity=True)
     errors = {}
     for label, ori, gyro in (

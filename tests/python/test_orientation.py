@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mocap_fixtures import build_two_walkers
+from mocap_fixtures import SMALL4_CLASSES, build_two_walkers
 from scipy.spatial.transform import Rotation
 
 from sparsemocap import _core
@@ -195,14 +195,11 @@ def test_simulated_orientations_equal_the_database_features(db: MotionDatabase, 
 
 
 @pytest.mark.slow
-def test_orientation_lowers_the_error_on_held_out_hdm05_takes(hdm05_dir: Path, tmp_path: Path) -> None:
+def test_orientation_lowers_the_error_on_held_out_hdm05_takes(hdm05_small4) -> None:
     """Performer out on real data (database of bk and dg in four classes,
     four takes of bd): searching with the sensors' orientations lowers the
     error, with the ankles' heading and with a pelvis sensor's."""
-    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
-    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
-    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
-    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    db, tests = hdm05_small4
     five = (*SENSORS, "pelvis")
     takes = prepare_takes(tests, db, five, orientation=True)
     errors = {}
@@ -339,7 +336,7 @@ def test_local_regression_turns_the_blend_and_keeps_positions_consistent(db: Mot
 
 
 @pytest.mark.slow
-def test_local_regression_is_robust_on_a_small_database(hdm05_dir: Path, tmp_path: Path) -> None:
+def test_local_regression_is_robust_on_a_small_database(hdm05_small4) -> None:
     """The default correction with orientations (the orientation block,
     ridge 3, 128 paths, sigma 12, its extrapolation limited to 3 standard
     deviations) on the 3,000-frame, four-class database of the test above:
@@ -348,10 +345,7 @@ def test_local_regression_is_robust_on_a_small_database(hdm05_dir: Path, tmp_pat
     without the limit the same fit makes that take 3.8 cm worse
     (docs/accuracy.md (n); measured: off 14.27 cm mean, squat 13.17;
     default 13.60, squat 12.38; no limit 14.77, squat 16.92)."""
-    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
-    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
-    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=1)
-    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    db, tests = hdm05_small4
     takes = prepare_takes(tests, db, SENSORS, orientation=True)
     errors = {}
     for label, settings in (
@@ -366,7 +360,7 @@ def test_local_regression_is_robust_on_a_small_database(hdm05_dir: Path, tmp_pat
             out = rec.run(take.signals, orientation=True)
             rms.append(evaluate_take(take.truth, out.motion.rotations).rms_cm)
         errors[label] = np.array(rms)
-    squat = classes.index("squat1Reps")
+    squat = SMALL4_CLASSES.index("squat1Reps")
     assert errors["unlimited"][squat] > errors["off"][squat] + 2.0, errors
     assert errors["default"][squat] < errors["off"][squat], errors
     assert errors["default"].mean() < errors["off"].mean() - 0.4, errors
@@ -383,7 +377,7 @@ BEST_WITHOUT_ORIENTATION = dict(
 
 
 @pytest.mark.slow
-def test_local_regression_without_orientations_on_a_small_database(hdm05_dir: Path, tmp_path: Path) -> None:
+def test_local_regression_without_orientations_on_a_small_database(hdm05_small4) -> None:
     """The opt-in correction without orientations of docs/accuracy.md (n)
     (the newest readings' block, each path's differences averaged over its
     last 4 nodes, extrapolation limit 2, the correction low-passed 0.5) on
@@ -391,10 +385,7 @@ def test_local_regression_without_orientations_on_a_small_database(hdm05_dir: Pa
     (measured 15.17 -> 14.63 cm); pushing frame by frame gives run()'s
     output (the lag history and the low-pass state are the stream's), and
     lags 1 without the low-pass is another output."""
-    classes = ("jogLeftCircle4StepsRstart", "squat1Reps", "kickLFront1Reps", "grabHighR")
-    files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
-    db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=1)
-    tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
+    db, tests = hdm05_small4
     takes = prepare_takes(tests, db, SENSORS)
     errors = {}
     for label, settings in (("off", {}), ("on", BEST_WITHOUT_ORIENTATION)):
