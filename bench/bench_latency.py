@@ -16,6 +16,14 @@ With ``--repeat R`` every group is streamed R times and one more column gives
 the p99 / median of each frame's fastest pass: the same computation timed R
 times, so the virtual machine's interruptions (which hit one pass, not all)
 drop out and what remains is the code's own tail.
+
+``--config "LABEL:key=value;key=value"`` (repeatable) compares settings side
+by side in the one process: every group is streamed under each config in
+turn (any Reconstructor keyword; ``k`` and ``window`` default to ``--k`` and
+``--window``), e.g. the session-7 defaults against the session-8 ones:
+
+    python bench/bench_latency.py DB --modes select --warm --repeat 3 \
+        --config "s7:k=512;local_regression=0" --config "s8:k=2048"
 """
 
 from __future__ import annotations
@@ -65,8 +73,18 @@ def run(
     repeat: int = 1,
     history: int | None = None,
     one_stream: bool = False,
+    settings: dict | None = None,
 ) -> dict:
-    rec = Reconstructor(db, sensors, k=k, window=w, mode=mode, search_budget=budget, search_history=history)
+    rec = Reconstructor(
+        db,
+        sensors,
+        k=k,
+        window=w,
+        mode=mode,
+        search_budget=budget,
+        search_history=history,
+        **(settings or {}),
+    )
     core = rec._core  # the C++ step itself (the Python wrapper adds a FramePose per frame)
     t0 = time.perf_counter()
     core.push(takes[0][0])  # the first push builds the sensor subset's tree: not a per-frame cost
@@ -120,6 +138,26 @@ def run(
     }
 
 
+def parse_config(text: str) -> tuple[str, dict]:
+    """``"LABEL:key=value;key=value"`` -> (label, Reconstructor keywords); values
+    are read as int, then float, else kept as text."""
+    label, _, body = text.partition(":")
+    out: dict = {}
+    for item in filter(None, body.split(";")):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--config {text!r}: {item!r} is not key=value")
+        for cast in (int, float):
+            try:
+                out[key.strip()] = cast(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[key.strip()] = value.strip()
+    return label.strip(), out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("db")
@@ -152,7 +190,15 @@ def main() -> None:
         default=1,
         help="timed passes over each group; adds the p99/median of each frame's fastest pass",
     )
+    ap.add_argument(
+        "--config",
+        action="append",
+        default=[],
+        metavar="LABEL:key=value;...",
+        help="settings to compare side by side (repeatable; see the module docstring)",
+    )
     args = ap.parse_args()
+    configs = [parse_config(c) for c in args.config] or [("", {})]
     db = MotionDatabase.open(args.db, verify=False)
     print(
         f"database {args.db}: {db.n_frames} frames; k={args.k}, w={args.window}; "
@@ -161,33 +207,35 @@ def main() -> None:
         f"{platform.machine()}, {os.cpu_count()} cores (shared)"
     )
     print(
-        "| mode | sensors | take | frames | median ms | p99 ms | max ms | p99/median | search share "
+        "| config | mode | sensors | take | frames | median ms | p99 ms | max ms | p99/median | search share "
         "| per-frame min of passes, p99/median | search work p99/median | searches cut | first push ms |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for sensors in (SENSORS4, SENSORS6):
         streams = {
             label: readings(group, sensors, db.fps, args.frames)
             for group, label in (("heldout-in", "in-class"), ("heldout-out", "out-of-class"))
         }
         for mode in args.modes:
-            for label, takes in streams.items():
+            for (label, takes), (name, settings) in ((s, c) for s in streams.items() for c in configs):
+                settings = dict(settings)
                 r = run(
                     db,
                     takes,
                     sensors,
                     mode,
-                    args.k,
-                    args.window,
+                    settings.pop("k", args.k),
+                    settings.pop("window", args.window),
                     args.search_budget,
                     args.warm,
                     args.repeat,
                     args.search_history,
                     args.one_stream,
+                    settings,
                 )
                 share = "" if r["share"] is None else f"{r['share']:.0%}"
                 print(
-                    f"| {mode} | {len(sensors)} | {label} | {r['frames']} | {r['median']:.3f} | "
+                    f"| {name} | {mode} | {len(sensors)} | {label} | {r['frames']} | {r['median']:.3f} | "
                     f"{r['p99']:.3f} | {r['max']:.3f} | {r['p99'] / r['median']:.1f} | {share} | {r['min_ratio']:.2f} | "
                     f"{r['work_ratio']:.2f} | {r['cut']:.1%} | {r['first_push']:.0f} |"
                 )

@@ -37,9 +37,9 @@ GraphConfig default_reconstructor_graph() {
   return g;
 }
 
-SmoothingDefaults default_smoothing(std::size_t n_sensors) {
-  if (n_sensors == 1) return {0.65, 3, 0.3};
-  if (n_sensors == 2) return {0.55, 2, 0.3};
+SensorCountDefaults sensor_count_defaults(std::size_t n_sensors) {
+  if (n_sensors == 1) return {0.6, 3, 0.3, 2.0};
+  if (n_sensors == 2) return {0.5, 2, 0.3, 2.0};
   return {};
 }
 
@@ -294,11 +294,12 @@ ReconstructorConfig ReconstructorConfig::effective() const {
 
 ReconstructorConfig ReconstructorConfig::for_sensors(std::vector<std::string> sensors) {
   ReconstructorConfig c;
-  const SmoothingDefaults d = default_smoothing(sensors.size());
+  const SensorCountDefaults d = sensor_count_defaults(sensors.size());
   c.sensors = std::move(sensors);
   c.smoothing_alpha = d.alpha;
   c.smoothing_stages = d.stages;
   c.smoothing_spread = d.spread;
+  c.blend_sigma = d.blend_sigma;
   return c;
 }
 
@@ -321,6 +322,11 @@ struct Search {
   std::vector<float> rows;
   std::vector<double> column_scale;
   std::unique_ptr<SkeletonKinematics> skeleton;
+  // local_regression_lags / _smoothing of this search: a stream with
+  // orientations keeps 1 and 1 (the newest node, no low-pass): the lags and
+  // the low-pass cost it 0.35 cm (docs/accuracy.md (s))
+  std::size_t lags = 1;
+  double smoothing = 1.0;
 
   /// The work budget of the next search: `factor` times the median of the
   /// ring; 0 (none) when factor is 0.
@@ -584,6 +590,10 @@ struct Reconstructor::Impl {
                   features.begin() + static_cast<std::ptrdiff_t>(r * width + first + count),
                   made->rows.begin() + static_cast<std::ptrdiff_t>(r * count));
       made->skeleton = std::make_unique<SkeletonKinematics>(db.skeleton(names));
+      if (!oriented) {
+        made->lags = cfg.local_regression_lags;
+        made->smoothing = cfg.local_regression_smoothing;
+      }
     }
     return made;
   }
@@ -806,7 +816,7 @@ struct Reconstructor::Impl {
     const FrameResult& result = s.graph.push(hits.data(), hits.size(), query.data());
     const auto t2 = Clock::now();
     synthesise(result, s);
-    if (s.skeleton && cfg.local_regression_lags > 1) remember_query(s);
+    if (s.skeleton && s.lags > 1) remember_query(s);
     const auto t3 = Clock::now();
     ++frames;
     t_search += seconds(t0, t1);
@@ -959,7 +969,7 @@ struct Reconstructor::Impl {
   /// local_regression_lags: keep this frame's fitted query columns (the last
   /// lags - 1 frames' are kept).
   void remember_query(const Search& s) {
-    const std::size_t D = s.column_scale.size(), H = cfg.local_regression_lags - 1;
+    const std::size_t D = s.column_scale.size(), H = s.lags - 1;
     lr_hist.resize(H * D);
     std::copy(query.begin() + static_cast<std::ptrdiff_t>(s.fit_first),
               query.begin() + static_cast<std::ptrdiff_t>(s.fit_first + D),
@@ -982,7 +992,7 @@ struct Reconstructor::Impl {
     lr_u.resize(P);
     lr_at.assign(D, 0.0);
     const float* query_cols = query.data() + s.fit_first;
-    const std::size_t L = cfg.local_regression_lags, H = L - 1;
+    const std::size_t L = s.lags, H = L - 1;
     for (std::size_t p = 0; p < P; ++p) {
       const double z = (result.paths[p].cost - c_min) / sigma;
       lr_u[p] = std::exp(-z * z);
@@ -1025,10 +1035,9 @@ struct Reconstructor::Impl {
     lr_delta.resize(M);
     local_linear_correction(lr_x.data(), lr_y.data(), lr_u.data(), P, D, M, lr_at.data(),
                             s.ridge, lr_scratch, lr_delta.data(), cfg.local_regression_max_distance);
-    if (cfg.local_regression_smoothing < 1.0) {  // a causal low-pass of the correction
+    if (s.smoothing < 1.0) {  // a causal low-pass of the correction
       if (lr_has_state)
-        for (std::size_t k = 0; k < M; ++k)
-          lr_delta[k] = lr_state[k] + cfg.local_regression_smoothing * (lr_delta[k] - lr_state[k]);
+        for (std::size_t k = 0; k < M; ++k) lr_delta[k] = lr_state[k] + s.smoothing * (lr_delta[k] - lr_state[k]);
       lr_state = lr_delta;
       lr_has_state = true;
     }

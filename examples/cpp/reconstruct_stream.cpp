@@ -5,7 +5,7 @@
 // README.md beside this file.
 //
 //   reconstruct_stream DB_DIR RECORDING.csv OUT.bvh [--sensors a,b,...]
-//       [--k 512] [--window 8] [--min-path M] [--max-step 2] [--blend 64]
+//       [--k 1024] [--window 8] [--min-path M] [--max-step 2] [--blend 64]
 //       [--mode select|optimise] [--smoothing causal|none] [--units cm]
 //       [--no-accel-edges | --no-accel-reconstruction] [--no-orientation]
 //       [--no-angular-velocity] [--orientation-weight W]
@@ -52,7 +52,7 @@ constexpr const char* kUsage =
     "options:\n"
     "  --sensors a,b,...          sensors to search (default: every sensor of the\n"
     "                             recording that the database has a site for)\n"
-    "  --k N                      nearest neighbours per frame (default 512)\n"
+    "  --k N                      nearest neighbours per frame (default 1024)\n"
     "  --window N                 graph window w, >= 2 (default 8)\n"
     "  --min-path N               minimum path length M in [3, w] (default w)\n"
     "  --max-step N               largest database step of a temporal edge (default 2)\n"

@@ -468,20 +468,20 @@ validate() raises ReconstructionError naming the first bad field.
       .def("effective", &ReconstructorConfig::effective,
            "The config as used: mode optimise raises graph.n_paths and blend to OPTIMISE_CANDIDATES.")
       .def_static("for_sensors", &ReconstructorConfig::for_sensors, "sensors"_a,
-                  "The defaults for a stream of these sensors: the output filter's settings by their "
-                  "number (default_smoothing).")
+                  "The defaults for a stream of these sensors: the settings that follow their "
+                  "number (sensor_count_defaults).")
       .def("__repr__", &config_repr)
       .def("__copy__", [](const ReconstructorConfig& c) { return c; })
       .def("__deepcopy__", [](const ReconstructorConfig& c, const py::dict&) { return c; }, "memo"_a);
   m.def(
-      "default_smoothing",
+      "sensor_count_defaults",
       [](std::size_t n) {
-        const SmoothingDefaults d = default_smoothing(n);
-        return py::make_tuple(d.alpha, d.stages, d.spread);
+        const SensorCountDefaults d = sensor_count_defaults(n);
+        return py::make_tuple(d.alpha, d.stages, d.spread, d.blend_sigma);
       },
       "n_sensors"_a,
-      "The output filter's defaults (smoothing_alpha, smoothing_stages, smoothing_spread) for a stream "
-      "of n sensors.");
+      "The defaults that follow the number of sensors (smoothing_alpha, smoothing_stages, "
+      "smoothing_spread, blend_sigma) for a stream of n sensors.");
   m.attr("DEFAULT_SENSORS") = py::tuple(py::cast(default_sensors()));
   m.attr("GRAVITY") = py::make_tuple(kGravity[0], kGravity[1], kGravity[2]);
 }

@@ -60,7 +60,7 @@ __all__ = [
     "ReconstructorConfig",
     "make_config",
     "default_settings",
-    "smoothing_defaults",
+    "sensor_count_defaults",
 ]
 
 ReconstructorConfig = _core.ReconstructorConfig
@@ -112,16 +112,23 @@ _CONFIG_FIELDS: dict[str, str] = {
 
 
 #: settings whose default depends on the number of sensors (the output
-#: filter's: with 1-2 sensors it smooths more; C++ ``default_smoothing``)
-SENSOR_COUNT_SETTINGS: tuple[str, ...] = ("smoothing_alpha", "smoothing_stages", "smoothing_spread")
+#: filter's, which smooths more with 1-2 sensors, and the blend's kernel,
+#: narrower with 1-2; C++ ``sensor_count_defaults``)
+SENSOR_COUNT_SETTINGS: tuple[str, ...] = (
+    "smoothing_alpha",
+    "smoothing_stages",
+    "smoothing_spread",
+    "blend_sigma",
+)
 
 
-def smoothing_defaults(n_sensors: int) -> dict[str, Any]:
-    """The output filter's defaults for a stream of ``n_sensors`` sensors:
-    ``{"smoothing_alpha": …, "smoothing_stages": …, "smoothing_spread": …}``
-    (1 sensor: 3 stages of 0.65, spread 0.3 m; 2 sensors: 2 stages of 0.55,
-    spread 0.3 m; more: 2 stages of 0.5, no spread; docs/accuracy.md)."""
-    return dict(zip(SENSOR_COUNT_SETTINGS, _core.default_smoothing(int(n_sensors)), strict=True))
+def sensor_count_defaults(n_sensors: int) -> dict[str, Any]:
+    """The defaults that follow the number of sensors of a stream:
+    ``{"smoothing_alpha": …, "smoothing_stages": …, "smoothing_spread": …,
+    "blend_sigma": …}`` (1 sensor: 3 filter stages of 0.65, spread 0.3 m,
+    σ 2; 2 sensors: 2 stages of 0.55, spread 0.3 m, σ 2; more: 2 stages of
+    0.5, no spread, σ 3; docs/accuracy.md (o) and (s))."""
+    return dict(zip(SENSOR_COUNT_SETTINGS, _core.sensor_count_defaults(int(n_sensors)), strict=True))
 
 
 class SensorDroppedWarning(UserWarning):
@@ -193,7 +200,7 @@ def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> Rec
     ``reconstruct_accelerations`` is the old name of ``accel_edges``.
     Starting from the defaults (``config`` None), the output filter's
     settings not given (:data:`SENSOR_COUNT_SETTINGS`) are those of the
-    number of sensors (:func:`smoothing_defaults`).
+    number of sensors (:func:`sensor_count_defaults`).
 
     Raises:
         ReconstructionError: naming the first bad field.
@@ -206,7 +213,7 @@ def make_config(config: ReconstructorConfig | None = None, **fields: Any) -> Rec
     if config is None:
         sensors = fields.get("sensors")
         n = len(DEFAULT_SENSORS) if sensors is None else len(list(sensors))
-        for name, value in smoothing_defaults(n).items():
+        for name, value in sensor_count_defaults(n).items():
             if fields.get(name) is None:
                 fields[name] = value
     for name, value in fields.items():
@@ -289,11 +296,13 @@ class Reconstructor:
     settings live in one :class:`ReconstructorConfig` with one set of
     defaults: ``max_step`` 2 and w = 8 from ``bench/sweep_parameters.py`` on
     a held-out performer; the features (readings plus their low-passes 0.3
-    and 0.1, weight 2), the ankles' weight 2, k = 512, the kernel blend of 64
-    paths (σ 3) and two smoothing stages of gain 0.5 (63 ms lag) from issue
-    10 (``bench/accuracy``, ``docs/accuracy.md``): leave one performer out
+    and 0.1, weight 2), the ankles' weight 2, the kernel blend of 64 paths
+    (σ 3) and two smoothing stages of gain 0.5 (63 ms lag) from issue 10
+    (``bench/accuracy``, ``docs/accuracy.md``): leave one performer out
     20.15 → 19.41 cm, leave one take out 12.83 → 11.68 cm, jitter 1143 / 887
-    → 211 / 152 m/s³ (the truth's: 117).  With the sensors' orientations
+    → 211 / 152 m/s³ (the truth's: 117); since session 8 k = 1024 and the
+    local linear correction without orientations (``local_regression`` 3 on
+    the readings, 4 lags, low-pass 0.5; ``docs/accuracy.md`` (s)).  With the sensors' orientations
     (:meth:`run`, :meth:`push`) the search adds each sensor's orientation in
     the body heading frame (weight 20, graph window 4; heading from a
     pelvis sensor or the ankles): 19.41 → 16.92 cm and 11.68 → 9.87 cm on
@@ -318,7 +327,7 @@ class Reconstructor:
             ``"none"``; :meth:`run` also takes ``"zero-phase"`` (offline).
         smoothing_alpha: filter gain in ``(0, 1]``; 1 means no smoothing.
             Its default, like ``smoothing_stages``' and ``smoothing_spread``'s,
-            follows the number of sensors (:func:`smoothing_defaults`: 1-2
+            follows the number of sensors (:func:`sensor_count_defaults`: 1-2
             sensors smooth more, where the candidates disagree most).
         max_gap: frames a sensor may miss (NaN) before it is dropped from
             the search; within the gap its last good sample is held.
@@ -336,7 +345,8 @@ class Reconstructor:
             mean variance, of a weighted linear fit of the blended paths'
             poses on their search features, whose value at the query turns
             the blend (docs/accuracy.md (l)); for streams without
-            orientations, default off.
+            orientations, default 3 (since session 8, with the readings
+            block, 4 lags and a low-pass of 0.5: docs/accuracy.md (s)).
         orientation_local_regression: the same for a stream with
             orientations (default 3, with the next four settings' defaults:
             docs/accuracy.md (n)).
@@ -351,16 +361,14 @@ class Reconstructor:
             the candidates' features (the fit extrapolates beyond; default
             3; 0 = no limit; docs/accuracy.md (n)).
         local_regression_readings_block: without orientations, fit on the
-            newest readings only (not their low-passes; default off).
-        local_regression_lags: each path's fitted features averaged over
-            its newest this many nodes, against the query's at the same
-            lags (default 1: the newest only).
-        local_regression_smoothing: gain of a causal low-pass of the
-            correction over the frames (default 1: none). The best
-            correction without orientations (docs/accuracy.md (n)):
-            ``local_regression=3, local_regression_readings_block=True,
-            local_regression_lags=4, local_regression_max_distance=2,
-            local_regression_smoothing=0.5``.
+            newest readings only (not their low-passes; default on).
+        local_regression_lags: without orientations, each path's fitted
+            features averaged over its newest this many nodes, against the
+            query's at the same lags (default 4; a stream with orientations
+            fits the newest node only).
+        local_regression_smoothing: without orientations, gain of a causal
+            low-pass of the correction over the frames (default 0.5; 1 =
+            none). ``local_regression=0`` gives the blend of session 7.
         orientation_weight: scale of the orientation features (m/s² of
             search distance per rotation-matrix entry), used when the
             stream has orientations (:meth:`push` / :meth:`run`).

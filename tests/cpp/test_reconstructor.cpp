@@ -100,7 +100,7 @@ TEST(ReconstructorConfig, DefaultsAreValidAndBadFieldsAreNamed) {
   const ReconstructorConfig defaults;
   EXPECT_NO_THROW(defaults.validate());
   // the defaults measured on the folds (docs/accuracy.md)
-  EXPECT_EQ(defaults.k, 512u);
+  EXPECT_EQ(defaults.k, 1024u);
   EXPECT_EQ(defaults.graph.max_step, 2u);
   EXPECT_EQ(defaults.graph.n_paths, 64u);
   EXPECT_EQ(defaults.blend, 64u);
@@ -142,31 +142,38 @@ TEST(ReconstructorConfig, DefaultsAreValidAndBadFieldsAreNamed) {
 }
 
 TEST(ReconstructorConfig, TheOutputFilterFollowsTheNumberOfSensors) {
-  // 1-2 sensors smooth more (issue 10's jitter target); 3 or more keep the
-  // default-constructed filter
-  const SmoothingDefaults one = default_smoothing(1), two = default_smoothing(2), four = default_smoothing(4);
+  // 1-2 sensors smooth more (issue 10's jitter target) and blend with a
+  // narrower kernel; 3 or more keep the default-constructed settings
+  const SensorCountDefaults one = sensor_count_defaults(1), two = sensor_count_defaults(2),
+                            four = sensor_count_defaults(4);
   EXPECT_EQ(one.stages, 3u);
-  EXPECT_DOUBLE_EQ(one.alpha, 0.65);
+  EXPECT_DOUBLE_EQ(one.alpha, 0.6);
   EXPECT_DOUBLE_EQ(one.spread, 0.3);
+  EXPECT_DOUBLE_EQ(one.blend_sigma, 2.0);
   EXPECT_EQ(two.stages, 2u);
-  EXPECT_DOUBLE_EQ(two.alpha, 0.55);
+  EXPECT_DOUBLE_EQ(two.alpha, 0.5);
   EXPECT_DOUBLE_EQ(two.spread, 0.3);
+  EXPECT_DOUBLE_EQ(two.blend_sigma, 2.0);
   const ReconstructorConfig plain;
   EXPECT_EQ(four.stages, plain.smoothing_stages);
   EXPECT_DOUBLE_EQ(four.alpha, plain.smoothing_alpha);
   EXPECT_DOUBLE_EQ(four.spread, plain.smoothing_spread);
-  EXPECT_DOUBLE_EQ(default_smoothing(6).alpha, plain.smoothing_alpha);
+  EXPECT_DOUBLE_EQ(four.blend_sigma, plain.blend_sigma);
+  EXPECT_DOUBLE_EQ(sensor_count_defaults(6).alpha, plain.smoothing_alpha);
+  EXPECT_DOUBLE_EQ(sensor_count_defaults(6).blend_sigma, plain.blend_sigma);
 
   const ReconstructorConfig c = ReconstructorConfig::for_sensors({"rwrist"});
   ASSERT_EQ(c.sensors, std::vector<std::string>{"rwrist"});
   EXPECT_EQ(c.smoothing_stages, 3u);
-  EXPECT_DOUBLE_EQ(c.smoothing_alpha, 0.65);
+  EXPECT_DOUBLE_EQ(c.smoothing_alpha, 0.6);
   EXPECT_DOUBLE_EQ(c.smoothing_spread, 0.3);
+  EXPECT_DOUBLE_EQ(c.blend_sigma, 2.0);
   EXPECT_EQ(c.k, plain.k);  // everything else is the defaults
   EXPECT_NO_THROW(c.validate());
   const ReconstructorConfig d = ReconstructorConfig::for_sensors(default_sensors());
   EXPECT_DOUBLE_EQ(d.smoothing_alpha, plain.smoothing_alpha);
   EXPECT_DOUBLE_EQ(d.smoothing_spread, plain.smoothing_spread);
+  EXPECT_DOUBLE_EQ(d.blend_sigma, plain.blend_sigma);
 }
 
 TEST(Reconstructor, OrientationsJoinTheSearchAndFixTheStreamMode) {
@@ -266,6 +273,9 @@ TEST(Reconstructor, LocalRegressionLagsSmoothingAndReadingsBlock) {
   base.local_regression = 1.0;
   base.local_regression_paths = 8;
   base.local_regression_max_distance = 0.0;
+  base.local_regression_lags = 1;  // the plain correction (the defaults have all three on)
+  base.local_regression_smoothing = 1.0;
+  base.local_regression_readings_block = false;
   auto run = [&](const ReconstructorConfig& c, Reconstructor* keep = nullptr) {
     Reconstructor own(d.view, c);
     Reconstructor& rec = keep ? *keep : own;
@@ -409,6 +419,43 @@ TEST(Reconstructor, ConcurrentUseIsDetected) {
   const RunResult out = rec.run(readings.data(), 5);  // usable afterwards
   EXPECT_EQ(out.n_frames, 5u);
   EXPECT_EQ(out.rotations.size(), 5 * Synthetic::kJ * 4);
+}
+
+TEST(Reconstructor, AStreamWithOrientationsFitsTheNewestNodeOnly) {
+  // local_regression_lags and _smoothing are for streams without
+  // orientations (docs/accuracy.md (s)): with orientations the output is the
+  // same whatever they are, while the orientation correction still acts
+  const Synthetic d;
+  ReconstructorConfig base = small_config();
+  base.k = 16;
+  base.blend = base.graph.n_paths = 8;
+  base.orientation_local_regression = 1.0;
+  base.local_regression_paths = 8;
+  base.local_regression_max_distance = 0.0;
+  base.local_regression_lags = 1;
+  base.local_regression_smoothing = 1.0;
+  auto run = [&](const ReconstructorConfig& c) {
+    Reconstructor rec(d.view, c);
+    std::vector<double> out;
+    for (std::size_t t = 0; t < 24; ++t) {
+      const double a = 0.01 * static_cast<double>(40 + t) + 0.2 * std::sin(1.3 * static_cast<double>(t));
+      const double b = 0.15 * std::cos(0.9 * static_cast<double>(t));
+      const double n = std::sqrt(1.0 + b * b);
+      const double quats[8] = {0.0, std::sin(a), 0.0, std::cos(a), b / n, 0.0, 0.0, 1.0 / n};
+      const FramePose& p = rec.push(d.reading(40 + t, {1, 2}).data(), quats);
+      out.insert(out.end(), p.rotations.begin(), p.rotations.end());
+    }
+    return out;
+  };
+  ReconstructorConfig off = base, lagged = base;
+  off.orientation_local_regression = 0.0;
+  lagged.local_regression_lags = 4;
+  lagged.local_regression_smoothing = 0.5;
+  const auto plain = run(base), none = run(off), with_lags = run(lagged);
+  double acts = 0.0;
+  for (std::size_t i = 0; i < plain.size(); ++i) acts = std::max(acts, std::fabs(plain[i] - none[i]));
+  EXPECT_GT(acts, 1e-6);
+  EXPECT_EQ(with_lags, plain);
 }
 
 TEST(Reconstructor, OptimiseModeGivesUnitQuaternions) {

@@ -17,7 +17,7 @@ from sparsemocap.reconstruction import (
     SENSOR_COUNT_SETTINGS,
     Reconstructor,
     ReconstructorConfig,
-    smoothing_defaults,
+    sensor_count_defaults,
 )
 from sparsemocap.smoothing import CausalRotationFilter
 from sparsemocap.virtual_sensors import SensorSignals
@@ -41,7 +41,7 @@ def test_defaults() -> None:
     assert list(cfg.feature_lowpass) == [0.3, 0.1] and cfg.lowpass_weight == 2.0
     assert cfg.blend_weighting == "kernel" and cfg.blend_sigma == 3.0
     assert cfg.smoothing_stages == 2 and cfg.smoothing_alpha == 0.5
-    assert cfg.k == 512 and cfg.blend == 64 and cfg.graph.n_paths == 64
+    assert cfg.k == 1024 and cfg.blend == 64 and cfg.graph.n_paths == 64
     assert list(cfg.effective().weights) == [1.0, 1.0, 2.0, 2.0]  # the ankles weigh 2
 
 
@@ -135,20 +135,29 @@ def test_spread_adaptive_smoothing(db: MotionDatabase) -> None:
 
 @pytest.mark.parametrize(
     ("sensors", "expected"),
-    [(("rwrist",), (0.65, 3, 0.3)), (("lwrist", "rwrist"), (0.55, 2, 0.3)), (SENSORS, (0.5, 2, 0.0))],
+    [
+        (("rwrist",), (0.6, 3, 0.3, 2.0)),
+        (("lwrist", "rwrist"), (0.5, 2, 0.3, 2.0)),
+        (SENSORS, (0.5, 2, 0.0, 3.0)),
+    ],
 )
 def test_the_output_filter_follows_the_number_of_sensors(db: MotionDatabase, sensors, expected) -> None:
-    """1-2 sensors smooth more by default (the jitter target of issue 10); a
-    setting given explicitly wins, one field at a time."""
+    """1-2 sensors smooth more by default (the jitter target of issue 10) and
+    blend with a narrower kernel; a setting given explicitly wins, one field
+    at a time."""
+
+    def fields(c: ReconstructorConfig) -> tuple:
+        return (c.smoothing_alpha, c.smoothing_stages, c.smoothing_spread, c.blend_sigma)
+
     cfg = Reconstructor(db, list(sensors), k=16).config
-    assert (cfg.smoothing_alpha, cfg.smoothing_stages, cfg.smoothing_spread) == pytest.approx(expected)
-    assert smoothing_defaults(len(sensors)) == dict(zip(SENSOR_COUNT_SETTINGS, expected, strict=True))
+    assert fields(cfg) == pytest.approx(expected)
+    assert sensor_count_defaults(len(sensors)) == dict(zip(SENSOR_COUNT_SETTINGS, expected, strict=True))
     same = ReconstructorConfig.for_sensors(list(sensors))
-    assert (same.smoothing_alpha, same.smoothing_stages, same.smoothing_spread) == pytest.approx(expected)
+    assert fields(same) == pytest.approx(expected)
     assert list(same.sensors) == list(sensors)
-    given = Reconstructor(db, list(sensors), k=16, smoothing_alpha=0.9).config
-    assert given.smoothing_alpha == 0.9
-    assert (given.smoothing_stages, given.smoothing_spread) == pytest.approx(expected[1:])
+    given = Reconstructor(db, list(sensors), k=16, smoothing_alpha=0.9, blend_sigma=5.0).config
+    assert (given.smoothing_alpha, given.blend_sigma) == (0.9, 5.0)
+    assert (given.smoothing_stages, given.smoothing_spread) == pytest.approx(expected[1:3])
     # a config handed in is used as it is
     handed = ReconstructorConfig()
     handed.sensors, handed.k = list(sensors), 16
@@ -166,7 +175,7 @@ def test_one_and_two_sensor_filters_lower_the_jitter_on_held_out_hdm05_takes(
     files = [p for c in classes for p in sorted((hdm05_dir / "amc" / c).glob("HDM_*.amc"))]
     db = build_database([p for p in files if "_bd_" not in p.name], tmp_path / "db", jobs=2)
     tests = [next(p for p in files if "_bd_" in p.name and c in p.name) for c in classes]
-    four = smoothing_defaults(4)
+    four = {k: v for k, v in sensor_count_defaults(4).items() if k.startswith("smoothing")}
     for sensors in (["rwrist"], ["lwrist", "rwrist"]):
         takes = prepare_takes(tests, db, sensors)
         result = {}

@@ -320,12 +320,15 @@ def test_local_regression_turns_the_blend_and_keeps_positions_consistent(db: Mot
         np.linalg.norm(corrected.joint_positions, axis=-1), fk_norms(corrected), atol=1e-6
     )
     assert np.abs(np.linalg.norm(plain.joint_positions, axis=-1) - fk_norms(plain)).max() > 1e-4
-    # streams without orientations are unchanged unless asked (local_regression, default 0)
+    # streams without orientations have their own correction (local_regression,
+    # default 3 since session 8): 0 turns it off, and its ridge matters
     without = SensorSignals(sig.times, sig.values + 0.3, SENSORS, db.fps)
     a = Reconstructor(db, SENSORS, **kw).run(without).motion.rotations
-    b = Reconstructor(db, SENSORS, local_regression=0.0, **kw).run(without).motion.rotations
+    b = Reconstructor(db, SENSORS, local_regression=3.0, **kw).run(without).motion.rotations
+    off = Reconstructor(db, SENSORS, local_regression=0.0, **kw).run(without).motion.rotations
     c = Reconstructor(db, SENSORS, local_regression=30.0, **kw).run(without).motion.rotations
     np.testing.assert_array_equal(a, b)
+    assert np.abs(np.sum(a * off, axis=-1)).min() < 1 - 1e-6
     assert np.abs(np.sum(a * c, axis=-1)).min() < 1 - 1e-6
     with pytest.raises(ReconstructionError, match="orientation_local_regression"):
         Reconstructor(db, SENSORS, orientation_local_regression=-1.0)

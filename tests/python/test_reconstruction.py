@@ -249,7 +249,7 @@ def test_one_config_with_the_defaults(db: MotionDatabase) -> None:
 
     cfg = ReconstructorConfig()
     # the defaults measured on the folds (docs/accuracy.md)
-    assert (cfg.k, cfg.graph.window, cfg.graph.max_step, cfg.graph.n_paths, cfg.blend) == (512, 8, 2, 64, 64)
+    assert (cfg.k, cfg.graph.window, cfg.graph.max_step, cfg.graph.n_paths, cfg.blend) == (1024, 8, 2, 64, 64)
     assert (cfg.mode, cfg.smoothing, cfg.smoothing_alpha, cfg.max_gap) == ("select", "causal", 0.5, 5)
     assert tuple(cfg.sensors) == SENSORS and cfg.graph.accel_edges
     assert repr(cfg).startswith("ReconstructorConfig(sensors=['lwrist'")

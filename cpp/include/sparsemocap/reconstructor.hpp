@@ -108,11 +108,12 @@ double default_sensor_weight(const std::string& sensor);
 /// (GraphConfig's with n_paths 64).
 GraphConfig default_reconstructor_graph();
 
-/// The output filter's settings for a stream of a number of sensors.
-struct SmoothingDefaults {
-  double alpha = 0.5;       ///< ReconstructorConfig::smoothing_alpha
-  std::size_t stages = 2;   ///< ReconstructorConfig::smoothing_stages
-  double spread = 0.0;      ///< ReconstructorConfig::smoothing_spread
+/// The settings whose defaults depend on the number of sensors of a stream.
+struct SensorCountDefaults {
+  double alpha = 0.5;        ///< ReconstructorConfig::smoothing_alpha
+  std::size_t stages = 2;    ///< ReconstructorConfig::smoothing_stages
+  double spread = 0.0;       ///< ReconstructorConfig::smoothing_spread
+  double blend_sigma = 3.0;  ///< ReconstructorConfig::blend_sigma
 };
 
 /// The output filter's defaults by the number of sensors (issue 10: jitter
@@ -126,7 +127,11 @@ struct SmoothingDefaults {
 ///   3 or more: 2 stages of gain 0.5, no spread (63 ms lag), already under.
 /// With fewer sensors the candidates disagree more and their switching
 /// shakes the output; the spread-adaptive gain smooths exactly then.
-SmoothingDefaults default_smoothing(std::size_t n_sensors);
+/// Session 8 (docs/accuracy.md (s)), with k 1024 and the correction without
+/// orientations: the blend's kernel sigma 2 m/s^2 for 1-2 sensors (their
+/// costs have fewer terms, so the gaps are smaller), 3 otherwise; the gain
+/// 0.6 (1 sensor) and 0.5 (2 sensors), since the larger k lowers the jitter.
+SensorCountDefaults sensor_count_defaults(std::size_t n_sensors);
 
 /// Every setting of the pipeline, with the one set of defaults.
 /// bench/sweep_parameters.py on a held-out HDM05 performer chose max_step 2,
@@ -144,7 +149,12 @@ struct ReconstructorConfig {
   std::vector<std::string> sensors = default_sensors();  ///< rows of a reading, in order
   /// k-NN weight per sensor (empty = default_sensor_weight() each; finite >= 0)
   std::vector<double> weights;
-  std::size_t k = 512;          ///< nearest neighbours per frame, in [1, database frames]
+  /// Nearest neighbours per frame, in [1, database frames] (1024 since
+  /// session 8, 512 before: more hits give the blend and the correction
+  /// more candidates near the query and lower the jitter; 2048 lowers it
+  /// more but costs about 5x the time per frame on a 412k-frame database;
+  /// docs/accuracy.md (s)).
+  std::size_t k = 1024;
   std::size_t blend = 64;       ///< best paths whose poses are blended, in [1, graph.n_paths]
   PoseMode mode = PoseMode::kSelect;
   Smoothing smoothing = Smoothing::kCausal;
@@ -221,11 +231,10 @@ struct ReconstructorConfig {
   /// relative to the mean variance of those features (finite >= 0; larger is
   /// a smaller correction). Joint positions then come from forward
   /// kinematics of the corrected rotations. This one is for streams without
-  /// orientations: off by default (HDM05 screen folds, with the session-6
-  /// sigma 6 and 64 paths and no distance limit: 30 gains 0.24 / 0.11 cm,
-  /// 10 gains 0.33 / 0.13 but jitters above twice the truth; the shared
-  /// settings below changed in session 7, docs/accuracy.md (n)).
-  double local_regression = 0.0;
+  /// orientations: 3 since session 8 (with the readings block, 4 lags and
+  /// a low-pass of 0.5 below and k 2048; HDM05 full folds, 4 sensors:
+  /// docs/accuracy.md (s)); off before.
+  double local_regression = 3.0;
   /// The same for a stream with orientations (default 3, with the fit on
   /// the orientation block over 128 paths, sigma 12 and the extrapolation
   /// limited to 3 standard deviations; since session 7). HDM05 folds, 4
@@ -255,16 +264,20 @@ struct ReconstructorConfig {
   /// limit; finite >= 0 (default 3; docs/accuracy.md (n)).
   double local_regression_max_distance = 3.0;
   /// Streams without orientations: fit on the newest readings' block only
-  /// (not the low-passes; off by default). With the next two, the best
+  /// (not the low-passes; on since session 8). With the next two, the
   /// correction without orientations of docs/accuracy.md (n).
-  bool local_regression_readings_block = false;
-  /// Each path's fitted features averaged over its newest this many nodes,
-  /// node l back against the query l frames back (a low-pass of the
-  /// feature difference along the path); 1 = the newest node only; >= 1.
-  std::size_t local_regression_lags = 1;
-  /// Gain of a causal exponential low-pass of the correction (its tangent
-  /// vectors) over the frames; 1 = none; in (0, 1].
-  double local_regression_smoothing = 1.0;
+  bool local_regression_readings_block = true;
+  /// Streams without orientations: each path's fitted features averaged
+  /// over its newest this many nodes, node l back against the query l
+  /// frames back (a low-pass of the feature difference along the path); 1 =
+  /// the newest node only; >= 1 (4 since session 8). A stream with
+  /// orientations fits the newest node only: 4 lags and the low-pass below
+  /// cost it 0.35 / 0.13 cm (docs/accuracy.md (s)).
+  std::size_t local_regression_lags = 4;
+  /// Streams without orientations: gain of a causal exponential low-pass of
+  /// the correction (its tangent vectors) over the frames; 1 = none; in (0,
+  /// 1] (0.5 since session 8).
+  double local_regression_smoothing = 0.5;
   GraphConfig graph = default_reconstructor_graph();  ///< the neighbourhood graph
   PoseSolverConfig solver{};     ///< mode optimise only
 
@@ -274,8 +287,8 @@ struct ReconstructorConfig {
   /// least kOptimiseCandidates.
   ReconstructorConfig effective() const;
   /// The defaults for a stream of these sensors: `sensors` set and the
-  /// output filter's three settings from default_smoothing(sensors.size())
-  /// (a default-constructed config has the filter of 3 or more sensors).
+  /// settings of sensor_count_defaults(sensors.size()) (a
+  /// default-constructed config has those of 3 or more sensors).
   static ReconstructorConfig for_sensors(std::vector<std::string> sensors);
 };
 

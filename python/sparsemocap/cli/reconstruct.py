@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-k",
         type=int,
         default=None,
-        help="nearest neighbours per frame (default: the ReconstructorConfig's, 512)",
+        help="nearest neighbours per frame (default: the ReconstructorConfig's, 1024)",
     )
     p.add_argument(
         "--window", type=int, default=None, help=f"graph window w in frames (default: {_DEFAULTS['window']})"

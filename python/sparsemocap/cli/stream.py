@@ -376,7 +376,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-k",
         type=int,
         default=None,
-        help="nearest neighbours per frame (default: the ReconstructorConfig's, 512)",
+        help="nearest neighbours per frame (default: the ReconstructorConfig's, 1024)",
     )
     p.add_argument("--window", type=int, default=8, help="graph window w in frames (default: 8)")
     p.add_argument(

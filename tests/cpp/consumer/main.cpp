@@ -35,7 +35,7 @@ int main() {
   // The pipeline's one set of defaults, as installed.
   const sparsemocap::ReconstructorConfig config;
   config.validate();
-  check(config.k == 512 && config.graph.window == 8 && config.graph.max_step == 2 && config.blend == 64 &&
+  check(config.k == 1024 && config.graph.window == 8 && config.graph.max_step == 2 && config.blend == 64 &&
             config.sensors == sparsemocap::default_sensors(),
         "ReconstructorConfig defaults");
   check(config.effective().blend == config.blend, "select keeps blend");
