@@ -204,8 +204,8 @@ def test_orientation_lowers_the_error_on_held_out_hdm05_takes(hdm05_small4) -> N
     takes = prepare_takes(tests, db, five, orientation=True)
     errors = {}
     for label, sensors, use in (("plain", SENSORS, False), ("ankles", SENSORS, True), ("pelvis", five, True)):
-        # the orientation feature itself: the local linear correction off
-        rec = Reconstructor(db, sensors, orientation_local_regression=0.0)
+        # the orientation feature itself: the local linear corrections off
+        rec = Reconstructor(db, sensors, orientation_local_regression=0.0, local_regression=0.0)
         rms = []
         for take in takes:
             rec.reset()
@@ -370,28 +370,20 @@ def test_local_regression_is_robust_on_a_small_database(hdm05_small4) -> None:
     assert errors["default"].mean() < errors["unlimited"].mean() - 0.8, errors
 
 
-BEST_WITHOUT_ORIENTATION = dict(
-    local_regression=3.0,
-    local_regression_readings_block=True,
-    local_regression_lags=4,
-    local_regression_max_distance=2.0,
-    local_regression_smoothing=0.5,
-)
-
-
 @pytest.mark.slow
 def test_local_regression_without_orientations_on_a_small_database(hdm05_small4) -> None:
-    """The opt-in correction without orientations of docs/accuracy.md (n)
-    (the newest readings' block, each path's differences averaged over its
-    last 4 nodes, extrapolation limit 2, the correction low-passed 0.5) on
-    the 3,000-frame database: the mean error of the four bd takes drops
-    (measured 15.17 -> 14.63 cm); pushing frame by frame gives run()'s
+    """The correction without orientations of docs/accuracy.md (n), the
+    default since session 8 ((s): the newest readings' block, each path's
+    differences averaged over its last 4 nodes, the correction low-passed
+    0.5) on the 3,000-frame database: the mean error of the four bd takes
+    drops against local_regression=0 (measured, session 7 at k 512 with
+    limit 2: 15.17 -> 14.63 cm); pushing frame by frame gives run()'s
     output (the lag history and the low-pass state are the stream's), and
     lags 1 without the low-pass is another output."""
     db, tests = hdm05_small4
     takes = prepare_takes(tests, db, SENSORS)
     errors = {}
-    for label, settings in (("off", {}), ("on", BEST_WITHOUT_ORIENTATION)):
+    for label, settings in (("off", dict(local_regression=0.0)), ("on", {})):
         rec = Reconstructor(db, SENSORS, **settings)
         rms = []
         for take in takes:
@@ -401,14 +393,20 @@ def test_local_regression_without_orientations_on_a_small_database(hdm05_small4)
         errors[label] = np.array(rms)
     assert errors["on"].mean() < errors["off"].mean() - 0.3, errors
     assert (errors["on"] < errors["off"]).sum() >= 3, errors
-    rec = Reconstructor(db, SENSORS, **BEST_WITHOUT_ORIENTATION)
+    rec = Reconstructor(db, SENSORS)
+    cfg = rec.config
+    assert (cfg.local_regression, cfg.local_regression_readings_block) == (3.0, True)
+    assert (cfg.local_regression_lags, cfg.local_regression_smoothing) == (4, 0.5)
     sig = takes[2].signals
     whole = rec.run(sig).motion.rotations
     rec.reset()
     pushed = np.stack([np.asarray(rec.push(sig.values[t]).rotations) for t in range(sig.values.shape[0])])
     np.testing.assert_allclose(pushed.reshape(whole.shape), whole, atol=1e-6)
-    single = dict(BEST_WITHOUT_ORIENTATION, local_regression_lags=1, local_regression_smoothing=1.0)
-    other = Reconstructor(db, SENSORS, **single).run(sig).motion.rotations
+    other = (
+        Reconstructor(db, SENSORS, local_regression_lags=1, local_regression_smoothing=1.0)
+        .run(sig)
+        .motion.rotations
+    )
     assert np.abs(np.sum(other * whole, axis=-1)).min() < 1 - 1e-6
 
 
