@@ -116,31 +116,30 @@ struct SensorCountDefaults {
   double blend_sigma = 3.0;  ///< ReconstructorConfig::blend_sigma
 };
 
-/// The output filter's defaults by the number of sensors (issue 10: jitter
-/// at most 2x the truth's; docs/accuracy.md "Jitter in every table", HDM05
-/// full folds, leave one performer out / one take out):
-///   1 sensor:  3 stages of gain 0.65, spread 0.3 m (jitter 428 / 409 ->
-///              229 / 231 m/s^3 against 2 x 117; error 32.24 / 20.98 ->
-///              32.01 / 21.06 cm; lag 52 ms);
-///   2 sensors: 2 stages of gain 0.55, spread 0.3 m (320 / 270 -> 235 /
-///              212; 30.34 / 16.76 -> 30.32 / 16.68 cm; lag 52 ms);
-///   3 or more: 2 stages of gain 0.5, no spread (63 ms lag), already under.
+/// The defaults that follow the number of sensors (issue 10: jitter at
+/// most 2x the truth's; docs/accuracy.md (o) and (s); HDM05 full folds,
+/// leave one performer out / one take out, against the session-7 defaults):
+///   1 sensor:  3 filter stages of gain 0.6, spread 0.3 m, blend sigma 2
+///              (32.01 / 21.06 -> 31.69 / 20.54 cm, jitter 185 / 165 m/s^3
+///              against 2 x 117);
+///   2 sensors: 2 stages of gain 0.5, spread 0.3 m, blend sigma 2 (30.32 /
+///              16.68 -> 29.90 / 16.07 cm, jitter 211 / 185);
+///   3 or more: 2 stages of gain 0.5, no spread (63 ms lag), sigma 3.
 /// With fewer sensors the candidates disagree more and their switching
-/// shakes the output; the spread-adaptive gain smooths exactly then.
-/// Session 8 (docs/accuracy.md (s)), with k 1024 and the correction without
-/// orientations: the blend's kernel sigma 2 m/s^2 for 1-2 sensors (their
-/// costs have fewer terms, so the gaps are smaller), 3 otherwise; the gain
-/// 0.6 (1 sensor) and 0.5 (2 sensors), since the larger k lowers the jitter.
+/// shakes the output; the spread-adaptive gain smooths exactly then. Their
+/// path costs have fewer terms, so the cost gaps are smaller and a narrower
+/// kernel (sigma 2) separates the candidates as sigma 3 does for more.
 SensorCountDefaults sensor_count_defaults(std::size_t n_sensors);
 
 /// Every setting of the pipeline, with the one set of defaults.
 /// bench/sweep_parameters.py on a held-out HDM05 performer chose max_step 2,
 /// window 8; issue 10 (bench/accuracy, docs/accuracy.md; HDM05 folds, 4
 /// sensors) the rest: features = readings + low-passes 0.3 and 0.1 (weight
-/// 2), ankles weighted 2, k 512, a kernel blend of 64 paths (sigma 3), two
+/// 2), ankles weighted 2, a kernel blend of 64 paths (sigma 3), two
 /// smoothing stages of gain 0.5 (63 ms lag): leave one performer out 20.15
 /// -> 19.41 cm, leave one take out 12.83 -> 11.68 cm, jitter 1143 / 887 ->
-/// 211 / 152 m/s^3 (truth 117).
+/// 211 / 152 m/s^3 (truth 117); session 8: k 1024 and the local correction
+/// without orientations, 18.92 / 11.35 cm, jitter 205 / 155.
 struct ReconstructorConfig {
   /// Candidate poses in mode optimise: n_paths and blend are raised to at
   /// least this (the solver's prior is the distribution of many poses).
