@@ -373,6 +373,7 @@ def variant_registry() -> dict:
     import gyro
     import locreg
     import metric
+    import prefer_real
     import scorer
     import variants
 
@@ -384,6 +385,7 @@ def variant_registry() -> dict:
         "gyro": gyro.Gyro,
         "locreg": locreg.LocReg,
         "locreg-metric": locreg._metric_variant(),
+        "prefer-real": prefer_real.PreferReal,
     }
 
 
