@@ -371,6 +371,7 @@ def variant_registry() -> dict:
     """Every variant of the harness by its ``--variant`` name."""
     sys.path.insert(0, str(HERE))
     import gyro
+    import limbs
     import locreg
     import metric
     import scorer
@@ -384,6 +385,7 @@ def variant_registry() -> dict:
         "gyro": gyro.Gyro,
         "locreg": locreg.LocReg,
         "locreg-metric": locreg._metric_variant(),
+        "limbs": limbs.Limbs,
     }
 
 
