@@ -42,7 +42,8 @@ settings of (l) / (n) with orientation, ``scorer=kernel`` without):
   (``limb_lr_blocks`` ``ori`` or ``own``);
 * ``limb_set``: which limbs are replaced: ``all``, ``arms`` or ``legs``;
 * ``track_limbs``: report the per-limb oracles (``limb_*`` keys, means over
-  the four limbs, cm; see :meth:`Limbs.limb_oracles`).
+  the four limbs, cm; see :meth:`Limbs.limb_oracles`), over every
+  ``track_every``-th frame of each take.
 """
 
 from __future__ import annotations
@@ -108,6 +109,7 @@ class Limbs(LocReg):
         limb_lr_blocks="ori",
         limb_set="all",
         track_limbs=False,
+        track_every=1,
         **options,
     ):
         super().__init__(**options)
@@ -127,6 +129,7 @@ class Limbs(LocReg):
             raise ValueError(f"limb_set must be one of {sorted(LIMB_SETS)}, got {limb_set!r}")
         self.limb_set = LIMB_SETS[limb_set]
         self.track_limbs = bool(track_limbs)
+        self.track_every = int(track_every)
         if self.limb_k < 2 or self.limb_sigma <= 0:
             raise ValueError("limb_k must be >= 2 and limb_sigma > 0")
         self._no_filter = False
@@ -340,8 +343,10 @@ class Limbs(LocReg):
         poses = fold.poses_for(take)
         groups = evaluated_parts(take.truth.skeleton, poses.nodes)
         sk, nodes = take.truth.skeleton, poses.nodes
-        t_n = take.n_frames
-        truth = take.truth_vectors.reshape(t_n, -1, 3)
+        keep = np.arange(0, take.n_frames, self.track_every)
+        t_n = keep.size
+        truth = take.truth_vectors.reshape(take.n_frames, -1, 3)[keep]
+        body_rot = self.body_rot[keep]
         vec = poses.vectors.reshape(poses.vectors.shape[0], -1, 3)
         kk = self.limb_k
         out = {k: [] for k in ("own_best", "body_best", "own_fk", "body_fk", "est", "bodypose")}
@@ -349,12 +354,13 @@ class Limbs(LocReg):
         def rms(sq, n):
             return np.sqrt(sq / n) * 100.0
 
-        body_pos = heading_frame_positions(sk, self.body_rot, nodes)
+        body_pos = heading_frame_positions(sk, body_rot, nodes)
         for limb in LIMBS:
             cols = groups[limb]
             n = len(cols)
             joints = self.rot_parts[limb]
-            for name, hits in (("own", self.limb_hits[limb]), ("body", np.asarray(body_hits)[:, :kk])):
+            sets = (("own", self.limb_hits[limb][keep]), ("body", np.asarray(body_hits)[keep, :kk]))
+            for name, hits in sets:
                 best = np.empty(t_n)
                 fk = np.empty(t_n)
                 for t0 in range(0, t_n, 16):
@@ -362,7 +368,7 @@ class Limbs(LocReg):
                     h = np.asarray(hits[sl], dtype=np.int64)
                     d = vec[h][:, :, cols] - truth[sl, None][:, :, cols]
                     best[sl] = rms(np.sum(d * d, axis=(2, 3)).min(axis=1), n)
-                    body = self.body_rot[sl]
+                    body = body_rot[sl]
                     r = self.limb_rotations(limb, body, h)  # [t, P, Jl, 4]
                     cand = np.repeat(body[:, None], h.shape[1], axis=1)
                     cand[:, :, joints] = r
@@ -371,8 +377,8 @@ class Limbs(LocReg):
                     fk[sl] = rms(np.sum((pos - truth[sl, None][:, :, cols]) ** 2, axis=(2, 3)).min(axis=1), n)
                 out[f"{name}_best"].append(best.mean())
                 out[f"{name}_fk"].append(fk.mean())
-            est = self.body_rot.copy()
-            est[:, joints] = self.limb_est[limb]
+            est = body_rot.copy()
+            est[:, joints] = self.limb_est[limb][keep]
             pe = heading_frame_positions(sk, est, nodes)[:, cols]
             out["est"].append(rms(np.sum((pe - truth[:, cols]) ** 2, axis=(1, 2)), n).mean())
             pb = body_pos[:, cols]

@@ -73,11 +73,10 @@ def test_per_limb_search_on_a_real_hdm05_fold(hdm05_small4):
     its oracles and changes the error."""
     import harness
 
-    from sparsemocap.database import MotionDatabase, clip_arrays
+    from sparsemocap.database import clip_arrays
     from sparsemocap.mocap_files import load_motion
 
-    db_path, tests = hdm05_small4
-    db = MotionDatabase.open(db_path, verify=False)
+    db, tests = hdm05_small4
     files = [p for p in tests if "squat" in p.name][:1]
     takes = harness.prepare_fold_takes(harness.Fold("bd", "lopo", db, []), files)
     take = takes[0]
