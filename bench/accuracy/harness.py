@@ -371,6 +371,7 @@ def variant_registry() -> dict:
     """Every variant of the harness by its ``--variant`` name."""
     sys.path.insert(0, str(HERE))
     import gyro
+    import limbs
     import locreg
     import metric
     import prefer_real
@@ -386,6 +387,7 @@ def variant_registry() -> dict:
         "locreg": locreg.LocReg,
         "locreg-metric": locreg._metric_variant(),
         "prefer-real": prefer_real.PreferReal,
+        "limbs": limbs.Limbs,
     }
 
 
