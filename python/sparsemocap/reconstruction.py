@@ -312,7 +312,8 @@ class Reconstructor:
         database: a :class:`MotionDatabase` or the path of one.
         sensors: the sensors of the stream, in the order of a frame's rows.
         weights: k-NN weight per sensor (default 2 for the ankles, 1 otherwise).
-        k: nearest neighbours per frame.
+        k: nearest neighbours per frame (default 1024; on a database of
+            fewer frames, all of them).
         window: columns ``w`` of the neighbourhood graph.
         min_path: minimum path length ``M`` in ``[3, w]`` (default ``w``).
         max_step: largest database step ``j − i`` of a temporal edge.
@@ -485,6 +486,10 @@ class Reconstructor:
             search_history=search_history,
             smoothing_spread=smoothing_spread,
         )
+        if k is None and config is None and cfg.k > self.db.n_frames:
+            # the default k on a database smaller than it: every frame is a hit
+            # (a k given explicitly, or a config's, still has to fit)
+            cfg.k = self.db.n_frames
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)
         self.config: ReconstructorConfig = self._core.config

@@ -309,3 +309,13 @@ def test_database_of_another_gravity_is_refused(db: MotionDatabase) -> None:
     sub.manifest = dict(sub.manifest, gravity=[0.0, -9.80665, 0.0])
     with pytest.raises(ReconstructionError, match="gravity"):
         Reconstructor(sub, SENSORS, k=16)
+
+
+def test_the_default_k_fits_a_small_database(db: MotionDatabase) -> None:
+    """The default k (1024) on a database of fewer frames takes every frame;
+    a k given explicitly must still fit and is refused naming the field."""
+    assert db.n_frames < 1024
+    assert Reconstructor(db, SENSORS).config.k == db.n_frames
+    assert Reconstructor(db, SENSORS, k=16).config.k == 16
+    with pytest.raises(ReconstructionError, match="ReconstructorConfig.k"):
+        Reconstructor(db, SENSORS, k=db.n_frames + 1)

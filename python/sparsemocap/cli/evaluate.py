@@ -138,6 +138,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="scale of the orientation features with --orientation (default: the reconstructor's)",
     )
     p.add_argument(
+        "--local-regression",
+        type=float,
+        default=None,
+        metavar="R",
+        help="ridge of the local linear correction of the blend for streams without orientations "
+        "(0 = off; default: the reconstructor's, 3)",
+    )
+    p.add_argument(
         "--angular-velocity",
         action="store_true",
         help="simulate each test sensor's angular velocity too (as a gyroscope delivers it, rad/s "
@@ -206,6 +214,7 @@ def _settings(args: argparse.Namespace) -> dict:
         "smoothing_alpha": args.smoothing_alpha,
         "orientation": True if args.orientation else None,
         "orientation_weight": args.orientation_weight,
+        "local_regression": args.local_regression,
         "angular_velocity": True if args.angular_velocity else None,
         "angular_velocity_weight": args.angular_velocity_weight,
         "search_budget": args.search_budget,
@@ -241,6 +250,7 @@ _OPTIONS = (
     ("--smoothing-alpha", "smoothing_alpha"),
     ("--orientation", "orientation"),
     ("--orientation-weight", "orientation_weight"),
+    ("--local-regression", "local_regression"),
     ("--angular-velocity", "angular_velocity"),
     ("--angular-velocity-weight", "angular_velocity_weight"),
     ("--search-budget", "search_budget"),
