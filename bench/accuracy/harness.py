@@ -145,6 +145,16 @@ def prepare_fold_takes(fold: Fold, files) -> list[Take]:
     return takes
 
 
+class _TakeUnpickler(pickle.Unpickler):
+    """Reads a cache written by this module run as a script (``__main__.Take``)
+    from any importer (compare_results.py, smalldb.py)."""
+
+    def find_class(self, module: str, name: str):
+        if module == "__main__" and name in ("Take",):
+            return globals()[name]
+        return super().find_class(module, name)
+
+
 def load_folds(protocol: str, cache: str = CACHE) -> list[Fold]:
     """The folds of a protocol with prepared takes and per-frame oracle (cached as pickles)."""
     runner = ExperimentRunner([DATA], "lopo" if protocol == "lopo" else "loto", cache=cache, jobs=1)
@@ -160,7 +170,7 @@ def load_folds(protocol: str, cache: str = CACHE) -> list[Fold]:
         fold = Fold(name, protocol, db, [])
         if pkl.is_file():
             with open(pkl, "rb") as fh:
-                fold.takes = pickle.load(fh)
+                fold.takes = _TakeUnpickler(fh).load()
         else:
             fold.takes = prepare_fold_takes(fold, files)
             with open(pkl, "wb") as fh:
