@@ -33,6 +33,7 @@ REFERENCE_SETTINGS = dict(
     smoothing_stages=1,
     feature_lowpass=[],
     blend_weighting="inverse",
+    local_regression=0.0,  # the correction without orientations (session 8): the reference has none
 )
 
 
