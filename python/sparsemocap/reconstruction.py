@@ -125,8 +125,8 @@ SENSOR_COUNT_SETTINGS: tuple[str, ...] = (
 def sensor_count_defaults(n_sensors: int) -> dict[str, Any]:
     """The defaults that follow the number of sensors of a stream:
     ``{"smoothing_alpha": …, "smoothing_stages": …, "smoothing_spread": …,
-    "blend_sigma": …}`` (1 sensor: 3 filter stages of 0.65, spread 0.3 m,
-    σ 2; 2 sensors: 2 stages of 0.55, spread 0.3 m, σ 2; more: 2 stages of
+    "blend_sigma": …}`` (1 sensor: 3 filter stages of 0.6, spread 0.3 m,
+    σ 2; 2 sensors: 2 stages of 0.5, spread 0.3 m, σ 2; more: 2 stages of
     0.5, no spread, σ 3; docs/accuracy.md (o) and (s))."""
     return dict(zip(SENSOR_COUNT_SETTINGS, _core.sensor_count_defaults(int(n_sensors)), strict=True))
 
