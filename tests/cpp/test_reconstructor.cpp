@@ -87,6 +87,21 @@ ReconstructorConfig small_config() {
   return c;
 }
 
+/// small_config() with 8 paths for the local correction, no distance limit
+/// and the plain correction (the newest node, no low-pass, every block):
+/// the defaults have the lags, the low-pass and the readings block on.
+ReconstructorConfig correction_config() {
+  ReconstructorConfig c = small_config();
+  c.k = 16;
+  c.blend = c.graph.n_paths = 8;
+  c.local_regression_paths = 8;
+  c.local_regression_max_distance = 0.0;
+  c.local_regression_lags = 1;
+  c.local_regression_smoothing = 1.0;
+  c.local_regression_readings_block = false;
+  return c;
+}
+
 std::string message_of(const ReconstructorConfig& c) {
   try {
     c.validate();
@@ -267,15 +282,8 @@ TEST(Reconstructor, LocalRegressionLagsSmoothingAndReadingsBlock) {
   // correction low-passed; each changes the output, the first frame (no
   // history, no state yet) equals the plain correction's, reset() forgets
   const Synthetic d;
-  ReconstructorConfig base = small_config();
-  base.k = 16;
-  base.blend = base.graph.n_paths = 8;
+  ReconstructorConfig base = correction_config();
   base.local_regression = 1.0;
-  base.local_regression_paths = 8;
-  base.local_regression_max_distance = 0.0;
-  base.local_regression_lags = 1;  // the plain correction (the defaults have all three on)
-  base.local_regression_smoothing = 1.0;
-  base.local_regression_readings_block = false;
   auto run = [&](const ReconstructorConfig& c, Reconstructor* keep = nullptr) {
     Reconstructor own(d.view, c);
     Reconstructor& rec = keep ? *keep : own;
@@ -426,14 +434,8 @@ TEST(Reconstructor, AStreamWithOrientationsFitsTheNewestNodeOnly) {
   // orientations (docs/accuracy.md (s)): with orientations the output is the
   // same whatever they are, while the orientation correction still acts
   const Synthetic d;
-  ReconstructorConfig base = small_config();
-  base.k = 16;
-  base.blend = base.graph.n_paths = 8;
+  ReconstructorConfig base = correction_config();
   base.orientation_local_regression = 1.0;
-  base.local_regression_paths = 8;
-  base.local_regression_max_distance = 0.0;
-  base.local_regression_lags = 1;
-  base.local_regression_smoothing = 1.0;
   auto run = [&](const ReconstructorConfig& c) {
     Reconstructor rec(d.view, c);
     std::vector<double> out;
