@@ -64,6 +64,8 @@ __all__ = [
 ]
 
 ReconstructorConfig = _core.ReconstructorConfig
+#: the default k (C++ ReconstructorConfig), fitted to a smaller database
+_DEFAULT_K: int = int(ReconstructorConfig().k)
 #: the sensors of a stream when none are given (defined in C++: one place)
 DEFAULT_SENSORS: tuple[str, ...] = tuple(_core.DEFAULT_SENSORS)
 MODES = ("select", "optimise")
@@ -312,8 +314,8 @@ class Reconstructor:
         database: a :class:`MotionDatabase` or the path of one.
         sensors: the sensors of the stream, in the order of a frame's rows.
         weights: k-NN weight per sensor (default 2 for the ankles, 1 otherwise).
-        k: nearest neighbours per frame (default 1024; on a database of
-            fewer frames, all of them).
+        k: nearest neighbours per frame (default 1024; the default on a
+            database of fewer frames: all of them).
         window: columns ``w`` of the neighbourhood graph.
         min_path: minimum path length ``M`` in ``[3, w]`` (default ``w``).
         max_step: largest database step ``j − i`` of a temporal edge.
@@ -486,9 +488,9 @@ class Reconstructor:
             search_history=search_history,
             smoothing_spread=smoothing_spread,
         )
-        if k is None and config is None and cfg.k > self.db.n_frames:
+        if config is None and cfg.k == _DEFAULT_K and cfg.k > self.db.n_frames:
             # the default k on a database smaller than it: every frame is a hit
-            # (a k given explicitly, or a config's, still has to fit)
+            # (any other k, or a config's, still has to fit)
             cfg.k = self.db.n_frames
         self._core = _make_core(self.db, cfg)
         #: the effective settings (mode optimise raises n_paths and blend)

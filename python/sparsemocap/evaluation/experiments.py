@@ -52,13 +52,7 @@ from ..errors import SparsemocapError
 from ..mocap_files import MocapFile, discover, load_motion
 from ..parallel import Runner, describe
 from ..progress import ProgressCallback
-from ..reconstruction import (
-    MODES,
-    SENSOR_COUNT_SETTINGS,
-    Reconstructor,
-    ReconstructorConfig,
-    default_settings,
-)
+from ..reconstruction import MODES, SENSOR_COUNT_SETTINGS, Reconstructor, default_settings
 from ..sensors.noise import SensorErrorModel, get_preset
 from ..sensors.noise import apply as apply_noise
 from ..skeleton import Motion
@@ -135,9 +129,6 @@ STAT_KEYS = (
     "frames_with_reconstructed_edges",
     "frames_reaching_min_path",
 )
-
-#: the Reconstructor's default k (C++ ReconstructorConfig)
-_DEFAULT_K = int(ReconstructorConfig().k)
 
 #: Keyword arguments of :class:`Reconstructor` an evaluation may set.
 _SETTING_KEYS = (
@@ -402,11 +393,8 @@ def make_reconstructor(
 ) -> Reconstructor:
     """The :class:`Reconstructor` of an evaluation setting (``smoothing``
     ``"zero-phase"`` turns the live filter off; :func:`reconstruct_take`
-    smooths offline; the default k on a database of fewer frames takes
-    all of them, as :class:`Reconstructor` does)."""
+    smooths offline)."""
     settings = dict(settings)
-    if settings.get("k") == _DEFAULT_K:
-        settings["k"] = None
     smoothing = settings.pop("smoothing")
     settings.pop("orientation", None)
     settings.pop("angular_velocity", None)
