@@ -23,7 +23,7 @@ turn (any Reconstructor keyword; ``k`` and ``window`` default to ``--k`` and
 ``--window``), e.g. the session-7 defaults against the session-8 ones:
 
     python bench/bench_latency.py DB --modes select --warm --repeat 3 \
-        --config "s7:k=512;local_regression=0" --config "s8:k=2048"
+        --config "s7:k=512;local_regression=0" --config "s8:k=1024"
 """
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -42,6 +44,9 @@ try:
     from search_data import SENSORS4, SENSORS6, heldout_files
 except ImportError:
     from bench.search_data import SENSORS4, SENSORS6, heldout_files
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "accuracy"))
+from harness import parse_run  # the --run syntax of the accuracy harness
 
 from sparsemocap.mocap_files import load_motion
 from sparsemocap.sites import default_sites
@@ -138,26 +143,6 @@ def run(
     }
 
 
-def parse_config(text: str) -> tuple[str, dict]:
-    """``"LABEL:key=value;key=value"`` -> (label, Reconstructor keywords); values
-    are read as int, then float, else kept as text."""
-    label, _, body = text.partition(":")
-    out: dict = {}
-    for item in filter(None, body.split(";")):
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--config {text!r}: {item!r} is not key=value")
-        for cast in (int, float):
-            try:
-                out[key.strip()] = cast(value)
-                break
-            except ValueError:
-                continue
-        else:
-            out[key.strip()] = value.strip()
-    return label.strip(), out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("db")
@@ -198,7 +183,7 @@ def main() -> None:
         help="settings to compare side by side (repeatable; see the module docstring)",
     )
     args = ap.parse_args()
-    configs = [parse_config(c) for c in args.config] or [("", {})]
+    configs = [parse_run(c) for c in args.config] or [("", {})]
     db = MotionDatabase.open(args.db, verify=False)
     print(
         f"database {args.db}: {db.n_frames} frames; k={args.k}, w={args.window}; "

@@ -358,6 +358,14 @@ def _parse_item(item: str):
     return key.strip(), _parse_value(value.strip())
 
 
+def parse_run(spec: str) -> tuple[str, dict]:
+    """``"LABEL:key=value;key=value"`` -> (label, options); values are read as
+    int, float, True / False / None, a comma list, else text (``--run``, and
+    bench/bench_latency.py's ``--config``)."""
+    label, _, rest = spec.partition(":")
+    return label, dict(_parse_item(x) for x in rest.split(";") if x)
+
+
 def _line(label: str, options: dict, res: dict) -> str:
     return (
         f"{label} {options} {res['protocol']}/{res['subset']}: {res['rms_cm']:.2f} cm "
@@ -424,10 +432,8 @@ def main(argv=None) -> int:
     common = dict(_parse_item(item) for item in args.set)
     runs = []
     for spec in args.run or [args.label or args.variant]:
-        label, _, rest = spec.partition(":")
-        options = dict(common)
-        options.update(dict(_parse_item(x) for x in rest.split(";") if x))
-        runs.append((label, options))
+        label, own = parse_run(spec)
+        runs.append((label, {**common, **own}))
     for protocol in args.protocol:
         folds = load_folds(protocol)
         augmented = {}  # (speeds, mirror) -> the folds with copies (bench/accuracy/augment.py)
