@@ -14,7 +14,7 @@ from sparsemocap.mocap_files import load_motion
 from sparsemocap.resample import resample
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "accuracy"))
-from harness import jitter_misses, per_class
+from harness import jitter_misses, parse_run, per_class
 
 
 def _metrics(hdm05_dir: Path, motion_class: str, noise_deg: float, seed: int, take: int = 0):
@@ -50,3 +50,20 @@ def test_per_class_pools_each_class_alone_and_flags_the_shaking_one(hdm05_dir: P
     misses = jitter_misses(res)
     assert any(m.startswith("squat1Reps ") for m in misses)
     assert not any(m.startswith("grabHighR ") for m in misses)
+
+
+def test_parse_run_reads_labels_and_typed_options() -> None:
+    """The --run syntax (also bench_latency.py's --config): label, then
+    key=value pairs read as int, float, bool / None, comma lists or text."""
+    label, options = parse_run(
+        "s7 defaults:k=512;local_regression=0.5;mirror=True;augment=0.8,1.25;scorer=kernel"
+    )
+    assert label == "s7 defaults"
+    assert options == {
+        "k": 512,
+        "local_regression": 0.5,
+        "mirror": True,
+        "augment": [0.8, 1.25],
+        "scorer": "kernel",
+    }
+    assert parse_run("plain") == ("plain", {})
